@@ -1,0 +1,34 @@
+# Two commands do everything on a fresh machine: `make run` (the main job) and `make test`.
+PY      ?= python3
+VENV    ?= .venv
+PYTHON  := $(VENV)/bin/python
+STAMP   := $(VENV)/.installed
+TORCH   ?= torch==2.13.0
+export WANDB_MODE ?= offline
+export OMP_NUM_THREADS ?= 1
+
+.PHONY: venv run test lint bench demo clean
+
+venv: $(STAMP)
+
+$(STAMP): pyproject.toml
+	test -x $(PYTHON) || $(PY) -m venv $(VENV)
+	$(PYTHON) -m pip install -q --upgrade pip
+	$(PYTHON) -m pip install -q $(TORCH)
+	$(PYTHON) -m pip install -q -e ".[dev]"
+	touch $(STAMP)
+
+run: $(STAMP)
+	$(PYTHON) -m cascade_rl.main
+
+test: $(STAMP)
+	$(PYTHON) -m pytest tests --doctest-modules cascade_rl
+
+lint: $(STAMP)
+	$(PYTHON) -m ruff check cascade_rl tests benchmarks
+
+bench: $(STAMP)
+	$(PYTHON) benchmarks/env_throughput.py
+
+clean:
+	rm -rf $(VENV) outputs multirun results

@@ -1,0 +1,1 @@
+"""Plant physics: one module per plant, pure tensor functions."""

@@ -1,0 +1,223 @@
+"""Planar quadrotor physics: the one copy every env, transform and test calls.
+
+Full-order state ``[p_x, v_x, p_z, v_z, theta, theta_dot]`` (m, m/s, m, m/s, rad, rad/s), inputs
+collective thrust ``F`` (N) and pitch moment ``M`` (N·m):
+
+    a_x = (F/m) sin(theta)     a_z = (F/m) cos(theta) - g     theta_ddot = M / J
+
+discretised with semi-implicit Euler (velocities first, with the accelerations at the current
+state; positions with the new velocities). The outer (translational) update takes the pitch as an
+argument, so the reduced-order model (pitch reference ``theta*`` as an input) and the full-order
+model (the state's pitch ``theta``) share one function: with ``theta = theta*`` the two outer
+transitions are bit-identical (paper Assumption 2). The inner update depends on
+``(theta, theta_dot, M)`` only (Assumption 1).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import torch
+
+from cascade_rl.validation import check_positive
+
+__all__ = [
+    "QuadrotorParams",
+    "QuadrotorTask",
+    "outer_step",
+    "inner_step",
+    "reward",
+    "cost",
+    "sample_initial_state",
+]
+
+
+@dataclass
+class QuadrotorParams:
+    """Physical parameters; each field a float or a tensor broadcastable to the batch shape ``B``.
+
+    Args:
+        mass (float or Tensor): m in kg. Defaults to 1.
+        gravity (float or Tensor): g in m/s². Defaults to 9.81.
+        inertia (float or Tensor): pitch moment of inertia J in kg·m². Defaults to 0.02.
+        dt (float or Tensor): sampling time in s. Defaults to 0.05.
+        noise_std (float or Tensor): std of Gaussian noise added to the velocity updates, m/s
+            per step (SPEC §1, default 0: deterministic).
+
+    Examples:
+        >>> p = QuadrotorParams()
+        >>> round(float(p.hover_thrust), 4)
+        9.81
+    """
+
+    mass: float | torch.Tensor = 1.0
+    gravity: float | torch.Tensor = 9.81
+    inertia: float | torch.Tensor = 0.02
+    dt: float | torch.Tensor = 0.05
+    noise_std: float | torch.Tensor = 0.0
+
+    def __post_init__(self):
+        for f in fields(self):
+            setattr(
+                self,
+                f.name,
+                check_positive(f.name, getattr(self, f.name), allow_zero=f.name == "noise_std"),
+            )
+
+    @property
+    def hover_thrust(self) -> torch.Tensor:
+        """F_hover = m·g in N."""
+        return self.mass * self.gravity
+
+    def to(self, device) -> QuadrotorParams:
+        """A copy with every field on ``device``."""
+        return QuadrotorParams(**{f.name: getattr(self, f.name).to(device) for f in fields(self)})
+
+
+@dataclass
+class QuadrotorTask:
+    """Goal-reaching task with a one-sided safe set (SPEC §2).
+
+    Args:
+        goal_x (float): goal p_x in m. Defaults to 9.
+        goal_z (float): goal p_z in m. Defaults to 9.
+        x_max (float): safe set ``p_x <= x_max`` in m. Defaults to 9.
+        goal_radius (float): bonus radius in m. Defaults to 0.1.
+        goal_bonus (float): bonus inside the radius. Defaults to 10.
+        distance_scale (float): the squared distance is divided by this (m²). Defaults to 100.
+    """
+
+    goal_x: float = 9.0
+    goal_z: float = 9.0
+    x_max: float = 9.0
+    goal_radius: float = 0.1
+    goal_bonus: float = 10.0
+    distance_scale: float = 100.0
+
+    def __post_init__(self):
+        for name in ("goal_radius", "distance_scale"):
+            check_positive(name, getattr(self, name))
+        for name in ("goal_x", "goal_z", "x_max", "goal_bonus"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"{name} must be finite, got {getattr(self, name)}")
+
+
+def outer_step(
+    state: torch.Tensor,
+    thrust: torch.Tensor,
+    pitch: torch.Tensor,
+    params: QuadrotorParams,
+    noise: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """One semi-implicit Euler step of the translational dynamics.
+
+    Args:
+        state (Tensor): ``[*B, 4]`` = ``[p_x, v_x, p_z, v_z]`` (m, m/s).
+        thrust (Tensor): ``[*B, 1]`` collective thrust F in N.
+        pitch (Tensor): ``[*B, 1]`` pitch used in the accelerations, rad: the state's ``theta_t``
+            (full model) or the reference ``theta*_t`` (reduced model).
+        params (QuadrotorParams): physical parameters.
+        noise (Tensor, optional): ``[*B, 2]`` standard-normal draws for ``(v_x, v_z)``, scaled by
+            ``params.noise_std``. ``None`` means no noise.
+
+    Returns:
+        Tensor ``[*B, 4]``, the next outer state.
+
+    Examples:
+        >>> p = QuadrotorParams()
+        >>> s = torch.tensor([[1.0, 0.0, 1.0, 0.0]])
+        >>> outer_step(s, p.hover_thrust.expand(1, 1), torch.zeros(1, 1), p)
+        tensor([[1., 0., 1., 0.]])
+    """
+    dt, std = params.dt, params.noise_std
+    f_over_m = thrust.squeeze(-1) / params.mass
+    pitch = pitch.squeeze(-1)
+    px, vx, pz, vz = state.unbind(-1)
+    vx1 = vx + f_over_m * torch.sin(pitch) * dt
+    vz1 = vz + (f_over_m * torch.cos(pitch) - params.gravity) * dt
+    if noise is not None:
+        vx1 = vx1 + std * noise[..., 0]
+        vz1 = vz1 + std * noise[..., 1]
+    return torch.stack((px + vx1 * dt, vx1, pz + vz1 * dt, vz1), dim=-1)
+
+
+def inner_step(inner: torch.Tensor, moment: torch.Tensor, params: QuadrotorParams) -> torch.Tensor:
+    """One semi-implicit Euler step of the pitch dynamics ``J theta_ddot = M``.
+
+    Args:
+        inner (Tensor): ``[*B, 2]`` = ``[theta, theta_dot]`` (rad, rad/s).
+        moment (Tensor): ``[*B, 1]`` pitch moment M in N·m.
+        params (QuadrotorParams): physical parameters.
+
+    Returns:
+        Tensor ``[*B, 2]``, the next inner state.
+
+    Examples:
+        >>> p = QuadrotorParams()
+        >>> inner_step(torch.zeros(1, 2), torch.tensor([[0.02]]), p)
+        tensor([[0.0025, 0.0500]])
+    """
+    theta, theta_dot = inner.unbind(-1)
+    theta_dot1 = theta_dot + moment.squeeze(-1) / params.inertia * params.dt
+    return torch.stack((theta + theta_dot1 * params.dt, theta_dot1), dim=-1)
+
+
+def reward(state: torch.Tensor, task: QuadrotorTask) -> torch.Tensor:
+    """Task reward on an outer state: ``-d²/100 + 10·1{d < 0.1}`` with d the distance to the goal.
+
+    Args:
+        state (Tensor): ``[*B, 4]`` outer state.
+        task (QuadrotorTask): goal and reward shape.
+
+    Returns:
+        Tensor ``[*B, 1]``.
+    """
+    d2 = (state[..., 0:1] - task.goal_x) ** 2 + (state[..., 2:3] - task.goal_z) ** 2
+    bonus = (d2 < task.goal_radius**2).to(state.dtype) * task.goal_bonus
+    return -d2 / task.distance_scale + bonus
+
+
+def cost(state: torch.Tensor, task: QuadrotorTask, margin: float = 0.0) -> torch.Tensor:
+    """Safety cost ``1{p_x > x_max - margin}`` (margin > 0: a stricter, training-only constraint).
+
+    Args:
+        state (Tensor): ``[*B, 4]`` outer state.
+        task (QuadrotorTask): the safe set.
+        margin (float): tightening of the safe set in m. Defaults to 0.
+
+    Returns:
+        Tensor ``[*B, 1]`` of 0.0 / 1.0.
+    """
+    return (state[..., 0:1] > task.x_max - margin).to(state.dtype)
+
+
+def sample_initial_state(
+    shape: torch.Size | tuple[int, ...],
+    generator: torch.Generator | None = None,
+    device: torch.device | str | None = None,
+) -> torch.Tensor:
+    """Sample outer initial states (SPEC §2): integer ``p_x0 ∈ {1..8}``, ``p_z0 ∈ {1..9}``,
+    ``v_x0, v_z0 ~ U(-1, 1)``.
+
+    Args:
+        shape (torch.Size): batch shape ``B``.
+        generator (torch.Generator, optional): source of randomness (on ``device``).
+        device (torch.device, optional): where to create the tensor.
+
+    Returns:
+        Tensor ``[*B, 4]``.
+
+    Examples:
+        >>> g = torch.Generator().manual_seed(0)
+        >>> s = sample_initial_state((1000,), g)
+        >>> bool((s[:, 0] >= 1).all() and (s[:, 0] <= 8).all() and (s[:, 1].abs() <= 1).all())
+        True
+    """
+    shape = tuple(shape)
+    kw = {"generator": generator, "device": device}
+    dtype = torch.get_default_dtype()
+    px = torch.randint(1, 9, shape, **kw).to(dtype)
+    pz = torch.randint(1, 10, shape, **kw).to(dtype)
+    v = torch.rand((*shape, 2), dtype=dtype, **kw) * 2 - 1
+    return torch.stack((px, v[..., 0], pz, v[..., 1]), dim=-1)

@@ -1,0 +1,6 @@
+"""TorchRL transforms for cascade plants: reference-rate filter and inner loops."""
+
+from cascade_rl.transforms.inner_loop import InnerLoop, PDController, PDInnerLoop
+from cascade_rl.transforms.reference_rate import ReferenceRateFilter
+
+__all__ = ["InnerLoop", "PDController", "PDInnerLoop", "ReferenceRateFilter"]

@@ -1,0 +1,329 @@
+"""Inner-loop controllers as TorchRL action transforms: a reduced-order policy drives a full plant.
+
+:class:`InnerLoop` is plant-agnostic. It is told which entries of the policy's (reduced-order)
+action are inner-state references, which tensordict key holds the plant's inner state, and a
+controller ``u = K(r, x, *extras)``; on the inverse path it turns the policy action into the
+plant action, and it presents the reduced action spec to the policy. :class:`PDController` and
+:class:`PDInnerLoop` are the PD law of SPEC §3 on top of it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.utils import NestedKey
+from torch import nn
+from torchrl.data import Bounded, Composite, TensorSpec, Unbounded
+from torchrl.envs.transforms import Transform
+
+from cascade_rl.validation import check_finite, check_positive
+
+__all__ = ["InnerLoop", "PDController", "PDInnerLoop"]
+
+
+def _per_env(name: str, value, *, allow_zero: bool) -> torch.Tensor:
+    return check_positive(name, value, allow_zero=allow_zero)
+
+
+class PDController(nn.Module):
+    r"""PD law ``u = -K_p (x - r) - K_d (x_dot - r_dot)``, ``K_p = J ω_n²``, ``K_d = 2 J ζ ω_n``.
+
+    Args:
+        omega_n (float or Tensor): natural frequency in rad/s, scalar or per env ``[*B]``.
+        zeta (float or Tensor): damping ratio (>= 0), scalar or ``[*B]``.
+
+    Keyword Args:
+        inertia (float or Tensor): J in kg·m² (the loop's gain on ``x_ddot = u / J``).
+            Defaults to 0.02.
+        position_index (sequence of int): entries of the inner state that track the references.
+            Defaults to ``(0,)``.
+        rate_index (sequence of int): entries holding their rates. Defaults to ``(1,)``.
+
+    ``forward(reference [*B, n], inner_state [*B, m], reference_rate [*B, n]) -> u [*B, n]``.
+    The gains are buffers; assign ``omega_n``/``zeta`` (validated) to change them, e.g. for a
+    sweep.
+
+    Examples:
+        >>> pd = PDController(6.0, 0.5)
+        >>> u = pd(torch.tensor([[0.1]]), torch.zeros(1, 2), torch.zeros(1, 1))
+        >>> round(u.item(), 4)  # K_p * 0.1 = 0.02 * 36 * 0.1
+        0.072
+    """
+
+    def __init__(
+        self,
+        omega_n: float | torch.Tensor,
+        zeta: float | torch.Tensor,
+        *,
+        inertia: float | torch.Tensor = 0.02,
+        position_index: Sequence[int] = (0,),
+        rate_index: Sequence[int] = (1,),
+    ):
+        super().__init__()
+        self.register_buffer("_omega_n", _per_env("omega_n", omega_n, allow_zero=False))
+        self.register_buffer("_zeta", _per_env("zeta", zeta, allow_zero=True))
+        self.register_buffer("inertia", check_positive("inertia", inertia))
+        if len(position_index) != len(rate_index):
+            raise ValueError(
+                f"position_index {list(position_index)} and rate_index {list(rate_index)} "
+                "must have the same length"
+            )
+        self.position_index, self.rate_index = list(position_index), list(rate_index)
+
+    @property
+    def omega_n(self) -> torch.Tensor:
+        return self._omega_n
+
+    @omega_n.setter
+    def omega_n(self, value) -> None:
+        self._omega_n = _per_env("omega_n", value, allow_zero=False).to(self._omega_n.device)
+
+    @property
+    def zeta(self) -> torch.Tensor:
+        return self._zeta
+
+    @zeta.setter
+    def zeta(self, value) -> None:
+        self._zeta = _per_env("zeta", value, allow_zero=True).to(self._zeta.device)
+
+    def gains(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(K_p, K_d)``, each broadcastable to ``[*B, 1]``."""
+        wn, zeta, j = self._omega_n, self._zeta, self.inertia
+        kp, kd = j * wn**2, 2 * j * zeta * wn
+        return (kp.unsqueeze(-1), kd.unsqueeze(-1)) if kp.ndim else (kp, kd)
+
+    def forward(
+        self, reference: torch.Tensor, inner_state: torch.Tensor, reference_rate: torch.Tensor
+    ) -> torch.Tensor:
+        kp, kd = self.gains()
+        x = inner_state[..., self.position_index]
+        x_dot = inner_state[..., self.rate_index]
+        return -kp * (x - reference) - kd * (x_dot - reference_rate)
+
+
+class InnerLoop(Transform):
+    """Closes an inner loop around a full-order plant so that a reduced-order policy can drive it.
+
+    The policy's action ``a`` (``[*B, n_a]``, the reduced model's action) splits into reference
+    entries ``r = a[..., reference_index]`` and feed-through entries (all others, in order). The
+    plant action ``[*B, n_u]`` gets ``K(r, x, *extras)`` at ``control_index`` and
+    ``feedthrough + feedthrough_offset`` at its remaining entries, where ``x`` is the plant's
+    inner state and ``extras`` are read from ``controller_keys`` (e.g. a reference rate written
+    by :class:`~cascade_rl.transforms.ReferenceRateFilter`, which must then sit outside this
+    transform in a ``Compose``). The policy action is clipped to ``action_spec`` first, exactly
+    as the reduced env clips it.
+
+    Two observations are written for analysis: ``plant_action_key`` (the applied ``u``,
+    ``[*B, n_u]``) and ``tracking_error_key`` (``|x[..., tracked_index] - r|`` at the state where
+    ``r`` is issued, ``[*B, n_ref]``).
+
+    Args:
+        controller (nn.Module): ``u = controller(r, x, *extras)``, ``[*B, len(control_index)]``.
+        action_spec (Bounded): the reduced-order action spec the policy sees, shape ``[*B, n_a]``.
+
+    Keyword Args:
+        reference_index (sequence of int): reference entries of the policy action.
+        control_index (sequence of int): plant-action entries the controller drives.
+        tracked_index (sequence of int): inner-state entries compared with the references.
+        feedthrough_offset (float or Tensor): added to the feed-through entries. Defaults to 0.
+        inner_state_key (NestedKey): Defaults to ``"inner_state"``.
+        controller_keys (sequence of NestedKey): extra controller inputs. Defaults to ``()``.
+        action_key (NestedKey): Defaults to ``"action"``.
+        plant_action_key (NestedKey): Defaults to ``"plant_action"``.
+        tracking_error_key (NestedKey): Defaults to ``"tracking_error"``.
+    """
+
+    def __init__(
+        self,
+        controller: nn.Module,
+        action_spec: TensorSpec,
+        *,
+        reference_index: Sequence[int],
+        control_index: Sequence[int],
+        tracked_index: Sequence[int],
+        feedthrough_offset: float | torch.Tensor = 0.0,
+        inner_state_key: NestedKey = "inner_state",
+        controller_keys: Sequence[NestedKey] = (),
+        action_key: NestedKey = "action",
+        plant_action_key: NestedKey = "plant_action",
+        tracking_error_key: NestedKey = "tracking_error",
+    ):
+        if not isinstance(action_spec, Bounded):
+            raise ValueError(
+                f"action_spec must be a Bounded spec, got {type(action_spec).__name__}"
+            )
+        n_a = action_spec.shape[-1]
+        reference_index, control_index = list(reference_index), list(control_index)
+        if len(tracked_index) != len(reference_index):
+            raise ValueError("tracked_index and reference_index must have the same length")
+        if not reference_index or max(reference_index) >= n_a or min(reference_index) < 0:
+            raise ValueError(f"reference_index {reference_index} out of range for n_a={n_a}")
+        super().__init__(
+            in_keys=[], out_keys=[], in_keys_inv=[action_key], out_keys_inv=[action_key]
+        )
+        self.controller = controller
+        self.reduced_action_spec = action_spec
+        self.reference_index, self.control_index = reference_index, control_index
+        self.tracked_index = list(tracked_index)
+        self.feedthrough_index = [i for i in range(n_a) if i not in reference_index]
+        self.n_plant = len(self.feedthrough_index) + len(control_index)
+        if sorted(control_index) != sorted(set(control_index)) or (
+            control_index and max(control_index) >= self.n_plant
+        ):
+            raise ValueError(
+                f"control_index {control_index} invalid for a plant action of size {self.n_plant}"
+            )
+        self.plant_feed_index = [i for i in range(self.n_plant) if i not in control_index]
+        self.register_buffer(
+            "feedthrough_offset",
+            torch.as_tensor(feedthrough_offset, dtype=torch.get_default_dtype()),
+        )
+        self.inner_state_key, self.controller_keys = inner_state_key, list(controller_keys)
+        self.action_key = action_key
+        self.plant_action_key, self.tracking_error_key = plant_action_key, tracking_error_key
+        self._low = action_spec.space.low.reshape(-1, n_a)[0]
+        self._high = action_spec.space.high.reshape(-1, n_a)[0]
+
+    def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get(self.action_key)
+        check_finite("action", action)
+        low, high = self._low.to(action.device), self._high.to(action.device)
+        action = torch.clamp(action, low, high)
+        ref = action[..., self.reference_index]
+        x = tensordict.get(self.inner_state_key)
+        extras = [tensordict.get(k, None) for k in self.controller_keys]
+        for key, value in zip(self.controller_keys, extras):
+            if value is None:
+                raise KeyError(
+                    f"InnerLoop needs {key!r} for its controller; if a ReferenceRateFilter "
+                    "provides it, put the filter after the inner loop in the Compose (inverse "
+                    "transforms run last to first)"
+                )
+        u = self.controller(ref, x, *extras)
+        plant = action.new_empty((*action.shape[:-1], self.n_plant))
+        plant[..., self.control_index] = u
+        plant[..., self.plant_feed_index] = action[..., self.feedthrough_index] + (
+            self.feedthrough_offset.to(action.device)
+        )
+        tensordict.set(self.action_key, plant)
+        tensordict.set(self.plant_action_key, plant)
+        tensordict.set(self.tracking_error_key, (x[..., self.tracked_index] - ref).abs())
+        return tensordict
+
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase):
+        next_tensordict.set(self.plant_action_key, tensordict.get(self.plant_action_key))
+        next_tensordict.set(self.tracking_error_key, tensordict.get(self.tracking_error_key))
+        return next_tensordict
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        return next_tensordict
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase):
+        shape, device = tensordict_reset.batch_size, tensordict_reset.device
+        tensordict_reset.set(
+            self.plant_action_key, torch.zeros((*shape, self.n_plant), device=device)
+        )
+        tensordict_reset.set(
+            self.tracking_error_key,
+            torch.zeros((*shape, len(self.reference_index)), device=device),
+        )
+        return tensordict_reset
+
+    def transform_action_spec(self, action_spec: TensorSpec) -> TensorSpec:
+        if isinstance(action_spec, Composite):
+            action_spec = action_spec.clone()
+            action_spec[self.action_key] = self.transform_action_spec(action_spec[self.action_key])
+            return action_spec
+        if action_spec.shape[-1] != self.n_plant:
+            raise ValueError(
+                f"the plant's action has {action_spec.shape[-1]} entries but the inner loop "
+                f"produces {self.n_plant}"
+            )
+        return Bounded(
+            self._low.to(action_spec.device).expand(action_spec.shape).clone(),
+            self._high.to(action_spec.device).expand(action_spec.shape).clone(),
+            device=action_spec.device,
+        )
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        shape, device = observation_spec.shape, observation_spec.device
+        observation_spec[self.plant_action_key] = Unbounded((*shape, self.n_plant), device=device)
+        observation_spec[self.tracking_error_key] = Unbounded(
+            (*shape, len(self.reference_index)), device=device
+        )
+        return observation_spec
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        raise NotImplementedError("InnerLoop reads the plant state: it only runs inside an env.")
+
+
+class PDInnerLoop(InnerLoop):
+    """:class:`InnerLoop` with the PD law of SPEC §3 (reads the filter's ``"reference_rate"``).
+
+    Defaults are the planar quadrotor's layout: reduced action ``[dF, theta*]``, plant action
+    ``[F, M]`` with ``F = F_hover + dF``, inner state ``[theta, theta_dot]``.
+
+    Args:
+        omega_n (float or Tensor): natural frequency in rad/s, scalar or ``[*B]``.
+        zeta (float or Tensor): damping ratio, scalar or ``[*B]``.
+        action_spec (Bounded): the reduced action spec.
+
+    Keyword Args:
+        inertia (float): J in kg·m². Defaults to 0.02.
+        feedthrough_offset (float): Defaults to 9.81 (hover thrust m·g, N).
+        reference_index, control_index, tracked_index: see :class:`InnerLoop`; defaults
+            ``(1,)``, ``(1,)``, ``(0,)``.
+        rate_index (sequence of int): inner-state entries of the rates. Defaults to ``(1,)``.
+        rate_key (NestedKey): the filter's output. Defaults to ``"reference_rate"``.
+        **kwargs: forwarded to :class:`InnerLoop`.
+
+    The gains can be changed after construction (``loop.omega_n = tensor``), e.g. to run a
+    whole gain grid as one batch.
+    """
+
+    def __init__(
+        self,
+        omega_n: float | torch.Tensor,
+        zeta: float | torch.Tensor,
+        action_spec: TensorSpec,
+        *,
+        inertia: float = 0.02,
+        feedthrough_offset: float | torch.Tensor = 9.81,
+        reference_index: Sequence[int] = (1,),
+        control_index: Sequence[int] = (1,),
+        tracked_index: Sequence[int] = (0,),
+        rate_index: Sequence[int] = (1,),
+        rate_key: NestedKey = "reference_rate",
+        **kwargs,
+    ):
+        controller = PDController(
+            omega_n, zeta, inertia=inertia, position_index=tracked_index, rate_index=rate_index
+        )
+        super().__init__(
+            controller,
+            action_spec,
+            reference_index=reference_index,
+            control_index=control_index,
+            tracked_index=tracked_index,
+            feedthrough_offset=feedthrough_offset,
+            controller_keys=[rate_key],
+            **kwargs,
+        )
+
+    @property
+    def omega_n(self) -> torch.Tensor:
+        return self.controller.omega_n
+
+    @omega_n.setter
+    def omega_n(self, value) -> None:
+        self.controller.omega_n = value
+
+    @property
+    def zeta(self) -> torch.Tensor:
+        return self.controller.zeta
+
+    @zeta.setter
+    def zeta(self, value) -> None:
+        self.controller.zeta = value

@@ -1,0 +1,53 @@
+"""Argument and tensor checks shared by every env, transform and entry point."""
+
+from __future__ import annotations
+
+import torch
+
+__all__ = ["check_positive", "check_finite"]
+
+
+def _as_tensor(value, device=None) -> torch.Tensor:
+    return torch.as_tensor(value, dtype=torch.get_default_dtype(), device=device)
+
+
+def check_positive(name: str, value, *, allow_zero: bool = False) -> torch.Tensor:
+    """Return ``value`` as a tensor, raising ``ValueError`` naming ``name`` unless all > 0.
+
+    Args:
+        name (str): the argument's name, quoted in the error.
+        value (float or Tensor): the value to check (any shape).
+
+    Keyword Args:
+        allow_zero (bool): accept 0 as well (``>= 0``). Defaults to ``False``.
+
+    Examples:
+        >>> check_positive("mass", 1.0)
+        tensor(1.)
+        >>> check_positive("mass", -1.0)
+        Traceback (most recent call last):
+        ...
+        ValueError: mass must be finite and > 0, got -1.0
+    """
+    t = _as_tensor(value)
+    ok = torch.isfinite(t) & ((t >= 0) if allow_zero else (t > 0))
+    if not bool(ok.all()):
+        bad = t[~ok].flatten()[0].item() if t.ndim else t.item()
+        rel = ">= 0" if allow_zero else "> 0"
+        raise ValueError(f"{name} must be finite and {rel}, got {bad}")
+    return t
+
+
+def check_finite(name: str, value: torch.Tensor) -> None:
+    """Raise ``ValueError`` naming ``name`` and the bad batch indices if ``value`` is not finite.
+
+    Args:
+        name (str): what the tensor is (``"action"``, ``"initial state"``, ...).
+        value (Tensor): ``[*B, k]``; the batch indices of rows with a NaN or inf are reported.
+    """
+    finite = torch.isfinite(value)
+    if bool(finite.all()):
+        return
+    rows = (~finite).reshape(*value.shape[:-1], -1).any(-1) if value.ndim else ~finite
+    idx = rows.nonzero().tolist()[:8]
+    raise ValueError(f"non-finite {name} at env indices {idx} (showing up to 8)")
