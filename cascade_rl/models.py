@@ -1,0 +1,134 @@
+"""Policy and critics: TorchRL ``ProbabilisticActor`` / ``ValueOperator`` reading ``"observation"``."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from tensordict.nn import TensorDictModule
+from torch import nn
+from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
+
+__all__ = ["ObservationScaler", "make_actor", "make_critic", "GaussianHead"]
+
+#: Fixed affine scaling of the quadrotor's outer state: centre of the arena, typical spread.
+OBS_LOC = (5.0, 0.0, 5.0, 0.0)
+OBS_SCALE = (4.0, 1.5, 4.0, 1.5)
+
+
+class ObservationScaler(nn.Module):
+    """``(obs - loc) / scale`` with fixed buffers, so a saved policy carries its normalisation.
+
+    Args:
+        loc (sequence of float): per-entry offset. Defaults to the quadrotor arena's centre.
+        scale (sequence of float): per-entry scale (> 0).
+    """
+
+    def __init__(self, loc: Sequence[float] = OBS_LOC, scale: Sequence[float] = OBS_SCALE):
+        super().__init__()
+        scale_t = torch.as_tensor(scale, dtype=torch.float32)
+        if not bool((scale_t > 0).all()):
+            raise ValueError(f"scale must be > 0, got {list(scale)}")
+        self.register_buffer("loc", torch.as_tensor(loc, dtype=torch.float32))
+        self.register_buffer("scale", scale_t)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return (obs - self.loc) / self.scale
+
+
+class GaussianHead(nn.Module):
+    """Maps features to ``(loc, scale)`` with a state-independent, learnable log-std.
+
+    Args:
+        action_dim (int): number of action entries.
+        init_log_std (float): initial log standard deviation (pre-squash). Defaults to -0.5.
+    """
+
+    def __init__(self, action_dim: int, init_log_std: float = -0.5):
+        super().__init__()
+        self.log_std = nn.Parameter(torch.full((action_dim,), float(init_log_std)))
+
+    def forward(self, loc: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        scale = self.log_std.clamp(-5.0, 2.0).exp().expand_as(loc)
+        return loc, scale
+
+
+def _mlp(in_dim: int, out_dim: int, hidden: Sequence[int], activation: str) -> nn.Module:
+    act = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU}[activation]
+    return MLP(in_features=in_dim, out_features=out_dim, num_cells=list(hidden),
+               activation_class=act)
+
+
+def make_actor(
+    action_low: Sequence[float],
+    action_high: Sequence[float],
+    *,
+    obs_dim: int = 4,
+    hidden: Sequence[int] = (64, 64),
+    activation: str = "tanh",
+    init_log_std: float = -0.5,
+    obs_loc: Sequence[float] = OBS_LOC,
+    obs_scale: Sequence[float] = OBS_SCALE,
+) -> ProbabilisticActor:
+    """A tanh-squashed Gaussian policy ``"observation" -> "action"`` inside ``[low, high]``.
+
+    The policy's own bounds may be tighter than the env's (e.g. ``theta* ∈ [-0.1, 0.1]`` rad for
+    a gentle outer loop, SPEC §7); the env keeps its physical bounds.
+
+    Args:
+        action_low (sequence of float): lower bound per action entry (e.g. ``[-5, -0.1]``).
+        action_high (sequence of float): upper bound per action entry.
+
+    Keyword Args:
+        obs_dim (int): observation size. Defaults to 4.
+        hidden (sequence of int): hidden layer sizes. Defaults to ``(64, 64)``.
+        activation (str): ``"tanh"``, ``"relu"`` or ``"elu"``. Defaults to ``"tanh"``.
+        init_log_std (float): initial exploration log-std (pre-squash). Defaults to -0.5.
+        obs_loc, obs_scale: fixed observation normalisation.
+
+    Examples:
+        >>> from tensordict import TensorDict
+        >>> actor = make_actor([-5.0, -0.1], [5.0, 0.1])
+        >>> td = actor(TensorDict({"observation": torch.zeros(3, 4)}, [3]))
+        >>> bool((td["action"][:, 1].abs() <= 0.1).all())
+        True
+    """
+    low = torch.as_tensor(action_low, dtype=torch.float32)
+    high = torch.as_tensor(action_high, dtype=torch.float32)
+    if low.shape != high.shape or not bool((high > low).all()):
+        raise ValueError(f"action bounds must satisfy low < high, got {low} and {high}")
+    net = nn.Sequential(
+        ObservationScaler(obs_loc, obs_scale),
+        _mlp(obs_dim, low.numel(), hidden, activation),
+        GaussianHead(low.numel(), init_log_std),
+    )
+    module = TensorDictModule(net, in_keys=["observation"], out_keys=["loc", "scale"])
+    return ProbabilisticActor(
+        module,
+        in_keys=["loc", "scale"],
+        distribution_class=TanhNormal,
+        distribution_kwargs={"low": low, "high": high},
+        return_log_prob=True,
+        default_interaction_type="deterministic",
+    )
+
+
+def make_critic(
+    *,
+    obs_dim: int = 4,
+    hidden: Sequence[int] = (64, 64),
+    activation: str = "tanh",
+    out_key: str = "state_value",
+    obs_loc: Sequence[float] = OBS_LOC,
+    obs_scale: Sequence[float] = OBS_SCALE,
+) -> ValueOperator:
+    """A state-value critic ``"observation" -> out_key`` (``[*B, 1]``).
+
+    Keyword Args:
+        obs_dim, hidden, activation, obs_loc, obs_scale: as :func:`make_actor`.
+        out_key (str): ``"state_value"`` for the reward critic, e.g. ``"cost_value"`` for a cost
+            critic.
+    """
+    net = nn.Sequential(ObservationScaler(obs_loc, obs_scale),
+                        _mlp(obs_dim, 1, hidden, activation))
+    return ValueOperator(net, in_keys=["observation"], out_keys=[out_key])

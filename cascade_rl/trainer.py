@@ -1,0 +1,254 @@
+"""PPO-Lagrangian training on the reduced-order model: the loop ``cascade_rl.train`` runs."""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.collectors import Collector
+from torchrl.envs import EnvBase, TransformedEnv
+
+from cascade_rl.checkpoint import atomic_save, load_checkpoint, save_policy
+from cascade_rl.config import TrainConfig
+from cascade_rl.envs import ReducedQuadrotorEnv
+from cascade_rl.evaluation import (
+    episode_metrics,
+    evaluation_initial_states,
+    is_trained,
+    rollout_from,
+)
+from cascade_rl.models import make_actor, make_critic
+from cascade_rl.objectives.lagrangian import LagrangeMultiplier
+from cascade_rl.objectives.ppo_lagrangian import PPOLagrangianLoss
+from cascade_rl.plants.quadrotor import QuadrotorParams
+from cascade_rl.transforms import InitialStateCurriculum
+
+__all__ = ["PPOLagrangianTrainer", "discounted_cost_estimate", "make_reduced_env"]
+
+
+def make_reduced_env(cfg: TrainConfig, num_envs: int, *, cost_margin: float,
+                     seed: int) -> ReducedQuadrotorEnv:
+    """The reduced env of ``cfg.env`` with ``num_envs`` rows."""
+    e = cfg.env
+    return ReducedQuadrotorEnv(
+        batch_size=[num_envs], device=cfg.device, params=QuadrotorParams(noise_std=e.noise_std),
+        max_steps=e.max_steps, dF_max=e.dF_max, theta_max=e.theta_max, cost_margin=cost_margin,
+        seed=seed,
+    )
+
+
+def discounted_cost_estimate(cost: torch.Tensor, gamma: float) -> torch.Tensor:
+    """The paper's ``C = mean over episodes of (1/T) sum_t gamma^t c_t``.
+
+    Args:
+        cost (Tensor): ``[N, T]`` per-step costs of N whole episodes.
+        gamma (float): discount.
+
+    Examples:
+        >>> discounted_cost_estimate(torch.ones(2, 4), 1.0)
+        tensor(1.)
+    """
+    t = cost.shape[-1]
+    weights = gamma ** torch.arange(t, dtype=cost.dtype, device=cost.device)
+    return (cost * weights).sum(-1).mean() / t
+
+
+class PPOLagrangianTrainer:
+    """Owns the env, models, loss, optimisers and multiplier of one training run.
+
+    Each iteration collects exactly one episode per env (``frames_per_batch = num_envs * T``,
+    envs reset at each batch), so the multiplier's cost estimate is over whole episodes. Every
+    random draw of iteration ``k`` comes from generators seeded with ``(seed, k)``: a resumed run
+    repeats an uninterrupted one exactly.
+
+    Args:
+        cfg (TrainConfig): the validated config.
+        run_dir (Path): where checkpoints and the policy go.
+        logger: a TorchRL logger or ``None``.
+    """
+
+    def __init__(self, cfg: TrainConfig, run_dir: str | Path, logger=None):
+        self.cfg, self.run_dir, self.logger = cfg, Path(run_dir), logger
+        torch.manual_seed(cfg.seed)
+        e, p, a = cfg.env, cfg.policy, cfg.algo
+        base = make_reduced_env(cfg, e.num_envs, cost_margin=e.cost_margin, seed=cfg.seed)
+        self.curriculum = InitialStateCurriculum(cfg.curriculum.anchor, weight=0.0)
+        self.env: EnvBase = TransformedEnv(base, self.curriculum)
+        self.eval_env = make_reduced_env(cfg, cfg.eval.num_initial_states, cost_margin=0.0,
+                                         seed=cfg.seed)
+        self.eval_states = evaluation_initial_states(cfg.eval.num_initial_states, cfg.eval.seed)
+        self.actor_spec = {
+            "action_low": [-min(p.dF_bound, e.dF_max), -min(p.theta_bound, e.theta_max)],
+            "action_high": [min(p.dF_bound, e.dF_max), min(p.theta_bound, e.theta_max)],
+            "hidden": list(p.hidden), "activation": p.activation,
+            "init_log_std": p.init_log_std,
+        }
+        self.actor = make_actor(**self.actor_spec).to(cfg.device)
+        self.critic = make_critic(hidden=p.hidden, activation=p.activation).to(cfg.device)
+        self.cost_critic = None
+        if a.loss_mode == "cost_critic":
+            self.cost_critic = make_critic(hidden=p.hidden, activation=p.activation,
+                                           out_key="cost_value").to(cfg.device)
+        lg = cfg.lagrangian
+        self.multiplier = LagrangeMultiplier(
+            delta=lg.delta, lambda_0=lg.lambda_0, mode=lg.mode, lr=lg.lr, lr_up=lg.lr_up,
+            lambda_max=lg.lambda_max, kp=lg.kp, ki=lg.ki, kd=lg.kd,
+            ema_alpha_p=lg.ema_alpha_p, ema_alpha_d=lg.ema_alpha_d,
+        )
+        self.loss = PPOLagrangianLoss(
+            self.actor, self.critic, self.multiplier, cost_critic=self.cost_critic,
+            mode=a.loss_mode, gamma=a.gamma, lmbda=a.lmbda, clip_epsilon=a.clip_epsilon,
+            entropy_coeff=a.entropy_coeff, critic_coeff=a.critic_coeff,
+            reward_scale=a.reward_scale, normalize_advantage=a.normalize_advantage,
+        )
+        critics = [self.critic] + ([self.cost_critic] if self.cost_critic is not None else [])
+        self.critic_params = [q for c in critics for q in c.parameters()]
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=a.lr)
+        self.critic_opt = torch.optim.Adam(self.critic_params, lr=a.critic_lr)
+        self.iteration, self.frames, self.history = 0, 0, []
+        self.trained_at: int | None = None
+        self.frames_per_batch = e.num_envs * e.max_steps
+        self.collector = Collector(
+            self.env, self.actor, frames_per_batch=self.frames_per_batch, total_frames=-1,
+            reset_at_each_iter=True, device=cfg.device, auto_register_policy_transforms=False,
+        )
+        self._iterator = None
+
+    # ------------------------------------------------------------------ checkpointing
+    def state_dict(self) -> dict:
+        return {
+            "iteration": self.iteration, "frames": self.frames, "history": self.history,
+            "trained_at": self.trained_at,
+            "actor": self.actor.state_dict(), "critic": self.critic.state_dict(),
+            "cost_critic": None if self.cost_critic is None else self.cost_critic.state_dict(),
+            "actor_opt": self.actor_opt.state_dict(), "critic_opt": self.critic_opt.state_dict(),
+            "multiplier": self.multiplier.state_dict(), "config": asdict(self.cfg),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.iteration, self.frames = state["iteration"], state["frames"]
+        self.history, self.trained_at = list(state["history"]), state["trained_at"]
+        self.actor.load_state_dict(state["actor"])
+        self.critic.load_state_dict(state["critic"])
+        if self.cost_critic is not None:
+            self.cost_critic.load_state_dict(state["cost_critic"])
+        self.actor_opt.load_state_dict(state["actor_opt"])
+        self.critic_opt.load_state_dict(state["critic_opt"])
+        self.multiplier.load_state_dict(state["multiplier"])
+
+    def save_checkpoint(self, path: Path | None = None) -> Path:
+        path = path or self.run_dir / "checkpoint.pt"
+        atomic_save(self.state_dict(), path)
+        return path
+
+    def resume(self, path: str | Path) -> None:
+        self.load_state_dict(load_checkpoint(path))
+
+    def save_policy(self, path: Path) -> None:
+        save_policy(self.actor, path, spec=self.actor_spec, meta={
+            "iteration": self.iteration, "frames": self.frames, "trained_at": self.trained_at,
+            "lambda": self.multiplier.lambda_.tolist(), "config": asdict(self.cfg),
+            "last_eval": next((h for h in reversed(self.history) if "eval/p_fail" in h), None),
+        })
+
+    # ------------------------------------------------------------------------- loop
+    def _seed_iteration(self, k: int) -> None:
+        seed = (self.cfg.seed * 1_000_003 + k) % (2**62)
+        torch.manual_seed(seed)
+        self.env.set_seed(seed)
+
+    def _curriculum_weight(self, k: int) -> float:
+        c = self.cfg.curriculum
+        if not c.enabled:
+            return 0.0
+        return max(0.0, c.start_weight * (1.0 - k / c.decay_iterations))
+
+    def _update(self, batch: TensorDictBase) -> dict:
+        a = self.cfg.algo
+        self.loss.compute_advantage(batch)
+        flat = batch.reshape(-1)
+        n = flat.shape[0]
+        mb = min(a.minibatch_size, n)
+        sums: dict[str, float] = {}
+        count = 0
+        for _ in range(a.epochs):
+            perm = torch.randperm(n, device=flat.device)
+            for start in range(0, n - mb + 1, mb):
+                out = self.loss(flat[perm[start:start + mb]])
+                actor_loss = out["loss_objective"] + out.get("loss_entropy", 0.0)
+                critic_loss = out["loss_critic"] + out.get("loss_cost_critic", 0.0)
+                self.actor_opt.zero_grad(set_to_none=True)
+                self.critic_opt.zero_grad(set_to_none=True)
+                (actor_loss + critic_loss).backward()
+                torch.nn.utils.clip_grad_norm_(self.actor.parameters(), a.max_grad_norm)
+                torch.nn.utils.clip_grad_norm_(self.critic_params, a.max_grad_norm)
+                self.actor_opt.step()
+                self.critic_opt.step()
+                for k, v in out.items():
+                    sums[k] = sums.get(k, 0.0) + float(v.detach().mean())
+                count += 1
+        return {f"train/{k}": v / max(count, 1) for k, v in sums.items()}
+
+    @torch.no_grad()
+    def evaluate(self) -> dict:
+        """Deterministic policy on the reduced model over the fixed evaluation set."""
+        rollout = rollout_from(self.eval_env, self.actor, self.eval_states)
+        m = episode_metrics(rollout)
+        return {
+            "eval/p_fail": m["failed"].float().mean().item(),
+            "eval/return": m["return"].mean().item(),
+            "eval/final_distance": m["final_distance"].mean().item(),
+            "eval/reference_variation": m["reference_variation"].mean().item(),
+            "eval/trained": float(is_trained(m, self.cfg.lagrangian.delta,
+                                             self.cfg.eval.goal_distance)),
+        }
+
+    def step(self) -> dict:
+        """One iteration: collect, update the policy, update the multiplier; returns metrics."""
+        k = self.iteration
+        t0 = time.perf_counter()
+        self._seed_iteration(k)
+        self.curriculum.weight = self._curriculum_weight(k)
+        if self._iterator is None:
+            self._iterator = iter(self.collector)
+        batch = next(self._iterator)
+        t_collect = time.perf_counter() - t0
+        cost = batch.get(("next", "cost"))[..., 0]
+        c_est = discounted_cost_estimate(cost, self.cfg.algo.gamma).item()
+        lam = self.multiplier.lambda_[0].item()
+        metrics = {
+            "iteration": k, "frames": self.frames + batch.numel(),
+            "train/episode_return": batch.get(("next", "reward"))[..., 0].sum(-1).mean().item(),
+            "train/episode_cost": cost.sum(-1).mean().item(),
+            "train/violation_rate": (cost.sum(-1) > 0).float().mean().item(),
+            "train/discounted_cost": c_est, "train/lambda": lam,
+            "train/curriculum_weight": self.curriculum.weight,
+        }
+        metrics.update(self._update(batch))
+        self.multiplier.update(c_est)
+        self.frames += batch.numel()
+        self.iteration += 1
+        dt = time.perf_counter() - t0
+        metrics["time/fps"] = batch.numel() / dt
+        metrics["time/collect_fraction"] = t_collect / dt
+        if self.iteration % self.cfg.eval.every == 0 or self.iteration == self.cfg.algo.iterations:
+            metrics.update(self.evaluate())
+            if metrics["eval/trained"] and self.trained_at is None and (
+                self._curriculum_weight(self.iteration) == 0.0
+            ):
+                self.trained_at = self.iteration
+        if any(not math.isfinite(v) for v in metrics.values() if isinstance(v, float)):
+            raise FloatingPointError(f"non-finite training metrics at iteration {k}: {metrics}")
+        self.history.append(metrics)
+        return metrics
+
+    def done(self) -> bool:
+        a = self.cfg.algo
+        return self.iteration >= a.iterations or (a.early_stop and self.trained_at is not None)
+
+    def shutdown(self) -> None:
+        self.collector.shutdown()

@@ -1,0 +1,72 @@
+"""A reset-time curriculum over initial states (training only)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.utils import NestedKey, expand_as_right
+from torchrl.envs.transforms import Transform
+
+__all__ = ["InitialStateCurriculum"]
+
+
+class InitialStateCurriculum(Transform):
+    """Pulls freshly reset states toward an anchor: ``s0 <- w·anchor + (1 - w)·s0``.
+
+    With ``weight = 1`` every episode starts at the anchor, with ``weight = 0`` the env's own
+    distribution is untouched. The training loop lowers ``weight`` over iterations (SPEC §7: start
+    near a point strictly inside the safe part of the goal ball, then release to the standard
+    distribution). Only rows being reset are changed (``"_reset"`` mask); the env must keep its
+    state in the tensordict (as :class:`~cascade_rl.envs.CascadeEnvBase` envs do).
+
+    Args:
+        anchor (sequence of float): the state to pull toward, e.g. ``[8.925, 0, 9, 0]``.
+
+    Keyword Args:
+        weight (float): initial pull in ``[0, 1]``. Defaults to 0.
+        key (NestedKey): the state entry. Defaults to ``"observation"``.
+
+    Examples:
+        >>> from torchrl.envs import TransformedEnv
+        >>> from cascade_rl.envs import ReducedQuadrotorEnv
+        >>> env = TransformedEnv(ReducedQuadrotorEnv(batch_size=[2], seed=0),
+        ...                      InitialStateCurriculum([8.925, 0.0, 9.0, 0.0], weight=1.0))
+        >>> env.reset()["observation"]
+        tensor([[8.9250, 0.0000, 9.0000, 0.0000],
+                [8.9250, 0.0000, 9.0000, 0.0000]])
+    """
+
+    def __init__(self, anchor: Sequence[float], *, weight: float = 0.0,
+                 key: NestedKey = "observation"):
+        super().__init__(in_keys=[], out_keys=[])
+        self.register_buffer("anchor", torch.as_tensor(anchor, dtype=torch.float32))
+        self.key = key
+        self.weight = weight
+
+    @property
+    def weight(self) -> float:
+        return self._weight
+
+    @weight.setter
+    def weight(self, value: float) -> None:
+        value = float(value)
+        if not 0.0 <= value <= 1.0:
+            raise ValueError(f"weight must be in [0, 1], got {value}")
+        self._weight = value
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase):
+        if self._weight == 0.0:
+            return tensordict_reset
+        state = tensordict_reset.get(self.key)
+        pulled = self._weight * self.anchor.to(state.device) + (1.0 - self._weight) * state
+        reset = tensordict.get("_reset", None) if tensordict is not None else None
+        if reset is not None:
+            pulled = torch.where(expand_as_right(reset.reshape(state.shape[:-1]), state),
+                                 pulled, state)
+        tensordict_reset.set(self.key, pulled)
+        return tensordict_reset
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        return next_tensordict

@@ -1,0 +1,9 @@
+# PID Lagrangian (Stooke, Achiam & Abbeel 2020).
+mode: pid
+delta: 0.025
+lambda_0: 1.0
+kp: 1.0
+ki: 0.1
+kd: 0.5
+ema_alpha_p: 0.5
+ema_alpha_d: 0.5

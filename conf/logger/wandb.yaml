@@ -1,0 +1,4 @@
+backend: wandb
+project: cascade_rl
+mode: offline
+group: null

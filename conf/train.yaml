@@ -1,0 +1,27 @@
+# python -m cascade_rl.train [group=option ...] [key=value ...]
+defaults:
+  - train_schema
+  - env: quadrotor
+  - policy: gentle
+  - algo: default
+  - lagrangian: asymmetric
+  - curriculum: goal_anchor
+  - logger: wandb
+  - _self_
+
+seed: 0
+device: cpu
+threads: 1
+checkpoint_every: 10
+resume: false
+checkpoint: null
+output: policy.pt
+
+hydra:
+  run:
+    dir: outputs/train/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: multirun/train/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}
+  job:
+    chdir: false
