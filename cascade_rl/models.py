@@ -1,4 +1,4 @@
-"""Policy and critics: TorchRL ``ProbabilisticActor`` / ``ValueOperator`` reading ``"observation"``."""
+"""Policy and critics: TorchRL ``ProbabilisticActor`` and ``ValueOperator`` on ``"observation"``."""
 
 from __future__ import annotations
 
@@ -97,10 +97,13 @@ def make_actor(
     high = torch.as_tensor(action_high, dtype=torch.float32)
     if low.shape != high.shape or not bool((high > low).all()):
         raise ValueError(f"action bounds must satisfy low < high, got {low} and {high}")
+    mlp = _mlp(obs_dim, low.numel(), hidden, activation)
+    last = [m for m in mlp.modules() if isinstance(m, nn.Linear)][-1]
+    with torch.no_grad():  # start near the centre of the action box (hover, level pitch)
+        last.weight.mul_(0.01)
+        last.bias.zero_()
     net = nn.Sequential(
-        ObservationScaler(obs_loc, obs_scale),
-        _mlp(obs_dim, low.numel(), hidden, activation),
-        GaussianHead(low.numel(), init_log_std),
+        ObservationScaler(obs_loc, obs_scale), mlp, GaussianHead(low.numel(), init_log_std)
     )
     module = TensorDictModule(net, in_keys=["observation"], out_keys=["loc", "scale"])
     return ProbabilisticActor(

@@ -4,4 +4,10 @@ from cascade_rl.transforms.curriculum import InitialStateCurriculum
 from cascade_rl.transforms.inner_loop import InnerLoop, PDController, PDInnerLoop
 from cascade_rl.transforms.reference_rate import ReferenceRateFilter
 
-__all__ = ["InitialStateCurriculum", "InnerLoop", "PDController", "PDInnerLoop", "ReferenceRateFilter"]
+__all__ = [
+    "InitialStateCurriculum",
+    "InnerLoop",
+    "PDController",
+    "PDInnerLoop",
+    "ReferenceRateFilter",
+]

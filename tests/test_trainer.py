@@ -1,0 +1,133 @@
+import math
+import subprocess
+import sys
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from cascade_rl.checkpoint import load_policy
+from cascade_rl.config import TrainConfig
+from cascade_rl.train import run
+from cascade_rl.trainer import PPOLagrangianTrainer, discounted_cost_estimate
+
+
+def small_cfg(**over) -> TrainConfig:
+    cfg = TrainConfig()
+    cfg.env.num_envs, cfg.env.max_steps = 4, 20
+    cfg.algo.iterations, cfg.algo.epochs, cfg.algo.minibatch_size = 2, 2, 40
+    cfg.eval.num_initial_states, cfg.eval.every = 4, 1
+    cfg.logger.backend, cfg.progress = "none", False
+    for key, value in over.items():
+        obj = cfg
+        *path, last = key.split(".")
+        for p in path:
+            obj = getattr(obj, p)
+        setattr(obj, last, value)
+    return cfg
+
+
+def test_discounted_cost_estimate_formula():
+    cost = torch.tensor([[0.0, 1.0, 1.0], [1.0, 0.0, 0.0]])
+    g = 0.9
+    expected = ((0.9 + 0.81) + 1.0) / 2 / 3
+    assert math.isclose(discounted_cost_estimate(cost, g).item(), expected, rel_tol=1e-6)
+
+
+def test_two_iterations_finite_losses_and_checkpoint(tmp_path):
+    summary = run(small_cfg(), tmp_path)
+    assert summary["iterations"] == 2 and summary["frames"] == 2 * 4 * 20
+    assert (tmp_path / "checkpoint.pt").is_file() and (tmp_path / "policy.pt").is_file()
+    state = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+    for h in state["history"]:
+        for k in ("train/loss_objective", "train/loss_critic"):
+            assert math.isfinite(h[k])
+
+
+@pytest.mark.parametrize("anchor, direction", [([9.5, 0.0, 9.0, 0.0], 1),
+                                               ([2.0, 0.0, 5.0, 0.0], -1)])
+def test_lambda_moves_with_violations(anchor, direction, tmp_path):
+    """Episodes forced to start outside the safe set raise lambda; safe ones lower it."""
+    cfg = small_cfg(**{"curriculum.anchor": anchor, "curriculum.start_weight": 1.0,
+                       "curriculum.decay_iterations": 100})
+    trainer = PPOLagrangianTrainer(cfg, tmp_path)
+    lam0 = trainer.multiplier.lambda_.item()
+    m = trainer.step()
+    lam1 = trainer.multiplier.lambda_.item()
+    c = m["train/discounted_cost"]
+    assert (c > cfg.lagrangian.delta) == (direction > 0)
+    eta = 0.02  # the schema's default dual ascent (symmetric, lr_up unset)
+    assert math.isclose(lam1, max(0.0, lam0 + eta * (c - 0.025)), rel_tol=1e-5)
+    assert (lam1 - lam0) * direction > 0
+    trainer.shutdown()
+
+
+def test_resume_gives_same_next_update(tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    cfg = small_cfg(**{"algo.iterations": 3})
+    full = PPOLagrangianTrainer(cfg, a)
+    for _ in range(2):
+        full.step()
+    full.save_checkpoint()
+    m_full = full.step()
+    full.shutdown()
+
+    resumed = PPOLagrangianTrainer(cfg, b)
+    resumed.resume(a / "checkpoint.pt")
+    assert resumed.iteration == 2
+    m_res = resumed.step()
+    resumed.shutdown()
+    assert m_res["iteration"] == 2
+    for key in ("train/episode_return", "train/loss_objective", "train/lambda"):
+        assert m_res[key] == m_full[key], key
+    for p, q in zip(full.actor.parameters(), resumed.actor.parameters()):
+        assert torch.equal(p, q)
+
+
+def test_cost_critic_mode_runs(tmp_path):
+    summary = run(small_cfg(**{"algo.loss_mode": "cost_critic", "algo.iterations": 1}), tmp_path)
+    assert summary["iterations"] == 1
+
+
+def test_load_policy_is_deterministic_module(tmp_path):
+    run(small_cfg(**{"algo.iterations": 1}), tmp_path)
+    policy = load_policy(tmp_path / "policy.pt")
+    td = TensorDict({"observation": torch.rand(5, 4) * 8}, [5])
+    a1, a2 = policy(td.clone())["action"], policy(td.clone())["action"]
+    assert a1.shape == (5, 2) and torch.equal(a1, a2)
+    assert (a1[:, 1].abs() <= 0.1).all()  # the gentle policy's own pitch bound
+
+
+def test_missing_and_corrupt_policy(tmp_path):
+    with pytest.raises(FileNotFoundError, match="not found"):
+        load_policy(tmp_path / "nope.pt")
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a torch file")
+    with pytest.raises(ValueError, match="cannot read"):
+        load_policy(bad)
+
+
+def test_resume_without_checkpoint_fails_clearly(tmp_path):
+    with pytest.raises(FileNotFoundError, match="checkpoint not found"):
+        run(small_cfg(resume=True), tmp_path)
+
+
+def test_cli_rejects_invalid_value_before_work(tmp_path):
+    out = subprocess.run(
+        [sys.executable, "-m", "cascade_rl.train", "algo.lr=-1", f"hydra.run.dir={tmp_path}"],
+        capture_output=True, text=True, timeout=120,
+    )
+    assert out.returncode != 0
+    assert "algo.lr=-1" in out.stderr and "allowed" in out.stderr
+    assert not (tmp_path / "checkpoint.pt").exists()
+
+
+def test_cli_two_iterations(tmp_path):
+    out = subprocess.run(
+        [sys.executable, "-m", "cascade_rl.train", "algo.iterations=1", "env.num_envs=4",
+         "env.max_steps=10", "algo.minibatch_size=20", "eval.num_initial_states=4",
+         "logger=none", "progress=false", f"hydra.run.dir={tmp_path}"],
+        capture_output=True, text=True, timeout=120,
+    )
+    assert out.returncode == 0, out.stderr
+    assert (tmp_path / "policy.pt").is_file() and "train summary" in out.stdout
