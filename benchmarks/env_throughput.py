@@ -206,13 +206,17 @@ def main(argv: list[str] | None = None) -> dict[tuple[str, int], float]:
             same = sps / results[RAW[model], batch]
             print(f"{name:<{width}} {batch:>6} {sps:>12.3e} {cl:>8.2f} {same:>9.2f}")
         print()
-    ratio = results["closed-loop env, rollout", 4096] / results[RAW["closed"], 4096] if (
-        4096 in args.batches
-    ) else None
+    ratio = (
+        results["closed-loop env, rollout", 4096] / results[RAW["closed"], 4096]
+        if (4096 in args.batches)
+        else None
+    )
     if ratio is not None:
         verdict = "meets" if ratio >= 0.5 else "misses"
-        print(f"closed-loop rollout / raw closed-loop physics at batch 4096: {ratio:.2f} "
-              f"({verdict} the >= 0.5 target)")
+        print(
+            f"closed-loop rollout / raw closed-loop physics at batch 4096: {ratio:.2f} "
+            f"({verdict} the >= 0.5 target)"
+        )
     return results
 
 

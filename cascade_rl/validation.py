@@ -45,8 +45,10 @@ def check_finite(name: str, value: torch.Tensor) -> None:
         name (str): what the tensor is (``"action"``, ``"initial state"``, ...).
         value (Tensor): ``[*B, k]``; the batch indices of rows with a NaN or inf are reported.
     """
+    if bool(torch.isfinite(value.sum())):  # NaN/inf propagate into the sum: one cheap test
+        return
     finite = torch.isfinite(value)
-    if bool(finite.all()):
+    if bool(finite.all()):  # the sum overflowed, every entry is finite
         return
     rows = (~finite).reshape(*value.shape[:-1], -1).any(-1) if value.ndim else ~finite
     idx = rows.nonzero().tolist()[:8]

@@ -164,7 +164,19 @@ def test_filter_must_sit_outside_inner_loop():
     td["action"] = torch.zeros(1, 2)
     with pytest.raises(KeyError, match="after the inner loop"):
         # PD runs first on the inverse path and finds no estimated rate for this step
-        env.transform.inv(td.exclude("reference_rate"))
+        env.step(td)
+
+
+def test_filter_clips_reference_on_a_fresh_env():
+    env = make_closed_loop_env(1, seed=0)
+    td = env.reset()  # no spec computed before the first step
+    out = env.step(td.set("action", torch.tensor([[0.0, 3.0]])))
+    assert out["next", "reference_prev"].item() == 0.5
+
+
+def test_gain_shape_must_broadcast_to_batch():
+    with pytest.raises(ValueError, match="omega_n of shape"):
+        make_closed_loop_env(2, omega_n=torch.ones(3))
 
 
 def test_generic_inner_loop_custom_controller():

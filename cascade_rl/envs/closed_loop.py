@@ -68,6 +68,17 @@ def make_closed_loop_env(
         cost_margin=cost_margin,
         seed=seed,
     )
+    for name, value in (("omega_n", omega_n), ("zeta", zeta)):
+        shape = torch.as_tensor(value).shape
+        try:
+            ok = torch.broadcast_shapes(shape, base.batch_size) == base.batch_size
+        except RuntimeError:
+            ok = False
+        if not ok:
+            raise ValueError(
+                f"{name} of shape {tuple(shape)} does not broadcast to the batch shape "
+                f"{tuple(base.batch_size)}"
+            )
     reduced_spec = ReducedQuadrotorEnv.reduced_action_spec(
         base.batch_size, dF_max, theta_max, base.device
     )

@@ -260,7 +260,7 @@ class InnerLoop(Transform):
 
 
 class PDInnerLoop(InnerLoop):
-    """:class:`InnerLoop` with the PD law of SPEC §3 (reads the filter's ``"reference_rate"``).
+    """:class:`InnerLoop` with the PD law of SPEC §3 (reads the filter's rate estimate).
 
     Defaults are the planar quadrotor's layout: reduced action ``[dF, theta*]``, plant action
     ``[F, M]`` with ``F = F_hover + dF``, inner state ``[theta, theta_dot]``.
@@ -276,7 +276,8 @@ class PDInnerLoop(InnerLoop):
         reference_index, control_index, tracked_index: see :class:`InnerLoop`; defaults
             ``(1,)``, ``(1,)``, ``(0,)``.
         rate_index (sequence of int): inner-state entries of the rates. Defaults to ``(1,)``.
-        rate_key (NestedKey): the filter's output. Defaults to ``"reference_rate"``.
+        rate_key (NestedKey): the filter's per-step output. Defaults to
+            ``"reference_rate_estimate"``.
         **kwargs: forwarded to :class:`InnerLoop`.
 
     The gains can be changed after construction (``loop.omega_n = tensor``), e.g. to run a
@@ -295,7 +296,7 @@ class PDInnerLoop(InnerLoop):
         control_index: Sequence[int] = (1,),
         tracked_index: Sequence[int] = (0,),
         rate_index: Sequence[int] = (1,),
-        rate_key: NestedKey = "reference_rate",
+        rate_key: NestedKey = "reference_rate_estimate",
         **kwargs,
     ):
         controller = PDController(

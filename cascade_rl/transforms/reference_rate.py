@@ -34,8 +34,9 @@ class ReferenceRateFilter(Transform):
     honours partial resets and works in ``SerialEnv``/``ParallelEnv``:
     ``rate_key`` ``[*B, n]`` holds ``est_{t-1}`` at time t, ``prev_key`` ``[*B, n]`` holds
     ``r_{t-1}``, ``init_key`` ``[*B, 1]`` is ``True`` until the first step after a reset. On the
-    inverse (policy -> env) path the transform writes ``est_t`` under ``rate_key`` for the
-    inner loop to read; it must therefore sit *outside* the inner loop:
+    inverse (policy -> env) path the transform writes ``est_t`` under ``estimate_key`` for the
+    inner loop to read; it must therefore sit *outside* the inner loop (the loop raises a
+    ``KeyError`` otherwise):
     ``Compose(InnerLoop(...), ReferenceRateFilter(...))`` (TorchRL applies inverse transforms
     from the last to the first).
 
@@ -47,7 +48,10 @@ class ReferenceRateFilter(Transform):
         dt (float): sampling time in s. Defaults to 0.05.
         time_constant (float): filter time constant ``T_f`` in s. Defaults to 0.1.
         action_key (NestedKey): the policy's action. Defaults to ``"action"``.
-        rate_key (NestedKey): where the estimated rate goes. Defaults to ``"reference_rate"``.
+        rate_key (NestedKey): carried state ``est_{t-1}`` (an observation). Defaults to
+            ``"reference_rate"``.
+        estimate_key (NestedKey): where ``est_t`` is written on the inverse path for the inner
+            loop (transient, not an observation). Defaults to ``"reference_rate_estimate"``.
         prev_key (NestedKey): previous reference. Defaults to ``"reference_prev"``.
         init_key (NestedKey): first-step flag. Defaults to ``"reference_init"``.
         reset_mode (str): ``"hold"`` or ``"zero"`` (see above). Defaults to ``"hold"``.
@@ -69,6 +73,7 @@ class ReferenceRateFilter(Transform):
         time_constant: float = 0.1,
         action_key: NestedKey = "action",
         rate_key: NestedKey = "reference_rate",
+        estimate_key: NestedKey = "reference_rate_estimate",
         prev_key: NestedKey = "reference_prev",
         init_key: NestedKey = "reference_init",
         reset_mode: str = "hold",
@@ -83,7 +88,7 @@ class ReferenceRateFilter(Transform):
         self.dt = float(check_positive("dt", dt))
         self.time_constant = float(check_positive("time_constant", time_constant))
         self.a_f = math.exp(-self.dt / self.time_constant)
-        self.action_key, self.rate_key = action_key, rate_key
+        self.action_key, self.rate_key, self.estimate_key = action_key, rate_key, estimate_key
         self.prev_key, self.init_key = prev_key, init_key
         self.reset_mode = reset_mode
         self.register_buffer("_index", torch.tensor(index), persistent=False)
@@ -94,6 +99,8 @@ class ReferenceRateFilter(Transform):
 
     def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
         ref = tensordict.get(self.action_key).index_select(-1, self._index)
+        if self._bounds is None and self.parent is not None:
+            self._read_bounds(self.parent.full_action_spec[self.action_key])
         if self._bounds is not None:  # the plant sees the clipped reference: so must the filter
             ref = torch.clamp(ref, *self._bounds)
         prev = tensordict.get(self.prev_key)
@@ -102,12 +109,12 @@ class ReferenceRateFilter(Transform):
         raw = (ref - prev) / self.dt
         est = self.a_f * tensordict.get(self.rate_key) + (1.0 - self.a_f) * raw
         # the inner loop reads est_t; _step carries est_t and r_t to "next"
-        tensordict.set(self.rate_key, est)
+        tensordict.set(self.estimate_key, est)
         tensordict.set(self.prev_key, ref)
         return tensordict
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase):
-        next_tensordict.set(self.rate_key, tensordict.get(self.rate_key))
+        next_tensordict.set(self.rate_key, tensordict.get(self.estimate_key))
         next_tensordict.set(self.prev_key, tensordict.get(self.prev_key))
         next_tensordict.set(self.init_key, torch.zeros_like(tensordict.get(self.init_key)))
         return next_tensordict
@@ -131,6 +138,13 @@ class ReferenceRateFilter(Transform):
             tensordict_reset.set(key, value)
         return tensordict_reset
 
+    def _read_bounds(self, action_spec) -> None:
+        """Caches the policy-side bounds of the reference entries (the inner loop clips to them)."""
+        space = getattr(action_spec, "space", None)
+        if hasattr(space, "low"):
+            first = (0,) * (action_spec.ndim - 1)
+            self._bounds = (space.low[first][self.index], space.high[first][self.index])
+
     def _specs(self, batch_shape, device) -> dict:
         n = len(self.index)
         return {
@@ -150,10 +164,7 @@ class ReferenceRateFilter(Transform):
             raise ValueError(
                 f"index {self.index} out of range for an action of size {action.shape[-1]}"
             )
-        space = getattr(action, "space", None)
-        if hasattr(space, "low"):
-            first = (0,) * (action.ndim - 1)
-            self._bounds = (space.low[first][self.index], space.high[first][self.index])
+        self._read_bounds(action)
         if input_spec.get("full_state_spec", None) is None:
             input_spec["full_state_spec"] = Composite(
                 shape=input_spec.shape, device=input_spec.device
