@@ -12,6 +12,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 from tqdm import tqdm
 
+from cascade_rl.checkpoint import atomic_write_json
 from cascade_rl.config import ConfigError, TrainConfig, register_configs, to_settings
 from cascade_rl.tracking import finish, log_metrics, make_logger
 from cascade_rl.trainer import PPOLagrangianTrainer
@@ -20,7 +21,11 @@ register_configs()
 
 
 def run(cfg: TrainConfig, run_dir: str | Path) -> dict:
-    """Trains (or resumes) and writes ``checkpoint.pt`` and ``cfg.output`` under ``run_dir``."""
+    """Trains (or resumes); writes ``checkpoint.pt``, ``cfg.output`` and ``metrics.json``.
+
+    ``metrics.json`` is the per-iteration history kept in the checkpoint, so a run killed and
+    resumed has one entry per iteration, without gaps or duplicates.
+    """
     run_dir = Path(run_dir)
     torch.set_num_threads(cfg.threads)
     logger = make_logger(cfg.logger, run_dir, "train", asdict(cfg))
@@ -44,6 +49,7 @@ def run(cfg: TrainConfig, run_dir: str | Path) -> dict:
                 trainer.save_checkpoint()
         trainer.save_checkpoint()
         trainer.save_policy(run_dir / cfg.output)
+        atomic_write_json(trainer.history, run_dir / "metrics.json")
     finally:
         bar.close()
         trainer.shutdown()

@@ -7,6 +7,7 @@ defaults:
   - lagrangian: asymmetric
   - curriculum: goal_anchor
   - logger: wandb
+  - eval: default
   - _self_
 
 seed: 0
