@@ -63,6 +63,11 @@ class CascadeEnvBase(EnvBase):
         if isinstance(batch_size, int):
             batch_size = (batch_size,)
         batch_size = torch.Size(batch_size)
+        if any(b < 1 for b in batch_size):
+            raise ValueError(
+                f"batch_size must be non-empty in every dim, got {tuple(batch_size)} (TorchRL "
+                "cannot build bounded specs for an empty batch)"
+            )
         if not isinstance(max_steps, int) or max_steps < 1:
             raise ValueError(f"max_steps must be an int >= 1, got {max_steps!r}")
         super().__init__(device=device, batch_size=batch_size)
@@ -170,6 +175,7 @@ class CascadeEnvBase(EnvBase):
         for key, value in next_state.items():
             check_finite(f"state {key!r} after step", value)
         reward, cost = self._reward_cost(next_state)
+        check_finite("reward after step", reward)
         step_count = tensordict.get("step_count") + 1
         truncated = step_count >= self.max_steps
         return TensorDict(
