@@ -158,3 +158,15 @@ def test_sigkill_then_resume_finishes_with_clean_history(tmp_path):
     history = json.loads((tmp_path / "metrics.json").read_text())
     assert [h["iteration"] for h in history] == list(range(12))
     assert not list(tmp_path.glob(".checkpoint.pt.*"))  # no temporary file left behind
+
+
+def test_same_seed_same_metrics_different_seed_differs(tmp_path):
+    def history(seed, sub):
+        trainer = PPOLagrangianTrainer(small_cfg(seed=seed), tmp_path / sub)
+        out = [trainer.step() for _ in range(2)]
+        trainer.shutdown()
+        return [{k: v for k, v in h.items() if not k.startswith("time/")} for h in out]
+
+    a, b, c = history(0, "a"), history(0, "b"), history(1, "c")
+    assert a == b
+    assert a != c
