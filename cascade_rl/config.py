@@ -209,12 +209,16 @@ class InnerLoopConfig:
     zeta: float = 0.7
     time_constant: float = 0.1
     reset_mode: str = "hold"
+    #: pitch-moment limit of the full plant in N·m (the closed-loop env's ``moment_max``); up to
+    #: 1e38 (float32) to let an unstable loop run to non-finite values instead of saturating.
+    moment_max: float = 10.0
 
     def check(self, p: str) -> None:
         _range(f"{p}.omega_n", self.omega_n, 0, 1000, lo_open=True)
         _range(f"{p}.zeta", self.zeta, 0, 100)
         _range(f"{p}.time_constant", self.time_constant, 0, None, lo_open=True)
         _choice(f"{p}.reset_mode", self.reset_mode, ("hold", "zero"))
+        _range(f"{p}.moment_max", self.moment_max, 0, 1e38, lo_open=True)
 
 
 @dataclass
@@ -249,12 +253,15 @@ class TransferConfig:
     eval: EvalConfig = field(default_factory=EvalConfig)
     logger: LoggerConfig = field(default_factory=lambda: LoggerConfig(backend="none"))
     delta: float = 0.025
+    #: ``margin`` of the analytic (Lyapunov) certificate, see ``safety.analytic_alpha_beta``.
+    lyapunov_margin: float = 0.2
     output: str = "transfer.json"
     device: str = "cpu"
     threads: int = 1
 
     def check(self, p: str = "") -> None:
         _range("delta", self.delta, 0, 1, lo_open=True, hi_open=True)
+        _range("lyapunov_margin", self.lyapunov_margin, 0, 1, lo_open=True)
         _range("threads", self.threads, 1, 1024)
 
 
@@ -268,19 +275,26 @@ class SweepConfig:
     omega_n: list[float] = field(default_factory=lambda: [float(w) for w in range(2, 13)])
     zeta: list[float] = field(default_factory=lambda: [round(0.1 * z, 1) for z in range(2, 11)])
     delta: float = 0.025
+    #: ``margin`` of the analytic (Lyapunov) certificate, see ``safety.analytic_alpha_beta``.
+    lyapunov_margin: float = 0.2
     output: str = "sweep.json"
+    #: also write the report (table + heatmaps) next to ``output`` and log it with ``logger``.
+    report: bool = False
     device: str = "cpu"
     threads: int = 1
 
     def check(self, p: str = "") -> None:
         _range("delta", self.delta, 0, 1, lo_open=True, hi_open=True)
+        _range("lyapunov_margin", self.lyapunov_margin, 0, 1, lo_open=True)
         _range("threads", self.threads, 1, 1024)
-        for key in ("omega_n", "zeta"):
+        for key, hi in (("omega_n", 1000), ("zeta", 100)):  # InnerLoopConfig's ranges
             values = getattr(self, key)
             if not values:
                 _fail(key, values, "a non-empty list")
             for v in values:
-                _range(key, v, 0, 1000, lo_open=key == "omega_n")
+                _range(key, v, 0, hi, lo_open=key == "omega_n")
+            if len(set(values)) != len(values):
+                _fail(key, list(values), "distinct values")
 
 
 def to_settings(cfg: DictConfig, schema: type):

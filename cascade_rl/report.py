@@ -1,0 +1,512 @@
+"""``python -m cascade_rl.report DIR``: table and heatmaps of a sweep or of a transfer multirun.
+
+``DIR`` is a batched sweep's output (holds ``sweep.json``), a Hydra multirun of
+``cascade_rl.transfer`` (holds ``*/transfer.json`` at any depth), or one of those JSON files.
+Both give the same table (rows keyed as :data:`cascade_rl.gain_grid.GRID_KEYS`), written as
+``table.csv`` and ``table.json`` (``{"source", "settings", "reduced", "grid", "missing",
+"warnings"}``), and three heatmaps (omega_n on x, zeta on y, cells annotated):
+``failure_heatmap.png`` (paper Fig. 1), ``tracking_error_heatmap.png`` (Fig. 2) and
+``bound_heatmap.png`` (Theorem 1's bound, analytic and fitted, against the measured
+``1 - p_fail``; vacuous cells hatched grey). Gain pairs of a multirun without a result (a failed
+or deleted job) are listed under ``"missing"``, printed and drawn as "missing" cells.
+
+``--logger wandb|csv|tensorboard`` also logs the table, the images and summary scalars through
+:func:`cascade_rl.tracking.make_logger` (wandb offline unless ``--mode online``).
+
+Examples (shell)::
+
+    python -m cascade_rl.report outputs/sweep/2025-01-01_12-00-00
+    python -m cascade_rl.report multirun/transfer/2025-01-01_12-00-00 --logger wandb
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import math
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from omegaconf import OmegaConf
+
+from cascade_rl.checkpoint import atomic_write_json, atomic_write_text
+from cascade_rl.config import LoggerConfig
+from cascade_rl.gain_grid import GRID_KEYS, REDUCED_KEYS
+
+__all__ = [
+    "ReportError", "Table", "collect", "write_table", "format_grid", "plot_heatmap",
+    "plot_bound_heatmap", "log_report", "build_report", "main",
+]
+
+#: Settings that legitimately differ between the jobs of one multirun.
+_PER_JOB = ("wall_time_s", "omega_n", "zeta")
+
+
+class ReportError(ValueError):
+    """Nothing to report: no such dir, or no sweep/transfer results in it."""
+
+
+@dataclass
+class Table:
+    """The aggregated grid.
+
+    Attributes:
+        rows: one dict per gain pair with :data:`~cascade_rl.gain_grid.GRID_KEYS`, sorted by
+            ``(omega_n, zeta)``.
+        missing: ``{"omega_n", "zeta"}`` of expected pairs without a result.
+        settings: the run settings (a multirun's first job's, less its own gains and time).
+        reduced: the reduced-model figures (``sweep.json``'s ``"reduced"`` block).
+        source: ``"sweep"`` or ``"multirun"``.
+        warnings: problems found while aggregating (duplicates, unreadable files, ...).
+    """
+
+    rows: list[dict]
+    missing: list[dict] = field(default_factory=list)
+    settings: dict = field(default_factory=dict)
+    reduced: dict = field(default_factory=dict)
+    source: str = "sweep"
+    warnings: list[str] = field(default_factory=list)
+
+    def to_json(self) -> dict:
+        return {"source": self.source, "settings": self.settings, "reduced": self.reduced,
+                "grid": self.rows, "missing": self.missing, "warnings": self.warnings}
+
+
+def _key(omega_n, zeta) -> tuple[float, float]:
+    return (round(float(omega_n), 9), round(float(zeta), 9))
+
+
+def _sorted(rows: list[dict]) -> list[dict]:
+    return sorted(rows, key=lambda r: _key(r["omega_n"], r["zeta"]))
+
+
+# ----------------------------------------------------------------------------- aggregation
+def collect(source: str | Path) -> Table:
+    """Reads a sweep (``sweep.json``) or a transfer multirun (``*/transfer.json``) into a table.
+
+    Args:
+        source: a dir holding ``sweep.json``, a dir with ``transfer.json`` files at any depth
+            (a ``sweep.json`` wins when both are there), or one such JSON file.
+
+    Raises:
+        ReportError: ``source`` does not exist or holds no results.
+    """
+    source = Path(source)
+    if not source.exists():
+        raise ReportError(f"no such file or directory: {source}")
+    if source.is_file():
+        doc = _read_json(source)
+        if doc is None or not ("grid" in doc or "result" in doc):
+            raise ReportError(f"{source} is not a sweep.json or transfer.json")
+        return _from_sweep(doc) if "grid" in doc else _from_multirun(source.parent, [source])
+    if (source / "sweep.json").is_file():
+        doc = _read_json(source / "sweep.json")
+        if doc is None or "grid" not in doc:
+            raise ReportError(f"{source / 'sweep.json'} is unreadable or has no 'grid'")
+        return _from_sweep(doc)
+    files = sorted(source.rglob("transfer.json"))
+    if not files:
+        raise ReportError(f"{source} holds no sweep.json and no transfer.json (at any depth): "
+                          "nothing to report")
+    return _from_multirun(source, files)
+
+
+def _read_json(path: Path) -> dict | None:
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return doc if isinstance(doc, dict) else None
+
+
+def _from_sweep(doc: dict) -> Table:
+    rows = [{k: r.get(k) for k in GRID_KEYS} for r in doc["grid"]]
+    return Table(_sorted(rows), settings=doc.get("settings", {}),
+                 reduced=doc.get("reduced", {}), source="sweep")
+
+
+def _from_multirun(root: Path, files: list[Path]) -> Table:
+    from cascade_rl.sweep import reduced_block
+
+    warnings: list[str] = []
+    found: dict[tuple, dict] = {}
+    settings: dict | None = None
+    reduced: dict | None = None
+    for path in files:
+        doc = _read_json(path)
+        if doc is None or not isinstance(doc.get("result"), dict):
+            warnings.append(f"unreadable transfer result skipped: {path}")
+            continue
+        res, job = doc["result"], doc.get("settings", {})
+        key = _key(res["omega_n"], res["zeta"])
+        if key in found:
+            warnings.append(f"duplicate result for omega_n={res['omega_n']:g} "
+                            f"zeta={res['zeta']:g} skipped: {path}")
+            continue
+        found[key] = {k: res.get(k) for k in GRID_KEYS}
+        job = {k: v for k, v in job.items() if k not in _PER_JOB}
+        red = {k: res.get(k) for k in REDUCED_KEYS}
+        if settings is None:
+            settings, reduced = job, red
+        else:
+            diff = sorted(k for k in set(settings) | set(job) if settings.get(k) != job.get(k))
+            if diff:
+                warnings.append(f"{path} has other settings than the first job: {diff}")
+            if red != reduced:
+                warnings.append(f"{path} has other reduced-model figures than the first job")
+    if not found:
+        raise ReportError(f"no readable transfer.json under {root}")
+    expected = _expected_pairs(root, found, warnings)
+    missing = [{"omega_n": w, "zeta": z} for (w, z) in sorted(expected - set(found))]
+    return Table(_sorted(list(found.values())), missing, settings or {},
+                 reduced_block(reduced, settings.get("delta", math.nan)), "multirun", warnings)
+
+
+def _expected_pairs(root: Path, found: dict, warnings: list[str]) -> set[tuple]:
+    """The pairs a multirun was asked for: from its ``multirun.yaml`` sweep overrides (or, if
+    none can be read, the product of the gains seen) and from every job's ``.hydra`` config."""
+    expected: set[tuple] = set()
+    grids = [_grid_of_multirun(p, warnings) for p in root.rglob("multirun.yaml")]
+    grids = [g for g in grids if g]
+    for grid in grids:
+        expected |= grid
+    if not grids:
+        ws = {k[0] for k in found}
+        zs = {k[1] for k in found}
+        expected |= {(w, z) for w in ws for z in zs}
+    for cfg_path in root.rglob(".hydra/config.yaml"):
+        try:
+            il = OmegaConf.load(cfg_path).get("inner_loop", {})
+            expected.add(_key(il["omega_n"], il["zeta"]))
+        except Exception:  # not a transfer job's config
+            continue
+    return expected | set(found)
+
+
+def _grid_of_multirun(path: Path, warnings: list[str]) -> set[tuple]:
+    """``omega_n`` × ``zeta`` of a Hydra ``multirun.yaml`` (the task overrides + defaults)."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    try:
+        cfg = OmegaConf.load(path)
+        overrides = OverridesParser.create().parse_overrides(list(cfg.hydra.overrides.task))
+        values = {"omega_n": [cfg.inner_loop.omega_n], "zeta": [cfg.inner_loop.zeta]}
+        for o in overrides:
+            name = o.key_or_group.removeprefix("inner_loop.")
+            if o.key_or_group in ("inner_loop.omega_n", "inner_loop.zeta"):
+                values[name] = list(o.sweep_iterator()) if o.is_sweep_override() else [o.value()]
+        return {_key(w, z) for w in values["omega_n"] for z in values["zeta"]}
+    except Exception as err:  # glob sweeps, hand-edited files, ...
+        warnings.append(f"cannot read the grid of {path}: {err}")
+        return set()
+
+
+# ---------------------------------------------------------------------------------- output
+def _cell(value) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return repr(value) if isinstance(value, float) else str(value)
+
+
+def write_table(table: Table, out_dir: str | Path) -> tuple[Path, Path]:
+    """Writes ``table.csv`` (columns :data:`GRID_KEYS`, empty cell = null) and ``table.json``."""
+    out_dir = Path(out_dir)
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(GRID_KEYS)
+    for row in table.rows:
+        writer.writerow([_cell(row.get(k)) for k in GRID_KEYS])
+    atomic_write_text(buf.getvalue(), out_dir / "table.csv")
+    atomic_write_json(table.to_json(), out_dir / "table.json")
+    return out_dir / "table.csv", out_dir / "table.json"
+
+
+def _axes(table: Table) -> tuple[list[float], list[float]]:
+    keys = [_key(r["omega_n"], r["zeta"]) for r in table.rows]
+    keys += [_key(m["omega_n"], m["zeta"]) for m in table.missing]
+    return sorted({k[0] for k in keys}), sorted({k[1] for k in keys})
+
+
+def format_grid(rows: list[dict], key: str, title: str, missing: list[dict] = ()) -> str:
+    """A text matrix of ``key`` (zeta rows, top = largest; omega_n columns) for the console."""
+    table = Table(_sorted(rows), list(missing))
+    ws, zs = _axes(table)
+    cells = {_key(r["omega_n"], r["zeta"]): r for r in rows}
+    lines = [f"{title} (rows zeta, columns omega_n):",
+             "zeta\\wn " + " ".join(f"{w:>6g}" for w in ws)]
+    for z in reversed(zs):
+        out = []
+        for w in ws:
+            r = cells.get((w, z))
+            v = None if r is None else r.get(key)
+            out.append("  miss" if r is None else "  div." if r.get("diverged")
+                       else "     -" if v is None else f"{v:6.3g}")
+        lines.append(f"{z:>7g} " + " ".join(out))
+    return "\n".join(lines)
+
+
+def _grids(table: Table, key: str):
+    import numpy as np
+
+    ws, zs = _axes(table)
+    value = np.full((len(zs), len(ws)), np.nan)
+    status = np.full((len(zs), len(ws)), "missing", dtype=object)
+    for r in table.rows:
+        w, z = _key(r["omega_n"], r["zeta"])
+        i, j = zs.index(z), ws.index(w)
+        v = r.get(key)
+        value[i, j] = np.nan if v is None else float(v)
+        status[i, j] = "diverged" if r.get("diverged") else "ok"
+    return ws, zs, value, status
+
+
+def _frame(ax, ws, zs, title: str) -> None:
+    ax.set_xticks(range(len(ws)), [f"{w:g}" for w in ws])
+    ax.set_yticks(range(len(zs)), [f"{z:g}" for z in zs])
+    ax.set_xlabel(r"$\omega_n$ (rad/s)")
+    ax.set_ylabel(r"$\zeta$")
+    ax.set_title(title)
+
+
+def _is_dark(rgba) -> bool:
+    """Whether a cell colour needs white text (relative luminance below one half)."""
+    r, g, b = rgba[:3]
+    return 0.299 * r + 0.587 * g + 0.114 * b < 0.5
+
+
+def _grey(ax, i: int, j: int, hatch: str | None = None) -> None:
+    from matplotlib.patches import Rectangle
+
+    ax.add_patch(Rectangle((j - 0.5, i - 0.5), 1, 1, facecolor="0.85", edgecolor="0.55",
+                           hatch=hatch, linewidth=0.5))
+
+
+def plot_heatmap(table: Table, key: str, path: str | Path, *, title: str, label: str,
+                 cmap: str = "Reds", vmin: float | None = None, vmax: float | None = None,
+                 log: bool = False) -> Path:
+    """One annotated heatmap of ``key`` (omega_n on x, zeta on y) saved as a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+    from matplotlib.colors import LogNorm, Normalize
+
+    ws, zs, value, status = _grids(table, key)
+    finite = value[np.isfinite(value)]
+    positive = finite[finite > 0]
+    if log and positive.size and positive.max() > 20 * positive.min():
+        norm = LogNorm(positive.min(), positive.max())
+    else:
+        lo = vmin if vmin is not None else (finite.min() if finite.size else 0.0)
+        hi = vmax if vmax is not None else (finite.max() if finite.size else 1.0)
+        norm = Normalize(lo, hi if hi > lo else lo + 1.0)
+    fig, ax = plt.subplots(figsize=(max(5.0, 1.6 + 0.85 * len(ws)), max(3.2, 1.0 + 0.6 * len(zs))),
+                           constrained_layout=True)
+    image = ax.imshow(np.ma.masked_invalid(value), origin="lower", cmap=cmap, norm=norm,
+                      aspect="auto")
+    for i in range(len(zs)):
+        for j in range(len(ws)):
+            v = value[i, j]
+            if status[i, j] == "missing" or not np.isfinite(v):
+                _grey(ax, i, j)
+                text = "missing" if status[i, j] == "missing" else (
+                    "diverged" if status[i, j] == "diverged" else "n/a")
+                ax.text(j, i, text, ha="center", va="center", fontsize=7, color="0.2")
+                continue
+            dark = _is_dark(image.cmap(norm(max(v, norm.vmin))))
+            text = f"{v:.2f}" if key.endswith("probability") else f"{v:.2g}"
+            if status[i, j] == "diverged":
+                text = f"div.\n{text}"
+            ax.text(j, i, text, ha="center", va="center", fontsize=7,
+                    color="white" if dark else "black")
+    _frame(ax, ws, zs, title)
+    fig.colorbar(image, ax=ax, label=label)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+def plot_bound_heatmap(table: Table, path: str | Path) -> Path:
+    """Theorem 1's lower bound on P(safe) vs the measured ``1 - p_fail``, analytic and fitted."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    ws, zs, safe, status = _grids(table, "safe_probability")
+    size = (max(10.0, 2.5 + 1.7 * len(ws)), max(3.5, 1.2 + 0.65 * len(zs)))
+    fig, axes = plt.subplots(1, 2, figsize=size,
+                             constrained_layout=True, squeeze=False)
+    for ax, key, name in zip(axes[0], ("bound", "bound_fit"),
+                             ("analytic (Lyapunov) alpha, beta", "fitted alpha, beta")):
+        _, _, bound, _ = _grids(table, key)
+        image = ax.imshow(np.ma.masked_invalid(bound), origin="lower", cmap="Greens",
+                          vmin=0.0, vmax=1.0, aspect="auto")
+        for i in range(len(zs)):
+            for j in range(len(ws)):
+                if status[i, j] == "missing":
+                    _grey(ax, i, j)
+                    ax.text(j, i, "missing", ha="center", va="center", fontsize=7)
+                    continue
+                s = f"1-p={safe[i, j]:.2f}"
+                if not np.isfinite(bound[i, j]):
+                    _grey(ax, i, j, hatch="///")
+                    ax.text(j, i, f"vacuous\n{s}", ha="center", va="center", fontsize=6.5,
+                            color="0.15", bbox={"facecolor": "0.85", "edgecolor": "none",
+                                                "pad": 0.5})
+                    continue
+                above = bound[i, j] > safe[i, j]  # would contradict the theorem (or sampling)
+                dark = _is_dark(image.cmap(image.norm(bound[i, j])))
+                ax.text(j, i, f"B={bound[i, j]:.2f}\n{s}", ha="center", va="center",
+                        fontsize=6.5, color="red" if above else ("white" if dark else "black"))
+        _frame(ax, ws, zs, f"bound B, {name}")
+        fig.colorbar(image, ax=ax, label="lower bound on P(safe)")
+    n = table.settings.get("num_initial_states", "N")
+    fig.suptitle(f"Theorem 1: P(safe) >= B vs the measured safe probability 1-p ({n} episodes)")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+# --------------------------------------------------------------------------------- logging
+def _summary(table: Table) -> dict:
+    rows = table.rows
+    p = [r["failure_probability"] for r in rows]
+    te = [r["tracking_error"] for r in rows if r["tracking_error"] is not None]
+    return {
+        "report/num_pairs": len(rows), "report/num_missing": len(table.missing),
+        "report/num_failing_pairs": sum(x > 0 for x in p),
+        "report/max_failure_probability": max(p) if p else math.nan,
+        "report/mean_tracking_error": sum(te) / len(te) if te else math.nan,
+        "report/num_diverged": sum(bool(r["diverged"]) for r in rows),
+        "report/num_vacuous_bounds": sum(bool(r["bound_vacuous"]) for r in rows),
+        "report/num_vacuous_fitted_bounds": sum(bool(r["bound_fit_vacuous"]) for r in rows),
+    }
+
+
+def log_report(logger, table: Table, images: dict[str, Path]) -> None:
+    """Logs the table, the images and summary scalars to a TorchRL logger (``None``: nothing).
+
+    wandb: a ``wandb.Table`` (``report/grid``) and ``wandb.Image`` s; TensorBoard: the images
+    via ``add_image`` and the table as text; CSV: the summary scalars only.
+    """
+    if logger is None:
+        return
+    from torchrl.record.loggers import TensorboardLogger, WandbLogger
+
+    from cascade_rl.tracking import log_metrics
+
+    log_metrics(logger, _summary(table), step=0)
+    data = [[r.get(k) for k in GRID_KEYS] for r in table.rows]
+    if isinstance(logger, WandbLogger):
+        import wandb
+
+        payload = {"report/grid": wandb.Table(columns=list(GRID_KEYS), data=data)}
+        payload.update({f"report/{name}": wandb.Image(str(p)) for name, p in images.items()})
+        logger.experiment.log(payload)
+    elif isinstance(logger, TensorboardLogger):
+        import matplotlib.image as mpimg
+
+        for name, p in images.items():
+            logger.experiment.add_image(f"report/{name}", mpimg.imread(str(p))[..., :3],
+                                        global_step=0, dataformats="HWC")
+        header = "| " + " | ".join(GRID_KEYS) + " |\n|" + "---|" * len(GRID_KEYS) + "\n"
+        body = "".join("| " + " | ".join(_cell(c) for c in row) + " |\n" for row in data)
+        logger.experiment.add_text("report/grid", header + body, global_step=0)
+
+
+# ------------------------------------------------------------------------------------ main
+def build_report(source: str | Path, out_dir: str | Path | None = None, *,
+                 logger_cfg: LoggerConfig | None = None) -> dict:
+    """Collects ``source``, writes the table and the three heatmaps to ``out_dir`` and logs them.
+
+    Args:
+        source: see :func:`collect`.
+        out_dir: where to write; defaults to ``source`` (its folder for a file).
+
+    Keyword Args:
+        logger_cfg (LoggerConfig, optional): tracking backend (``None`` or ``"none"``: no logging).
+
+    Returns:
+        ``{"table": Table, "files": {name: Path}}``.
+
+    Raises:
+        ReportError: nothing to report in ``source``.
+    """
+    from cascade_rl.tracking import finish, make_logger
+
+    table = collect(source)
+    src = Path(source)
+    out_dir = Path(out_dir) if out_dir is not None else (src if src.is_dir() else src.parent)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    csv_path, json_path = write_table(table, out_dir)
+    images = {
+        "failure_heatmap": plot_heatmap(
+            table, "failure_probability", out_dir / "failure_heatmap.png",
+            title="failure probability (full-order closed loop)", label="failure probability",
+            cmap="Reds", vmin=0.0, vmax=1.0),
+        "tracking_error_heatmap": plot_heatmap(
+            table, "tracking_error", out_dir / "tracking_error_heatmap.png",
+            title=r"mean tracking error $|\theta - \theta^*|$ (rad)", label="rad",
+            cmap="viridis", log=True),
+        "bound_heatmap": plot_bound_heatmap(table, out_dir / "bound_heatmap.png"),
+    }
+    for w in table.warnings:
+        print(f"warning: {w}")
+    if table.missing:
+        names = ", ".join(f"(omega_n={m['omega_n']:g}, zeta={m['zeta']:g})"
+                          for m in table.missing)
+        print(f"missing gain pairs ({len(table.missing)}): {names}")
+    print(format_grid(table.rows, "failure_probability", "failure probability", table.missing))
+    print(f"wrote {csv_path}, {json_path} and {', '.join(p.name for p in images.values())} "
+          f"in {out_dir}")
+    if logger_cfg is not None and logger_cfg.backend != "none":
+        try:
+            logger = make_logger(logger_cfg, out_dir, "report", table.settings)
+        except ImportError as err:  # e.g. tensorboard not installed
+            raise ReportError(f"cannot log to {logger_cfg.backend}: {err} (the table and the "
+                              f"heatmaps are written in {out_dir})") from err
+        try:
+            log_report(logger, table, images)
+        finally:
+            finish(logger)
+    return {"table": table, "files": {"table.csv": csv_path, "table.json": json_path,
+                                      **{f"{k}.png": v for k, v in images.items()}}}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m cascade_rl.report DIR [--output OUT] [--logger BACKEND]``; returns the exit
+    code (2 when there is nothing to report)."""
+    parser = argparse.ArgumentParser(
+        prog="python -m cascade_rl.report",
+        description="Table and heatmaps of a cascade_rl sweep or transfer multirun.")
+    parser.add_argument("source", metavar="DIR",
+                        help="a sweep dir (sweep.json), a multirun dir (*/transfer.json at any "
+                             "depth), or one of those JSON files")
+    parser.add_argument("--output", "-o", metavar="OUT",
+                        help="where to write table.csv/json and the PNGs (default: DIR)")
+    parser.add_argument("--logger", default="none",
+                        choices=["none", "wandb", "csv", "tensorboard"],
+                        help="tracking backend for the table and images (default: none)")
+    parser.add_argument("--project", default="cascade_rl", help="wandb project")
+    parser.add_argument("--mode", default="offline", choices=["offline", "online", "disabled"],
+                        help="wandb mode (default offline; WANDB_MODE wins when set)")
+    args = parser.parse_args(argv)
+    cfg = LoggerConfig(backend=args.logger, project=args.project, mode=args.mode)
+    try:
+        build_report(args.source, args.output, logger_cfg=cfg)
+    except ReportError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,137 @@
+"""``python -m cascade_rl.transfer``: one inner-loop gain pair, zero-shot, with its bound (Hydra).
+
+Runs a trained policy unchanged on the closed-loop full-order quadrotor at
+``inner_loop.omega_n``/``inner_loop.zeta`` from the N evaluation initial conditions, and on the
+reduced model, through :func:`cascade_rl.gain_grid.evaluate_gain_grid` (the batched sweep's code
+path with one pair), then writes ``transfer.json`` (``{"settings": ..., "result": {...}}``, the
+result keyed as :data:`cascade_rl.gain_grid.PAIR_KEYS`) atomically in the Hydra run dir.
+
+Examples (shell)::
+
+    python -m cascade_rl.transfer policy=results/policy.pt inner_loop.omega_n=6 inner_loop.zeta=0.5
+    python -m cascade_rl.transfer -m policy=results/policy.pt inner_loop.omega_n=2,6 \\
+        inner_loop.zeta=0.2,0.5      # one job (and one transfer.json) per pair
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import hydra
+import torch
+from hydra.core.hydra_config import HydraConfig
+from hydra.types import RunMode
+from omegaconf import DictConfig
+
+from cascade_rl.checkpoint import atomic_write_json
+from cascade_rl.config import ConfigError, TransferConfig, register_configs, to_settings
+from cascade_rl.evaluation import evaluation_initial_states
+from cascade_rl.gain_grid import evaluate_gain_grid, load_eval_policy, run_settings
+from cascade_rl.tracking import finish, log_metrics, make_logger
+
+__all__ = ["run", "run_from_config", "format_pair", "main"]
+
+register_configs()
+
+
+def format_pair(pair: dict) -> str:
+    """A two-line human summary of one per-pair dict of :func:`evaluate_gain_grid`."""
+
+    def bound(key: str) -> str:
+        if pair[f"{key}_vacuous"]:
+            return f"vacuous ({pair[f'{key}_reason']})"
+        return f"{pair[key]:.4f}"
+
+    head = f"omega_n={pair['omega_n']:g} zeta={pair['zeta']:g}: "
+    if pair["diverged"]:
+        return head + "DIVERGED (non-finite closed loop), counted as failure probability 1.0"
+    return (
+        head + f"failure probability {pair['failure_probability']:.3f} (reduced model "
+        f"{pair['reduced_failure_probability']:.3f}), tracking error "
+        f"{pair['tracking_error']:.3e} rad, e0 {pair['e0']:.3e} rad, D {pair['D']:.3e} rad\n"
+        f"  P(safe) >= bound: analytic {bound('bound')}; fitted {bound('bound_fit')}"
+    )
+
+
+def _note_ignored(env_cost_margin: float) -> None:
+    if env_cost_margin:
+        print(f"note: env.cost_margin={env_cost_margin} ignored: the transfer evaluates the true "
+              "cost 1{p_x > 9}")
+
+
+def run(cfg: TransferConfig, run_dir: str | Path, policy=None) -> dict:
+    """Evaluates the pair and writes ``cfg.output`` (relative to ``run_dir``) atomically.
+
+    Args:
+        cfg (TransferConfig): validated settings.
+        run_dir (str or Path): the Hydra run (job) dir.
+        policy: an already loaded policy; loaded from ``cfg.policy`` when ``None``.
+
+    Returns:
+        The written document ``{"settings": ..., "result": ...}``.
+    """
+    torch.set_num_threads(cfg.threads)
+    policy = policy if policy is not None else load_eval_policy(cfg.policy, cfg.device)
+    _note_ignored(cfg.env.cost_margin)
+    ics = evaluation_initial_states(cfg.eval.num_initial_states, cfg.eval.seed)
+    t0 = time.perf_counter()
+    (pair,) = evaluate_gain_grid(
+        policy, [cfg.inner_loop.omega_n], [cfg.inner_loop.zeta], ics, env=cfg.env,
+        inner_loop=cfg.inner_loop, delta=cfg.delta, lyapunov_margin=cfg.lyapunov_margin,
+        seed=cfg.eval.seed, device=cfg.device,
+    )
+    settings = run_settings(
+        cfg.policy, env=cfg.env, inner_loop=cfg.inner_loop,
+        num_initial_states=cfg.eval.num_initial_states, seed=cfg.eval.seed, delta=cfg.delta,
+        lyapunov_margin=cfg.lyapunov_margin, device=cfg.device, threads=cfg.threads,
+    )
+    settings["wall_time_s"] = round(time.perf_counter() - t0, 4)
+    doc = {"settings": settings, "result": pair}
+    path = Path(run_dir) / cfg.output
+    atomic_write_json(doc, path)
+    logger = make_logger(cfg.logger, run_dir, "transfer", settings)
+    numbers = {f"transfer/{k}": float(v) for k, v in pair.items() if isinstance(v, (int, float))}
+    log_metrics(logger, numbers, step=0)
+    finish(logger)
+    print("transfer", format_pair(pair))
+    print(f"wrote {path}")
+    return doc
+
+
+def run_from_config(cfg: DictConfig, run_dir: str | Path) -> int:
+    """Validates ``cfg``, loads the policy and runs; returns the exit code (2 on a bad input).
+
+    A bad config value, or a missing or corrupt policy file, prints ``error: ...`` naming it
+    and writes nothing.
+    """
+    try:
+        settings = to_settings(cfg, TransferConfig)
+        policy = load_eval_policy(settings.policy, settings.device)
+    except (ConfigError, FileNotFoundError, ValueError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    run(settings, run_dir, policy)
+    return 0
+
+
+class JobFailed(RuntimeError):
+    """A multirun job with a bad input: Hydra runs the other jobs, then exits non-zero."""
+
+
+@hydra.main(config_path="../conf/eval", config_name="transfer", version_base=None)
+def _hydra_main(cfg: DictConfig) -> None:
+    code = run_from_config(cfg, HydraConfig.get().runtime.output_dir)
+    if code and HydraConfig.get().mode == RunMode.MULTIRUN:
+        raise JobFailed(f"transfer job failed (exit code {code}): see the error above")
+    if code:
+        sys.exit(code)
+
+
+def main() -> None:
+    _hydra_main()
+
+
+if __name__ == "__main__":
+    main()

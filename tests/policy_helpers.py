@@ -1,0 +1,43 @@
+"""Shared helpers of the transfer/sweep/report tests: policy files and composed eval configs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+from hydra import compose, initialize_config_dir
+from omegaconf import DictConfig
+
+from cascade_rl.checkpoint import save_policy
+from cascade_rl.models import make_actor
+
+EVAL_CONF = Path(__file__).resolve().parents[1] / "conf" / "eval"
+BOUNDS = {"action_low": [-5.0, -0.1], "action_high": [5.0, 0.1]}
+#: A small, fast problem: 16 initial conditions x 30 steps (>= 16 per pair: see docs/sweep.md,
+#: "Batched vs per pair").
+SMALL = ["env.max_steps=30", "eval.num_initial_states=16"]
+
+
+def save_test_policy(path: str | Path, seed: int = 0, scale: float = 0.5) -> Path:
+    """An untrained actor, its weights perturbed by a seeded generator, saved as a policy file.
+
+    The same ``seed`` gives the same file (the actor's own initialisation is seeded too).
+    """
+    with torch.random.fork_rng():
+        torch.manual_seed(seed)
+        actor = make_actor(**BOUNDS)
+    g = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for p in actor.parameters():
+            p.add_(scale * torch.randn(p.shape, generator=g))
+    save_policy(actor, path, spec=dict(BOUNDS))
+    return Path(path)
+
+
+def compose_eval(name: str, overrides: list[str]) -> DictConfig:
+    """``conf/eval/<name>.yaml`` composed with ``overrides`` (no Hydra run dir)."""
+    import cascade_rl.sweep  # noqa: F401  (registers the schemas)
+    import cascade_rl.transfer  # noqa: F401
+
+    with initialize_config_dir(str(EVAL_CONF), version_base=None):
+        return compose(name, overrides=overrides)
