@@ -43,9 +43,9 @@ def pure_torch_fps(cfg: TrainConfig, iterations: int) -> float:
     e, a = cfg.env, cfg.algo
     n, t_max = e.num_envs, e.max_steps
     params, task = quad.QuadrotorParams(), quad.QuadrotorTask()
-    high = torch.tensor([cfg.policy.dF_bound, cfg.policy.theta_bound])
-    actor, critic = mlp(4, 2, cfg.policy.hidden), mlp(4, 1, cfg.policy.hidden)
-    log_std = nn.Parameter(torch.full((2,), cfg.policy.init_log_std))
+    high = torch.tensor([cfg.actor.dF_bound, cfg.actor.theta_bound])
+    actor, critic = mlp(4, 2, cfg.actor.hidden), mlp(4, 1, cfg.actor.hidden)
+    log_std = nn.Parameter(torch.full((2,), cfg.actor.init_log_std))
     opt_a = torch.optim.Adam([*actor.parameters(), log_std], lr=a.lr)
     opt_c = torch.optim.Adam(critic.parameters(), lr=a.critic_lr)
     loc_s, scale_s = torch.tensor([5.0, 0, 5, 0]), torch.tensor([4.0, 1.5, 4, 1.5])

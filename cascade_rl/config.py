@@ -224,7 +224,7 @@ class InnerLoopConfig:
 @dataclass
 class TrainConfig:
     env: EnvConfig = field(default_factory=EnvConfig)
-    policy: PolicyConfig = field(default_factory=PolicyConfig)
+    actor: PolicyConfig = field(default_factory=PolicyConfig)
     algo: AlgoConfig = field(default_factory=AlgoConfig)
     lagrangian: LagrangianConfig = field(default_factory=LagrangianConfig)
     curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)

@@ -112,7 +112,7 @@ def run_from_config(cfg: DictConfig, run_dir: str | Path) -> int:
     return 0
 
 
-@hydra.main(config_path="../conf/eval", config_name="sweep", version_base=None)
+@hydra.main(config_path="../conf", config_name="sweep", version_base=None)
 def _hydra_main(cfg: DictConfig) -> None:
     code = run_from_config(cfg, HydraConfig.get().runtime.output_dir)
     if code:

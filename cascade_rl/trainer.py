@@ -74,7 +74,7 @@ class PPOLagrangianTrainer:
     def __init__(self, cfg: TrainConfig, run_dir: str | Path, logger=None):
         self.cfg, self.run_dir, self.logger = cfg, Path(run_dir), logger
         torch.manual_seed(cfg.seed)
-        e, p, a = cfg.env, cfg.policy, cfg.algo
+        e, p, a = cfg.env, cfg.actor, cfg.algo
         base = make_reduced_env(cfg, e.num_envs, cost_margin=e.cost_margin, seed=cfg.seed)
         self.curriculum = InitialStateCurriculum(cfg.curriculum.anchor, weight=0.0)
         self.env: EnvBase = TransformedEnv(base, self.curriculum)

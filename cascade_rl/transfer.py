@@ -120,7 +120,7 @@ class JobFailed(RuntimeError):
     """A multirun job with a bad input: Hydra runs the other jobs, then exits non-zero."""
 
 
-@hydra.main(config_path="../conf/eval", config_name="transfer", version_base=None)
+@hydra.main(config_path="../conf", config_name="transfer", version_base=None)
 def _hydra_main(cfg: DictConfig) -> None:
     code = run_from_config(cfg, HydraConfig.get().runtime.output_dir)
     if code and HydraConfig.get().mode == RunMode.MULTIRUN:

@@ -2,7 +2,7 @@
 defaults:
   - train_schema
   - env: quadrotor
-  - policy: gentle
+  - actor: gentle
   - algo: default
   - lagrangian: asymmetric
   - curriculum: goal_anchor

@@ -11,7 +11,7 @@ from omegaconf import DictConfig
 from cascade_rl.checkpoint import save_policy
 from cascade_rl.models import make_actor
 
-EVAL_CONF = Path(__file__).resolve().parents[1] / "conf" / "eval"
+EVAL_CONF = Path(__file__).resolve().parents[1] / "conf"
 BOUNDS = {"action_low": [-5.0, -0.1], "action_high": [5.0, 0.1]}
 #: A small, fast problem: 16 initial conditions x 30 steps (>= 16 per pair: see docs/sweep.md,
 #: "Batched vs per pair").
@@ -35,7 +35,7 @@ def save_test_policy(path: str | Path, seed: int = 0, scale: float = 0.5) -> Pat
 
 
 def compose_eval(name: str, overrides: list[str]) -> DictConfig:
-    """``conf/eval/<name>.yaml`` composed with ``overrides`` (no Hydra run dir)."""
+    """``conf/<name>.yaml`` composed with ``overrides`` (no Hydra run dir)."""
     import cascade_rl.sweep  # noqa: F401  (registers the schemas)
     import cascade_rl.transfer  # noqa: F401
 

@@ -9,7 +9,7 @@ BAD = [
     ("lagrangian.delta", 0.0), ("lagrangian.mode", "newton"), ("lagrangian.lambda_0", -1.0),
     ("lagrangian.lr_up", -0.1), ("env.num_envs", 0), ("env.noise_std", -0.1),
     ("env.cost_margin", -0.1), ("env.theta_max", 0.0), ("env.name", "helicopter"),
-    ("policy.activation", "gelu"), ("policy.theta_bound", 0.0), ("logger.backend", "mlflow"),
+    ("actor.activation", "gelu"), ("actor.theta_bound", 0.0), ("logger.backend", "mlflow"),
     ("curriculum.start_weight", 2.0), ("eval.every", 0), ("threads", 0),
 ]
 

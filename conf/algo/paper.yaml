@@ -1,5 +1,5 @@
 # The paper's values only (gamma 0.994, lr 4e-4, clip 0.05); pair with lagrangian=dual_ascent,
-# env=quadrotor_paper, policy=full_range, curriculum=none for the paper-faithful run.
+# env=quadrotor_paper, actor=full_range, curriculum=none for the paper-faithful run.
 name: ppo_lagrangian
 loss_mode: penalized_reward
 iterations: 400

@@ -3,10 +3,13 @@
 # docs/sweep.md) in the run dir (output=NAME is relative to it; an absolute path is kept).
 # report=true also writes table.csv/table.json and the heatmaps beside it and logs them with
 # the logger (logger.backend=wandb|csv|tensorboard).
-# Same keys as transfer.yaml (see there why this folder has no config groups); the true cost
-# 1{p_x > 9} is evaluated (env.cost_margin ignored), inner_loop.omega_n/zeta are not used.
+# The true cost 1{p_x > 9} is evaluated (env.cost_margin ignored); inner_loop.omega_n/zeta are
+# not used (the grid is omega_n x zeta).
 defaults:
   - sweep_schema
+  - env: quadrotor_paper
+  - inner_loop: pd
+  - logger: none
   - _self_
 
 policy: results/policy.pt
