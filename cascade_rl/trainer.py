@@ -21,7 +21,7 @@ from cascade_rl.evaluation import (
     is_trained,
     rollout_from,
 )
-from cascade_rl.models import make_actor, make_critic
+from cascade_rl.models import GaussianHead, make_actor, make_critic
 from cascade_rl.objectives.lagrangian import LagrangeMultiplier
 from cascade_rl.objectives.ppo_lagrangian import PPOLagrangianLoss
 from cascade_rl.plants.quadrotor import QuadrotorParams
@@ -207,6 +207,10 @@ class PPOLagrangianTrainer:
                                              self.cfg.eval.goal_distance)),
         }
 
+    def _log_std(self) -> torch.Tensor:
+        head = next(m for m in self.actor.modules() if isinstance(m, GaussianHead))
+        return head.log_std.detach()
+
     def step(self) -> dict:
         """One iteration: collect, update the policy, update the multiplier; returns metrics."""
         k = self.iteration
@@ -229,6 +233,7 @@ class PPOLagrangianTrainer:
             "train/curriculum_weight": self.curriculum.weight,
         }
         metrics.update(self._update(batch))
+        metrics["train/policy_log_std"] = self._log_std().mean().item()
         self.multiplier.update(c_est)
         self.frames += batch.numel()
         self.iteration += 1

@@ -139,24 +139,24 @@ def test_sigkill_then_resume_finishes_with_clean_history(tmp_path):
     import signal
     import time
 
-    args = [sys.executable, "-m", "cascade_rl.train", "algo.iterations=12", "env.num_envs=8",
-            "env.max_steps=50", "algo.minibatch_size=100", "algo.epochs=2",
+    n_iter = 40
+    args = [sys.executable, "-m", "cascade_rl.train", f"algo.iterations={n_iter}",
+            "env.num_envs=8", "env.max_steps=20", "algo.minibatch_size=80", "algo.epochs=1",
             "eval.num_initial_states=4", "checkpoint_every=1", "logger=none", "progress=false",
             f"hydra.run.dir={tmp_path}"]
     proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     ckpt = tmp_path / "checkpoint.pt"
     deadline = time.time() + 120
     while not ckpt.exists() and time.time() < deadline and proc.poll() is None:
-        time.sleep(0.05)
-    time.sleep(0.3)
+        time.sleep(0.01)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     state = torch.load(ckpt, weights_only=False)  # never half-written: loads
-    assert 1 <= state["iteration"] < 12
+    assert 1 <= state["iteration"] < n_iter
     out = subprocess.run(args + ["resume=true"], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     history = json.loads((tmp_path / "metrics.json").read_text())
-    assert [h["iteration"] for h in history] == list(range(12))
+    assert [h["iteration"] for h in history] == list(range(n_iter))
     assert not list(tmp_path.glob(".checkpoint.pt.*"))  # no temporary file left behind
 
 

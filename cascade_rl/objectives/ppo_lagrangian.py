@@ -86,7 +86,10 @@ class PPOLagrangianLoss(LossModule):
             actor,
             critic,
             clip_epsilon=clip_epsilon,
-            entropy_coeff=entropy_coeff,
+            # TanhNormal has no closed-form entropy: ClipPPOLoss would sample it every
+            # minibatch; skip that when it is not in the loss (the log-std is logged instead)
+            entropy_bonus=entropy_coeff > 0,
+            entropy_coeff=entropy_coeff if entropy_coeff > 0 else None,
             critic_coeff=critic_coeff,
             loss_critic_type="l2",
             normalize_advantage=normalize_advantage,
