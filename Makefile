@@ -7,7 +7,15 @@ TORCH   ?= torch==2.13.0
 export WANDB_MODE ?= offline
 export OMP_NUM_THREADS ?= 1
 
-.PHONY: venv run test lint bench demo clean
+# `make dashboard [PORT=6006] [LOGDIRS="outputs multirun results"]`: TensorBoard on 127.0.0.1
+# over the TensorBoard event files found under LOGDIRS (runs with logger=tensorboard).
+PORT    ?= 6006
+LOGDIRS ?= outputs multirun results
+comma   := ,
+space   := $(subst ,, )
+LOGDIR_SPEC = $(subst $(space),$(comma),$(strip $(foreach d,$(LOGDIRS),$(notdir $(patsubst %/,%,$(d))):$(d))))
+
+.PHONY: venv run test lint bench demo clean dashboard
 
 venv: $(STAMP)
 
@@ -26,6 +34,9 @@ test: $(STAMP)
 
 lint: $(STAMP)
 	$(PYTHON) -m ruff check cascade_rl tests benchmarks
+
+dashboard: $(STAMP)
+	$(VENV)/bin/tensorboard --logdir_spec "$(LOGDIR_SPEC)" --host 127.0.0.1 --port $(PORT)
 
 bench: $(STAMP)
 	$(PYTHON) benchmarks/env_throughput.py

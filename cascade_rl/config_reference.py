@@ -3,12 +3,14 @@
 
     python -m cascade_rl.config_reference > docs/configuration.md
 
-Every leaf key of :class:`~cascade_rl.config.TrainConfig`, :class:`~cascade_rl.config.TransferConfig`
-and :class:`~cascade_rl.config.SweepConfig` needs an entry in :data:`DESCRIPTIONS`; the test
+Every leaf key of :class:`~cascade_rl.config.TrainConfig`, :class:`~cascade_rl.config.TransferConfig`,
+:class:`~cascade_rl.config.SweepConfig` and :class:`~cascade_rl.config.CertifyConfig` needs an
+entry in :data:`DESCRIPTIONS`; the test
 ``tests/test_config_reference.py`` fails when one is missing or the committed page is stale.
 Defaults shown are the schemas' (the YAML files under ``conf/`` may choose other values: the
 training defaults list picks ``env=quadrotor``, ``actor=gentle``, ``algo=default``,
-``lagrangian=asymmetric``, ``curriculum=goal_anchor``, ``eval=default``, ``logger=wandb``).
+``lagrangian=asymmetric``, ``curriculum=goal_anchor``, ``eval=default``, ``logger=wandb``,
+``constraint=none``, ``inner_loop=pd``).
 """
 
 from __future__ import annotations
@@ -16,19 +18,21 @@ from __future__ import annotations
 import dataclasses
 import sys
 
-from cascade_rl.config import SweepConfig, TrainConfig, TransferConfig
+from cascade_rl.config import CertifyConfig, SweepConfig, TrainConfig, TransferConfig
 
 __all__ = ["DESCRIPTIONS", "leaf_keys", "render"]
 
 DESCRIPTIONS: dict[str, str] = {
     # env
-    "env.name": "plant (`quadrotor`)",
+    "env.name": "plant: `quadrotor` or `motor_cart` (docs/motor_cart.md)",
     "env.num_envs": "parallel envs in training (batch size)",
     "env.max_steps": "horizon T in steps (dt = 0.05 s)",
     "env.dF_max": "thrust-increment bound of the env, N (action `dF ∈ [-dF_max, dF_max]`)",
     "env.theta_max": "pitch-reference bound of the env, rad",
     "env.noise_std": "velocity noise std sigma_v, m/s per step, in both models (0: deterministic, L infinite)",
     "env.cost_margin": "training-only tightening of the safe set, m (cost `1{p_x > 9 - m}`); ignored by transfer/sweep",
+    "env.force_max": "motor_cart: force-reference bound of the env, N (action `f* ∈ [-force_max, force_max]`)",
+    "env.motor_time_constant": "motor_cart: motor lag tau of the full-order cart, s",
     # actor
     "actor.hidden": "hidden layer sizes of actor and critics",
     "actor.activation": "`tanh`, `relu` or `elu`",
@@ -66,7 +70,7 @@ DESCRIPTIONS: dict[str, str] = {
     "lagrangian.ema_alpha_d": "PID: EMA smoothing of the cost for the derivative, [0, 1)",
     # curriculum
     "curriculum.enabled": "pull initial states toward `anchor` early in training",
-    "curriculum.anchor": "`[p_x, v_x, p_z, v_z]` to pull toward (inside the safe part of the goal ball)",
+    "curriculum.anchor": "outer state to pull toward (inside the safe part of the goal ball); null: the plant's own (quadrotor `[8.925, 0, 9, 0]`, motor_cart `[0.8, 0]`)",
     "curriculum.start_weight": "initial pull weight in [0, 1]",
     "curriculum.decay_iterations": "iterations over which the weight decays linearly to 0",
     # logger
@@ -85,6 +89,27 @@ DESCRIPTIONS: dict[str, str] = {
     "inner_loop.time_constant": "reference-rate filter time constant T_f, s",
     "inner_loop.reset_mode": "filter reset: `hold` (theta*_{-1} = theta*_0) or `zero`",
     "inner_loop.moment_max": "pitch-moment limit of the full plant, N·m",
+    "inner_loop.k_p": "motor_cart: PI proportional gain (u = k_p e + k_i q, e = f* - f)",
+    "inner_loop.k_i": "motor_cart: PI integral gain, 1/s",
+    "inner_loop.command_max": "motor_cart: motor-command limit of the full plant, N",
+    # constraint (reference-variation control, docs/certify.md)
+    "constraint.kind": "reference-variation control: `none`, `lagrangian` (a second constraint D <= d_max, own multiplier) or `penalty` (fixed coeff)",
+    "constraint.d_max": "bound D_max on E sum_t |theta*_t - theta*_{t-1}|, rad per episode (`lagrangian`)",
+    "constraint.lambda_0": "initial multiplier lambda_2 of the D constraint",
+    "constraint.lr": "dual-ascent step of lambda_2 (per rad of D - d_max)",
+    "constraint.lr_up": "step of lambda_2 when D > d_max (null: lr)",
+    "constraint.lambda_max": "upper clamp of lambda_2 (null: none)",
+    "constraint.coeff": "fixed coefficient of the reference-variation term (`penalty`)",
+    "constraint.measure": "D the multiplier sees: `deterministic` (the deterministic reference at the collected states) or `sampled` (the collected actions)",
+    "constraint.penalize": "where the term acts: `policy` (actor loss, deterministic reference, differentiable) or `reward` (r - lambda_2 |dtheta*| of the sampled actions)",
+    # safety (certified training, docs/certify.md)
+    "safety.target_delta": "target full-order failure probability; set: train, certify, tighten lagrangian.delta, repeat (null: plain training; needs env.noise_std > 0)",
+    "safety.rounds": "maximum rounds of certified training",
+    "safety.round_iterations": "iterations budget of each round after the first (the first: algo.iterations)",
+    "safety.omega_n": "omega_n values the certificate must hold at, rad/s (null: inner_loop.omega_n)",
+    "safety.zeta": "zeta values the certificate must hold at (null: inner_loop.zeta)",
+    "safety.route": "bound terms to invert: `analytic` (Lyapunov certificate) or `fitted` (empirical fit)",
+    "safety.lyapunov_margin": "margin of the analytic Lyapunov certificate in certified training",
     # top level
     "seed": "seed of every random draw (iteration k uses (seed, k))",
     "device": "`cpu`, `cuda`, `cuda:N` or `mps`",
@@ -92,17 +117,22 @@ DESCRIPTIONS: dict[str, str] = {
     "checkpoint_every": "write `checkpoint.pt` every this many iterations (and at the end)",
     "resume": "continue from `checkpoint.pt` in the run dir",
     "checkpoint": "continue from this checkpoint file instead",
-    "output": "file written in the run dir (policy, `transfer.json` or `sweep.json`)",
+    "output": "file written in the run dir (policy, `transfer.json`, `sweep.json` or `certify.json`)",
     "progress": "show the progress bar",
     "policy": "path of a policy file written by `train`",
     "delta": "delta used in the bound (the larger of it and the measured reduced-model failure)",
     "lyapunov_margin": "margin of the analytic Lyapunov certificate (see `safety.analytic_alpha_beta`)",
-    "omega_n": "the sweep's omega_n values, rad/s",
-    "zeta": "the sweep's zeta values",
+    "omega_n": "the grid's omega_n values, rad/s (certify: null = the pair inner_loop.omega_n, inner_loop.zeta)",
+    "zeta": "the grid's zeta values (certify: null = inner_loop.zeta)",
+    "k_p": "motor_cart: the sweep's k_p values",
+    "k_i": "motor_cart: the sweep's k_i values, 1/s",
     "report": "also write the report (tables and heatmaps) beside the sweep",
+    "target_delta": "target full-order failure probability the certified delta_R is computed for",
+    "table": "CSV table written in the run dir (`certify.csv`)",
 }
 
-SCHEMAS = {"train": TrainConfig, "transfer": TransferConfig, "sweep": SweepConfig}
+SCHEMAS = {"train": TrainConfig, "transfer": TransferConfig, "sweep": SweepConfig,
+           "certify": CertifyConfig}
 
 
 def leaf_keys(schema: type) -> list[tuple[str, object]]:

@@ -9,28 +9,36 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from cascade_rl.plants.quadrotor import QuadrotorTask, sample_initial_state
+from cascade_rl.plants.quadrotor import QuadrotorTask
 
 __all__ = ["evaluation_initial_states", "rollout_from", "episode_metrics", "is_trained"]
 
 
-def evaluation_initial_states(n: int = 100, seed: int = 2024) -> torch.Tensor:
+def evaluation_initial_states(n: int = 100, seed: int = 2024, *,
+                              plant: str = "quadrotor") -> torch.Tensor:
     """The N evaluation initial conditions of SPEC §6, drawn once from a fixed seed.
 
     Args:
         n (int): number of initial conditions. Defaults to 100.
         seed (int): seed of the draw (the same set for every gain pair). Defaults to 2024.
 
+    Keyword Args:
+        plant (str): the plant (``env.name``) whose initial-state distribution is drawn.
+            Defaults to ``"quadrotor"``.
+
     Returns:
-        Tensor ``[n, 4]`` of outer states (inner state and filter start at zero).
+        Tensor ``[n, obs_dim]`` of outer states (``[n, 4]`` for the quadrotor; inner state and
+        filter start at zero).
 
     Examples:
         >>> torch.equal(evaluation_initial_states(5), evaluation_initial_states(5))
         True
     """
+    from cascade_rl.envs.registry import get_plant
+
     if n < 1:
         raise ValueError(f"n must be >= 1, got {n}")
-    return sample_initial_state((n,), torch.Generator().manual_seed(int(seed)))
+    return get_plant(plant).sample_initial_state((n,), torch.Generator().manual_seed(int(seed)))
 
 
 @torch.no_grad()
@@ -42,7 +50,7 @@ def rollout_from(env: EnvBase, policy, initial_states: torch.Tensor,
         env (EnvBase): a reduced or closed-loop env whose batch shape equals
             ``initial_states.shape[:-1]``.
         policy: a TensorDict module writing ``"action"``.
-        initial_states (Tensor): ``[*B, 4]`` outer states.
+        initial_states (Tensor): ``[*B, obs_dim]`` outer states.
         max_steps (int, optional): defaults to the env's horizon.
 
     Returns:
@@ -60,26 +68,36 @@ def rollout_from(env: EnvBase, policy, initial_states: torch.Tensor,
                            break_when_any_done=False)
 
 
-def episode_metrics(rollout: TensorDictBase, task: QuadrotorTask | None = None) -> dict:
+def episode_metrics(rollout: TensorDictBase, task: QuadrotorTask | None = None, *,
+                    plant: str = "quadrotor") -> dict:
     """Per-episode figures from a ``[*B, T]`` rollout, each a tensor ``[*B]``.
 
     Returns a dict with ``failed`` (any post-step cost), ``cost`` (steps with cost),
     ``return`` (undiscounted reward), ``final_distance`` (m, to the goal) and, when the rollout
     has them, ``tracking_error`` (mean ``|theta - theta*|`` over the episode, rad) and
-    ``reference_variation`` (``sum_t |theta*_t - theta*_{t-1}|``, rad).
+    ``reference_variation`` (``sum_t |theta*_t - theta*_{t-1}|``, rad); for another ``plant``
+    the same with its own goal and inner reference (the motor cart: ``|f - f*|``, N).
     """
-    task = task or QuadrotorTask()
     cost = rollout.get(("next", "cost"))[..., 0]
     final = rollout.get(("next", "observation"))[..., -1, :]
+    if plant == "quadrotor":
+        task = task or QuadrotorTask()
+        distance = torch.hypot(final[..., 0] - task.goal_x, final[..., 2] - task.goal_z)
+        ref_index = 1
+    else:
+        from cascade_rl.envs.registry import get_plant
+
+        spec = get_plant(plant)
+        distance, ref_index = spec.final_distance(final), spec.reference_index
     out = {
         "failed": (cost.sum(-1) >= 1),
         "cost": cost.sum(-1),
         "return": rollout.get(("next", "reward"))[..., 0].sum(-1),
-        "final_distance": torch.hypot(final[..., 0] - task.goal_x, final[..., 2] - task.goal_z),
+        "final_distance": distance,
     }
     if ("next", "tracking_error") in rollout.keys(True):
         out["tracking_error"] = rollout.get(("next", "tracking_error"))[..., 0].mean(-1)
-    ref = rollout.get("action")[..., 1]
+    ref = rollout.get("action")[..., ref_index]
     out["reference_variation"] = (ref[..., 1:] - ref[..., :-1]).abs().sum(-1)
     return out
 

@@ -26,6 +26,10 @@ Bound terms (see ``docs/sweep.md``):
 * ``delta``: the larger of the configured tolerance and the reduced model's measured failure
   probability (the theorem needs a ``delta`` the reduced-order policy meets).
 
+Other plants (``env.name``, :mod:`cascade_rl.envs.registry`): the same code path with the
+plant's own envs, gains (the row keys, e.g. ``k_p``/``k_i`` for the motor cart; see
+:func:`grid_keys`), inner reference, certificate and Lipschitz constant (``docs/motor_cart.md``).
+
 Divergence: the env raises ``ValueError`` on a non-finite state. A batch that raises is split in
 halves and re-run until the offending pairs are alone; such a pair is reported with
 ``diverged = True``, ``failure_probability = 1.0`` (counted as failed: the state left the
@@ -48,14 +52,11 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
 from cascade_rl.checkpoint import load_policy
 from cascade_rl.config import EnvConfig, InnerLoopConfig
-from cascade_rl.envs import ReducedQuadrotorEnv, make_closed_loop_env
-from cascade_rl.plants.quadrotor import QuadrotorParams, QuadrotorTask
+from cascade_rl.envs.registry import PlantSpec, get_plant
 from cascade_rl.safety import (
     NO_CONTRACTION,
     REASONS,
-    analytic_alpha_beta,
     fit_alpha_beta,
-    lipschitz_tv,
     p_norm,
     rollout_terms,
     transfer_bound,
@@ -64,7 +65,7 @@ from cascade_rl.safety import (
 __all__ = [
     "PAIR_KEYS", "GRID_KEYS", "REDUCED_KEYS", "DIVERGED_REASON", "SATURATED_REASON",
     "evaluate_gain_grid", "evaluate_reduced", "load_eval_policy", "split_reduced",
-    "run_settings",
+    "run_settings", "grid_keys", "pair_keys",
 ]
 
 #: Reason of a vacuous bound at a pair whose closed loop went non-finite.
@@ -84,6 +85,25 @@ GRID_KEYS = (
 )
 #: Every key of a per-pair dict of :func:`evaluate_gain_grid`.
 PAIR_KEYS = GRID_KEYS + REDUCED_KEYS
+
+
+def grid_keys(plant: str | PlantSpec = "quadrotor") -> tuple[str, ...]:
+    """The keys of a grid row for ``plant``: :data:`GRID_KEYS` with the plant's gain names in
+    place of ``omega_n``/``zeta`` and its saturation flag in place of ``moment_saturated``.
+
+    Examples:
+        >>> grid_keys("motor_cart")[:2], grid_keys() == GRID_KEYS
+        (('k_p', 'k_i'), True)
+    """
+    spec = get_plant(plant) if isinstance(plant, str) else plant
+    rename = {"omega_n": spec.gain_names[0], "zeta": spec.gain_names[1],
+              "moment_saturated": spec.saturation_key}
+    return tuple(rename.get(k, k) for k in GRID_KEYS)
+
+
+def pair_keys(plant: str | PlantSpec = "quadrotor") -> tuple[str, ...]:
+    """Every key of a per-pair dict of :func:`evaluate_gain_grid` for ``plant``."""
+    return grid_keys(plant) + REDUCED_KEYS
 
 
 def _num(x) -> float | None:
@@ -116,14 +136,19 @@ def load_eval_policy(path: str | Path, device: str | torch.device = "cpu"):
 
 
 @torch.no_grad()
-def _rollout(env: EnvBase, policy, initial_states: torch.Tensor, steps: int) -> dict:
+def _rollout(env: EnvBase, policy, initial_states: torch.Tensor, steps: int,
+             plant: PlantSpec | None = None, gains: tuple | None = None) -> dict:
     """Deterministic rollout from ``initial_states`` keeping only what the figures need.
 
     Returns float64 tensors ``[*B, T]``: ``cost``, ``reward``, ``reference`` (the policy's raw
-    ``theta*``) and, on the closed loop, ``tracking_error`` and ``moment`` (the PD moment before
-    the plant's clip); ``[*B, 4]`` ``final`` outer state; on the closed loop ``xi0`` ``[*B, 3]``,
-    the error state ``[theta_0 - theta*_0, theta_dot_0, q_0]`` at the first step.
+    inner reference, the quadrotor's ``theta*``) and, on the closed loop, ``tracking_error`` and
+    ``moment`` (the inner loop's control input before the plant's clip: the PD moment); the
+    ``[*B, obs_dim]`` ``final`` outer state; on the closed loop ``xi0`` ``[*B, n]``, the error
+    state of the plant's certificate at the first step (the quadrotor's
+    ``[theta_0 - theta*_0, theta_dot_0, q_0]``).
     """
+    plant = plant or get_plant("quadrotor")
+    ref_i, ctrl_i = plant.reference_index, plant.control_index
     td = env.reset(TensorDict({"observation": initial_states}, env.batch_size))
     closed = "tracking_error" in env.observation_spec.keys()
     keys = ["cost", "reward"] + (["tracking_error", "plant_action"] if closed else [])
@@ -132,15 +157,12 @@ def _rollout(env: EnvBase, policy, initial_states: torch.Tensor, steps: int) -> 
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         for t in range(steps):
             td = env.step(policy(td))
-            record["reference"].append(td.get("action")[..., 1])
+            record["reference"].append(td.get("action")[..., ref_i])
             for k in keys:
                 v = td.get(("next", k))
-                record[k].append(v[..., 1] if k == "plant_action" else v[..., 0])
+                record[k].append(v[..., ctrl_i] if k == "plant_action" else v[..., 0])
             if closed and t == 0:
-                inner, high = td.get("inner_state"), env.action_spec.space.high[..., 1]
-                ref0 = torch.clamp(td.get("action")[..., 1], -high, high)
-                rate0 = td.get(("next", "reference_rate"))[..., 0]
-                xi0 = torch.stack([inner[..., 0] - ref0, inner[..., 1], rate0], -1).double()
+                xi0 = plant.initial_error_state(td, env, *(gains or (None, None)))
             final = td.get(("next", "observation"))
             td = step_mdp(td)
     out = {k: torch.stack(v, -1).double() for k, v in record.items()}
@@ -151,32 +173,29 @@ def _rollout(env: EnvBase, policy, initial_states: torch.Tensor, steps: int) -> 
     return out
 
 
-def _episode_figures(ro: dict, task: QuadrotorTask) -> dict:
+def _episode_figures(ro: dict, plant: PlantSpec) -> dict:
     """Per-episode figures ``[*B]`` from :func:`_rollout`'s tensors."""
-    final = ro["final"]
     return {
         "failed": (ro["cost"].sum(-1) >= 1).double(),
         "return": ro["reward"].sum(-1),
-        "final_distance": torch.hypot(final[..., 0] - task.goal_x, final[..., 2] - task.goal_z),
+        "final_distance": plant.final_distance(ro["final"]),
     }
 
 
 def evaluate_reduced(policy, initial_states: torch.Tensor, *, env: EnvConfig, seed: int = 2024,
                      device: str | torch.device = "cpu") -> dict:
-    """The policy on the reduced model from ``initial_states`` ``[N, 4]`` (true cost, margin 0).
+    """The policy on the reduced model from ``initial_states`` ``[N, obs_dim]`` (true cost,
+    margin 0), for the plant ``env.name``.
 
     Returns:
         ``{"reduced_failure_probability", "reduced_return", "reduced_final_distance"}``: means
         over the N episodes (probability, undiscounted return, m).
     """
     n = initial_states.shape[0]
-    red = ReducedQuadrotorEnv(
-        batch_size=[n], device=device, params=QuadrotorParams(noise_std=env.noise_std),
-        max_steps=env.max_steps, dF_max=env.dF_max, theta_max=env.theta_max, cost_margin=0.0,
-        seed=seed,
-    )
-    fig = _episode_figures(_rollout(red, policy, initial_states.to(red.device), env.max_steps),
-                           QuadrotorTask())
+    plant = get_plant(env.name)
+    red = plant.make_reduced_env(env, n, cost_margin=0.0, seed=seed, device=device)
+    fig = _episode_figures(_rollout(red, policy, initial_states.to(red.device), env.max_steps,
+                                    plant), plant)
     return {f"reduced_{k if k != 'failed' else 'failure_probability'}": _num(v.mean())
             for k, v in fig.items()}
 
@@ -192,38 +211,42 @@ def _fit(e: torch.Tensor, d: torch.Tensor, chunk: int = 4) -> tuple[torch.Tensor
 
 
 def _pair_dicts(wn: torch.Tensor, z: torch.Tensor, ro: dict, *, env: EnvConfig,
-                inner_loop: InnerLoopConfig, delta: float, margin: float) -> list[dict]:
-    """Figures and bound terms of ``G`` pairs from a closed-loop rollout ``[G, N, T]``."""
-    params = QuadrotorParams()
-    fig = _episode_figures(ro, QuadrotorTask())
-    ref = ro["reference"].clamp(-env.theta_max, env.theta_max)
+                inner_loop: InnerLoopConfig, delta: float, margin: float,
+                plant: PlantSpec) -> list[dict]:
+    """Figures and bound terms of ``G`` pairs from a closed-loop rollout ``[G, N, T]``.
+
+    ``wn``, ``z``: the plant's two gains ``[G]`` (the quadrotor's ``omega_n``, ``zeta``).
+    """
+    fig = _episode_figures(ro, plant)
+    bound = plant.reference_bound(env)
+    ref = ro["reference"].clamp(-bound, bound)
     terms = rollout_terms(ro["tracking_error"], ref)
-    cert = analytic_alpha_beta(wn.double(), z.double(), float(params.dt),
-                               inner_loop.time_constant, margin=margin)
+    cert = plant.certificate(wn, z, env=env, inner_loop=inner_loop, margin=margin)
     e0_p = p_norm(ro["xi0"], cert.P[:, None]).mean(-1)
     alpha_fit, beta_fit = _fit(terms.e, terms.d)
-    L = lipschitz_tv(env.noise_std, float(params.hover_thrust) + env.dF_max, float(params.dt),
-                     float(params.mass))
+    L = plant.lipschitz(env)
     L_p = L * cert.c_e
     analytic = transfer_bound(delta, L_p, cert.alpha, cert.beta, e0_p, terms.D)
     fitted = transfer_bound(delta, L, alpha_fit, beta_fit, terms.e0, terms.D)
-    saturated = (ro["moment"].abs() > inner_loop.moment_max).flatten(1).any(-1)
+    saturated = (ro["moment"].abs() > plant.control_limit(inner_loop)).flatten(1).any(-1)
     err = ro["tracking_error"]
+    names, sat_key = plant.gain_names, plant.saturation_key
+    sat_reason = plant.saturated_reason  # the quadrotor's: SATURATED_REASON
     out = []
     for g in range(wn.shape[0]):
         p_fail = _num(fig["failed"][g].mean())
         p_safe = _num((1.0 - fig["failed"][g]).mean())
         code = int(analytic.reason[g])  # no contraction outranks saturation, which outranks
         a_vac = bool(analytic.vacuous[g]) or bool(saturated[g])  # the noise and sign reasons
-        a_reason = SATURATED_REASON if saturated[g] and code != NO_CONTRACTION else REASONS[code]
+        a_reason = sat_reason if saturated[g] and code != NO_CONTRACTION else REASONS[code]
         out.append({
-            "omega_n": float(wn[g]), "zeta": float(z[g]), "diverged": False,
+            names[0]: float(wn[g]), names[1]: float(z[g]), "diverged": False,
             "failure_probability": p_fail, "safe_probability": p_safe,
             "tracking_error": _num(err[g].mean(-1).mean()),
             "max_tracking_error": _num(err[g].max()),
             "return": _num(fig["return"][g].mean()),
             "final_distance": _num(fig["final_distance"][g].mean()),
-            "moment_saturated": bool(saturated[g]),
+            sat_key: bool(saturated[g]),
             "e0": _num(terms.e0[g]), "e0_P": _num(e0_p[g]), "D": _num(terms.D[g]),
             "rho": _num(cert.rho[g]), "alpha": _num(cert.alpha[g]), "beta": _num(cert.beta[g]),
             "c_e": _num(cert.c_e[g]), "alpha_fit": _num(alpha_fit[g]),
@@ -238,16 +261,16 @@ def _pair_dicts(wn: torch.Tensor, z: torch.Tensor, ro: dict, *, env: EnvConfig,
 
 
 def _diverged_dict(wn: float, z: float, *, env: EnvConfig, inner_loop: InnerLoopConfig,
-                   delta: float, margin: float) -> dict:
+                   delta: float, margin: float, plant: PlantSpec | None = None) -> dict:
     """A pair whose closed loop went non-finite: failed, nothing measured, bounds vacuous."""
-    params = QuadrotorParams()
-    cert = analytic_alpha_beta(wn, z, float(params.dt), inner_loop.time_constant, margin=margin)
-    L = lipschitz_tv(env.noise_std, float(params.hover_thrust) + env.dF_max, float(params.dt),
-                     float(params.mass))
-    row = dict.fromkeys(GRID_KEYS)
+    plant = plant or get_plant(env.name)
+    cert = plant.certificate(wn, z, env=env, inner_loop=inner_loop, margin=margin)
+    L = plant.lipschitz(env)
+    names = plant.gain_names
+    row = dict.fromkeys(grid_keys(plant))
     row.update({
-        "omega_n": float(wn), "zeta": float(z), "diverged": True, "failure_probability": 1.0,
-        "safe_probability": 0.0, "moment_saturated": False, "rho": _num(cert.rho),
+        names[0]: float(wn), names[1]: float(z), "diverged": True, "failure_probability": 1.0,
+        "safe_probability": 0.0, plant.saturation_key: False, "rho": _num(cert.rho),
         "alpha": _num(cert.alpha), "beta": _num(cert.beta), "c_e": _num(cert.c_e),
         "L": _num(L), "L_P": _num(L * cert.c_e), "delta_bound": float(delta),
         "bound_vacuous": True, "bound_reason": DIVERGED_REASON,
@@ -275,10 +298,15 @@ def evaluate_gain_grid(
     ``env`` supplies the horizon ``max_steps``, the bounds ``dF_max``/``theta_max`` and
     ``noise_std``; ``inner_loop`` the filter and the moment limit (its own gains are ignored).
 
+    Another plant (``env.name``, e.g. ``"motor_cart"``) runs the same way on its own envs:
+    ``omega_n``/``zeta`` then carry its two gains (the cart's ``k_p``, ``k_i``), which are also
+    the keys of its rows (:func:`pair_keys`), and ``initial_states`` is ``[N, obs_dim]``.
+
     Args:
         policy: deterministic ``TensorDictModule`` ``"observation" -> "action"`` ``[dF, theta*]``.
-        omega_n (Tensor or sequence of float): ``[G]`` natural frequencies, rad/s.
-        zeta (Tensor or sequence of float): ``[G]`` damping ratios.
+        omega_n (Tensor or sequence of float): ``[G]`` natural frequencies, rad/s (the plant's
+            first gain).
+        zeta (Tensor or sequence of float): ``[G]`` damping ratios (the plant's second gain).
         initial_states (Tensor): ``[N, 4]`` outer initial states shared by every pair.
 
     Keyword Args:
@@ -304,30 +332,32 @@ def evaluate_gain_grid(
         >>> [r["omega_n"] for r in rows], rows[0]["bound_reason"]
         ([2.0, 6.0], 'no transition noise (L = inf)')
     """
+    plant = get_plant(env.name)
+    names = plant.gain_names
     gains = [torch.as_tensor(x, dtype=torch.float64).reshape(-1) for x in (omega_n, zeta)]
     labels = list(zip(gains[0].tolist(), gains[1].tolist()))  # as given, for the output
     wn, z = (x.to(torch.get_default_dtype()) for x in gains)
     if wn.shape != z.shape:
-        raise ValueError(f"omega_n {tuple(wn.shape)} and zeta {tuple(z.shape)} must match")
-    if initial_states.ndim != 2 or initial_states.shape[-1] != 4:
-        raise ValueError(f"initial_states must be [N, 4], got {tuple(initial_states.shape)}")
+        raise ValueError(f"{names[0]} {tuple(wn.shape)} and {names[1]} {tuple(z.shape)} must "
+                         "match")
+    d = plant.obs_dim
+    if initial_states.ndim != 2 or initial_states.shape[-1] != d:
+        raise ValueError(f"initial_states must be [N, {d}], got {tuple(initial_states.shape)}")
     reduced = evaluate_reduced(policy, initial_states, env=env, seed=seed, device=device)
     delta_bound = max(float(delta), reduced["reduced_failure_probability"])
-    kw = {"env": env, "inner_loop": inner_loop, "delta": delta_bound, "margin": lyapunov_margin}
+    kw = {"env": env, "inner_loop": inner_loop, "delta": delta_bound, "margin": lyapunov_margin,
+          "plant": plant}
     n = initial_states.shape[0]
 
     def run(idx: list[int]) -> list[dict]:
         g = len(idx)
         wg, zg = wn[idx], z[idx]
-        cl = make_closed_loop_env(
-            (g, n), wg[:, None].expand(g, n), zg[:, None].expand(g, n), device=device,
-            params=QuadrotorParams(noise_std=env.noise_std), max_steps=env.max_steps,
-            dF_max=env.dF_max, theta_max=env.theta_max, moment_max=inner_loop.moment_max,
-            time_constant=inner_loop.time_constant, reset_mode=inner_loop.reset_mode,
-            cost_margin=0.0, seed=seed,
-        )
+        cl = plant.make_closed_loop_env((g, n), wg[:, None].expand(g, n),
+                                        zg[:, None].expand(g, n), env=env,
+                                        inner_loop=inner_loop, seed=seed, device=device)
         try:
-            ro = _rollout(cl, policy, initial_states.to(cl.device).expand(g, n, 4), env.max_steps)
+            ro = _rollout(cl, policy, initial_states.to(cl.device).expand(g, n, d),
+                          env.max_steps, plant, (wg, zg))
         except ValueError as err:
             if "non-finite" not in str(err):
                 raise
@@ -337,13 +367,15 @@ def evaluate_gain_grid(
         return _pair_dicts(wg, zg, ro, **kw)
 
     rows = run(list(range(wn.shape[0]))) if wn.numel() else []
-    return [{**row, "omega_n": w, "zeta": zz, **reduced} for row, (w, zz) in zip(rows, labels)]
+    return [{**row, names[0]: w, names[1]: zz, **reduced} for row, (w, zz) in zip(rows, labels)]
 
 
 def split_reduced(pairs: list[dict]) -> tuple[list[dict], dict]:
-    """Per-pair dicts -> (grid rows with :data:`GRID_KEYS`, the reduced figures once)."""
+    """Per-pair dicts -> (grid rows with :data:`GRID_KEYS`, or the plant's :func:`grid_keys`,
+    and the reduced figures once)."""
     reduced = {k: pairs[0].get(k) for k in REDUCED_KEYS} if pairs else {}
-    return [{k: p.get(k) for k in GRID_KEYS} for p in pairs], reduced
+    keys = [k for k in pairs[0] if k not in REDUCED_KEYS] if pairs else list(GRID_KEYS)
+    return [{k: p.get(k) for k in keys} for p in pairs], reduced
 
 
 def _sha256(path: Path) -> str:
@@ -357,20 +389,20 @@ def _sha256(path: Path) -> str:
 def run_settings(policy_path: str | Path, *, env: EnvConfig, inner_loop: InnerLoopConfig,
                  num_initial_states: int, seed: int, delta: float, lyapunov_margin: float,
                  device: str, threads: int) -> dict:
-    """The ``"settings"`` block of ``transfer.json``/``sweep.json`` (everything but the gains)."""
-    params = QuadrotorParams()
+    """The ``"settings"`` block of ``transfer.json``/``sweep.json`` (everything but the gains).
+
+    The plant's own entries (the quadrotor's ``dt``, ``dF_max``, ``theta_max``, ``F_max``,
+    ``cost_margin``, ``time_constant``, ``reset_mode``, ``moment_max``) come from its
+    :meth:`~cascade_rl.envs.registry.PlantSpec.settings`; ``plant`` and ``gain_names`` close the
+    block (the report labels its axes with them).
+    """
+    plant = get_plant(env.name)
     path = Path(policy_path).resolve()
-
-    def f32(x) -> float:  # a float32 parameter as the decimal it was written as
-        return float(f"{float(x):.7g}")
-
     return {
         "policy": str(path), "policy_sha256": _sha256(path),
         "num_initial_states": int(num_initial_states), "seed": int(seed), "delta": float(delta),
         "noise_std": float(env.noise_std), "horizon": int(env.max_steps),
-        "dt": f32(params.dt), "dF_max": float(env.dF_max), "theta_max": float(env.theta_max),
-        "F_max": f32(params.hover_thrust) + float(env.dF_max), "cost_margin": 0.0,
-        "time_constant": float(inner_loop.time_constant), "reset_mode": inner_loop.reset_mode,
-        "moment_max": float(inner_loop.moment_max), "lyapunov_margin": float(lyapunov_margin),
+        **plant.settings(env, inner_loop), "lyapunov_margin": float(lyapunov_margin),
         "device": str(device), "threads": int(threads),
+        "plant": plant.name, "gain_names": list(plant.gain_names),
     }

@@ -2,7 +2,8 @@
 
 ``DIR`` is a batched sweep's output (holds ``sweep.json``), a Hydra multirun of
 ``cascade_rl.transfer`` (holds ``*/transfer.json`` at any depth), or one of those JSON files.
-Both give the same table (rows keyed as :data:`cascade_rl.gain_grid.GRID_KEYS`), written as
+Both give the same table (rows keyed as :data:`cascade_rl.gain_grid.GRID_KEYS`, or another
+plant's :func:`~cascade_rl.gain_grid.grid_keys`: its gains in place of omega_n/zeta), written as
 ``table.csv`` and ``table.json`` (``{"source", "settings", "reduced", "grid", "missing",
 "warnings"}``), and three heatmaps (omega_n on x, zeta on y, cells annotated):
 ``failure_heatmap.png`` (paper Fig. 1), ``tracking_error_heatmap.png`` (Fig. 2) and
@@ -11,7 +12,8 @@ Both give the same table (rows keyed as :data:`cascade_rl.gain_grid.GRID_KEYS`),
 or deleted job) are listed under ``"missing"``, printed and drawn as "missing" cells.
 
 ``--logger wandb|csv|tensorboard`` also logs the table, the images and summary scalars through
-:func:`cascade_rl.tracking.make_logger` (wandb offline unless ``--mode online``).
+:func:`cascade_rl.tracking.make_logger` (wandb offline unless ``--mode online``; the report of a
+multirun joins its jobs' wandb group).
 
 Examples (shell)::
 
@@ -34,7 +36,7 @@ from omegaconf import OmegaConf
 
 from cascade_rl.checkpoint import atomic_write_json, atomic_write_text
 from cascade_rl.config import LoggerConfig
-from cascade_rl.gain_grid import GRID_KEYS, REDUCED_KEYS
+from cascade_rl.gain_grid import REDUCED_KEYS, grid_keys
 
 __all__ = [
     "ReportError", "Table", "collect", "write_table", "format_grid", "plot_heatmap",
@@ -61,6 +63,9 @@ class Table:
         reduced: the reduced-model figures (``sweep.json``'s ``"reduced"`` block).
         source: ``"sweep"`` or ``"multirun"``.
         warnings: problems found while aggregating (duplicates, unreadable files, ...).
+        plant: the plant (``settings["plant"]``; ``"quadrotor"`` for results without one). Its
+            gain names (:attr:`gains`) key the rows and label the axes in place of
+            ``omega_n``/``zeta``; :attr:`keys` are its table columns.
     """
 
     rows: list[dict]
@@ -69,18 +74,46 @@ class Table:
     reduced: dict = field(default_factory=dict)
     source: str = "sweep"
     warnings: list[str] = field(default_factory=list)
+    plant: str = "quadrotor"
+
+    @property
+    def gains(self) -> tuple[str, str]:
+        """The two gain names (x axis, y axis)."""
+        return _plant(self.plant).gain_names
+
+    @property
+    def keys(self) -> tuple[str, ...]:
+        """The columns of a row (:func:`~cascade_rl.gain_grid.grid_keys` of the plant)."""
+        return grid_keys(self.plant)
 
     def to_json(self) -> dict:
         return {"source": self.source, "settings": self.settings, "reduced": self.reduced,
                 "grid": self.rows, "missing": self.missing, "warnings": self.warnings}
 
 
+def _plant(name: str):
+    from cascade_rl.envs.registry import get_plant
+
+    return get_plant(name)
+
+
 def _key(omega_n, zeta) -> tuple[float, float]:
     return (round(float(omega_n), 9), round(float(zeta), 9))
 
 
-def _sorted(rows: list[dict]) -> list[dict]:
-    return sorted(rows, key=lambda r: _key(r["omega_n"], r["zeta"]))
+def _row_key(row: dict, gains=("omega_n", "zeta")) -> tuple[float, float]:
+    return _key(row[gains[0]], row[gains[1]])
+
+
+def _gains_of(rows, missing=()) -> tuple[str, str]:
+    """The gain names of rows (their first two keys, as every grid row starts with them)."""
+    for r in (*rows, *missing):
+        return tuple(list(r)[:2])
+    return ("omega_n", "zeta")
+
+
+def _sorted(rows: list[dict], gains=("omega_n", "zeta")) -> list[dict]:
+    return sorted(rows, key=lambda r: _row_key(r, gains))
 
 
 # ----------------------------------------------------------------------------- aggregation
@@ -123,9 +156,10 @@ def _read_json(path: Path) -> dict | None:
 
 
 def _from_sweep(doc: dict) -> Table:
-    rows = [{k: r.get(k) for k in GRID_KEYS} for r in doc["grid"]]
-    return Table(_sorted(rows), settings=doc.get("settings", {}),
-                 reduced=doc.get("reduced", {}), source="sweep")
+    plant = doc.get("settings", {}).get("plant", "quadrotor")
+    rows = [{k: r.get(k) for k in grid_keys(plant)} for r in doc["grid"]]
+    return Table(_sorted(rows, _plant(plant).gain_names), settings=doc.get("settings", {}),
+                 reduced=doc.get("reduced", {}), source="sweep", plant=plant)
 
 
 def _from_multirun(root: Path, files: list[Path]) -> Table:
@@ -135,19 +169,25 @@ def _from_multirun(root: Path, files: list[Path]) -> Table:
     found: dict[tuple, dict] = {}
     settings: dict | None = None
     reduced: dict | None = None
+    plant: str | None = None
     for path in files:
         doc = _read_json(path)
         if doc is None or not isinstance(doc.get("result"), dict):
             warnings.append(f"unreadable transfer result skipped: {path}")
             continue
         res, job = doc["result"], doc.get("settings", {})
-        key = _key(res["omega_n"], res["zeta"])
-        if key in found:
-            warnings.append(f"duplicate result for omega_n={res['omega_n']:g} "
-                            f"zeta={res['zeta']:g} skipped: {path}")
+        plant = plant or job.get("plant", "quadrotor")
+        g = _plant(plant).gain_names
+        if any(k not in res for k in g):
+            warnings.append(f"result of another plant than {plant} skipped: {path}")
             continue
-        found[key] = {k: res.get(k) for k in GRID_KEYS}
-        job = {k: v for k, v in job.items() if k not in _PER_JOB}
+        key = _row_key(res, g)
+        if key in found:
+            warnings.append(f"duplicate result for {g[0]}={res[g[0]]:g} "
+                            f"{g[1]}={res[g[1]]:g} skipped: {path}")
+            continue
+        found[key] = {k: res.get(k) for k in grid_keys(plant)}
+        job = {k: v for k, v in job.items() if k not in (*_PER_JOB, *g)}
         red = {k: res.get(k) for k in REDUCED_KEYS}
         if settings is None:
             settings, reduced = job, red
@@ -159,17 +199,20 @@ def _from_multirun(root: Path, files: list[Path]) -> Table:
                 warnings.append(f"{path} has other reduced-model figures than the first job")
     if not found:
         raise ReportError(f"no readable transfer.json under {root}")
-    expected = _expected_pairs(root, found, warnings)
-    missing = [{"omega_n": w, "zeta": z} for (w, z) in sorted(expected - set(found))]
-    return Table(_sorted(list(found.values())), missing, settings or {},
-                 reduced_block(reduced, settings.get("delta", math.nan)), "multirun", warnings)
+    g = _plant(plant).gain_names
+    expected = _expected_pairs(root, found, warnings, g)
+    missing = [{g[0]: w, g[1]: z} for (w, z) in sorted(expected - set(found))]
+    return Table(_sorted(list(found.values()), g), missing, settings or {},
+                 reduced_block(reduced, settings.get("delta", math.nan)), "multirun", warnings,
+                 plant)
 
 
-def _expected_pairs(root: Path, found: dict, warnings: list[str]) -> set[tuple]:
+def _expected_pairs(root: Path, found: dict, warnings: list[str],
+                    gains=("omega_n", "zeta")) -> set[tuple]:
     """The pairs a multirun was asked for: from its ``multirun.yaml`` sweep overrides (or, if
     none can be read, the product of the gains seen) and from every job's ``.hydra`` config."""
     expected: set[tuple] = set()
-    grids = [_grid_of_multirun(p, warnings) for p in root.rglob("multirun.yaml")]
+    grids = [_grid_of_multirun(p, warnings, gains) for p in root.rglob("multirun.yaml")]
     grids = [g for g in grids if g]
     for grid in grids:
         expected |= grid
@@ -180,25 +223,27 @@ def _expected_pairs(root: Path, found: dict, warnings: list[str]) -> set[tuple]:
     for cfg_path in root.rglob(".hydra/config.yaml"):
         try:
             il = OmegaConf.load(cfg_path).get("inner_loop", {})
-            expected.add(_key(il["omega_n"], il["zeta"]))
+            expected.add(_row_key(il, gains))
         except Exception:  # not a transfer job's config
             continue
     return expected | set(found)
 
 
-def _grid_of_multirun(path: Path, warnings: list[str]) -> set[tuple]:
-    """``omega_n`` × ``zeta`` of a Hydra ``multirun.yaml`` (the task overrides + defaults)."""
+def _grid_of_multirun(path: Path, warnings: list[str],
+                      gains=("omega_n", "zeta")) -> set[tuple]:
+    """``omega_n`` × ``zeta`` (the plant's ``gains``) of a Hydra ``multirun.yaml`` (the task
+    overrides + defaults)."""
     from hydra.core.override_parser.overrides_parser import OverridesParser
 
     try:
         cfg = OmegaConf.load(path)
         overrides = OverridesParser.create().parse_overrides(list(cfg.hydra.overrides.task))
-        values = {"omega_n": [cfg.inner_loop.omega_n], "zeta": [cfg.inner_loop.zeta]}
+        values = {k: [cfg.inner_loop[k]] for k in gains}
         for o in overrides:
             name = o.key_or_group.removeprefix("inner_loop.")
-            if o.key_or_group in ("inner_loop.omega_n", "inner_loop.zeta"):
+            if o.key_or_group in tuple(f"inner_loop.{k}" for k in gains):
                 values[name] = list(o.sweep_iterator()) if o.is_sweep_override() else [o.value()]
-        return {_key(w, z) for w in values["omega_n"] for z in values["zeta"]}
+        return {_key(w, z) for w in values[gains[0]] for z in values[gains[1]]}
     except Exception as err:  # glob sweeps, hand-edited files, ...
         warnings.append(f"cannot read the grid of {path}: {err}")
         return set()
@@ -214,31 +259,36 @@ def _cell(value) -> str:
 
 
 def write_table(table: Table, out_dir: str | Path) -> tuple[Path, Path]:
-    """Writes ``table.csv`` (columns :data:`GRID_KEYS`, empty cell = null) and ``table.json``."""
+    """Writes ``table.csv`` (columns :data:`GRID_KEYS`, or the plant's, empty cell = null) and
+    ``table.json``."""
     out_dir = Path(out_dir)
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(GRID_KEYS)
+    writer.writerow(table.keys)
     for row in table.rows:
-        writer.writerow([_cell(row.get(k)) for k in GRID_KEYS])
+        writer.writerow([_cell(row.get(k)) for k in table.keys])
     atomic_write_text(buf.getvalue(), out_dir / "table.csv")
     atomic_write_json(table.to_json(), out_dir / "table.json")
     return out_dir / "table.csv", out_dir / "table.json"
 
 
-def _axes(table: Table) -> tuple[list[float], list[float]]:
-    keys = [_key(r["omega_n"], r["zeta"]) for r in table.rows]
-    keys += [_key(m["omega_n"], m["zeta"]) for m in table.missing]
+def _axes(table: Table, gains=None) -> tuple[list[float], list[float]]:
+    gains = gains or table.gains
+    keys = [_row_key(r, gains) for r in table.rows]
+    keys += [_row_key(m, gains) for m in table.missing]
     return sorted({k[0] for k in keys}), sorted({k[1] for k in keys})
 
 
 def format_grid(rows: list[dict], key: str, title: str, missing: list[dict] = ()) -> str:
-    """A text matrix of ``key`` (zeta rows, top = largest; omega_n columns) for the console."""
-    table = Table(_sorted(rows), list(missing))
-    ws, zs = _axes(table)
-    cells = {_key(r["omega_n"], r["zeta"]): r for r in rows}
-    lines = [f"{title} (rows zeta, columns omega_n):",
-             "zeta\\wn " + " ".join(f"{w:>6g}" for w in ws)]
+    """A text matrix of ``key`` (zeta rows, top = largest; omega_n columns) for the console;
+    another plant's rows have its own gains (their first two keys) on the axes."""
+    gains = _gains_of(rows, missing)
+    table = Table(_sorted(rows, gains), list(missing))
+    ws, zs = _axes(table, gains)
+    cells = {_row_key(r, gains): r for r in rows}
+    corner = "zeta\\wn" if gains == ("omega_n", "zeta") else f"{gains[1]}\\{gains[0]}"
+    lines = [f"{title} (rows {gains[1]}, columns {gains[0]}):",
+             f"{corner:<7} " + " ".join(f"{w:>6g}" for w in ws)]
     for z in reversed(zs):
         out = []
         for w in ws:
@@ -257,7 +307,7 @@ def _grids(table: Table, key: str):
     value = np.full((len(zs), len(ws)), np.nan)
     status = np.full((len(zs), len(ws)), "missing", dtype=object)
     for r in table.rows:
-        w, z = _key(r["omega_n"], r["zeta"])
+        w, z = _row_key(r, table.gains)
         i, j = zs.index(z), ws.index(w)
         v = r.get(key)
         value[i, j] = np.nan if v is None else float(v)
@@ -265,11 +315,11 @@ def _grids(table: Table, key: str):
     return ws, zs, value, status
 
 
-def _frame(ax, ws, zs, title: str) -> None:
+def _frame(ax, ws, zs, title: str, labels=(r"$\omega_n$ (rad/s)", r"$\zeta$")) -> None:
     ax.set_xticks(range(len(ws)), [f"{w:g}" for w in ws])
     ax.set_yticks(range(len(zs)), [f"{z:g}" for z in zs])
-    ax.set_xlabel(r"$\omega_n$ (rad/s)")
-    ax.set_ylabel(r"$\zeta$")
+    ax.set_xlabel(labels[0])
+    ax.set_ylabel(labels[1])
     ax.set_title(title)
 
 
@@ -325,7 +375,7 @@ def plot_heatmap(table: Table, key: str, path: str | Path, *, title: str, label:
                 text = f"div.\n{text}"
             ax.text(j, i, text, ha="center", va="center", fontsize=7,
                     color="white" if dark else "black")
-    _frame(ax, ws, zs, title)
+    _frame(ax, ws, zs, title, _plant(table.plant).gain_labels)
     fig.colorbar(image, ax=ax, label=label)
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -366,7 +416,7 @@ def plot_bound_heatmap(table: Table, path: str | Path) -> Path:
                 dark = _is_dark(image.cmap(image.norm(bound[i, j])))
                 ax.text(j, i, f"B={bound[i, j]:.2f}\n{s}", ha="center", va="center",
                         fontsize=6.5, color="red" if above else ("white" if dark else "black"))
-        _frame(ax, ws, zs, f"bound B, {name}")
+        _frame(ax, ws, zs, f"bound B, {name}", _plant(table.plant).gain_labels)
         fig.colorbar(image, ax=ax, label="lower bound on P(safe)")
     n = table.settings.get("num_initial_states", "N")
     fig.suptitle(f"Theorem 1: P(safe) >= B vs the measured safe probability 1-p ({n} episodes)")
@@ -404,11 +454,12 @@ def log_report(logger, table: Table, images: dict[str, Path]) -> None:
     from cascade_rl.tracking import log_metrics
 
     log_metrics(logger, _summary(table), step=0)
-    data = [[r.get(k) for k in GRID_KEYS] for r in table.rows]
+    keys = table.keys
+    data = [[r.get(k) for k in keys] for r in table.rows]
     if isinstance(logger, WandbLogger):
         import wandb
 
-        payload = {"report/grid": wandb.Table(columns=list(GRID_KEYS), data=data)}
+        payload = {"report/grid": wandb.Table(columns=list(keys), data=data)}
         payload.update({f"report/{name}": wandb.Image(str(p)) for name, p in images.items()})
         logger.experiment.log(payload)
     elif isinstance(logger, TensorboardLogger):
@@ -417,14 +468,29 @@ def log_report(logger, table: Table, images: dict[str, Path]) -> None:
         for name, p in images.items():
             logger.experiment.add_image(f"report/{name}", mpimg.imread(str(p))[..., :3],
                                         global_step=0, dataformats="HWC")
-        header = "| " + " | ".join(GRID_KEYS) + " |\n|" + "---|" * len(GRID_KEYS) + "\n"
+        header = "| " + " | ".join(keys) + " |\n|" + "---|" * len(keys) + "\n"
         body = "".join("| " + " | ".join(_cell(c) for c in row) + " |\n" for row in data)
         logger.experiment.add_text("report/grid", header + body, global_step=0)
 
 
+def _multirun_group(root: Path) -> str | None:
+    """The wandb group the jobs of the multirun under ``root`` logged to (from its
+    ``multirun.yaml``), ``None`` if it cannot be read."""
+    from cascade_rl.tracking import sweep_group
+
+    root = root if root.is_dir() else root.parent
+    for path in sorted(root.rglob("multirun.yaml")):
+        try:
+            cfg = OmegaConf.load(path)
+            return sweep_group(cfg.hydra.job.name, path.parent)
+        except Exception:  # hand-edited or partial file
+            continue
+    return None
+
+
 # ------------------------------------------------------------------------------------ main
 def build_report(source: str | Path, out_dir: str | Path | None = None, *,
-                 logger_cfg: LoggerConfig | None = None) -> dict:
+                 logger_cfg: LoggerConfig | None = None, config: dict | None = None) -> dict:
     """Collects ``source``, writes the table and the three heatmaps to ``out_dir`` and logs them.
 
     Args:
@@ -433,6 +499,11 @@ def build_report(source: str | Path, out_dir: str | Path | None = None, *,
 
     Keyword Args:
         logger_cfg (LoggerConfig, optional): tracking backend (``None`` or ``"none"``: no logging).
+        config (dict, optional): the config attached to the tracked run (the sweep passes its
+            full config; default: the table's settings and source).
+
+    The report of a transfer multirun joins the wandb group of its jobs
+    (:func:`cascade_rl.tracking.sweep_group`) unless ``logger_cfg.group`` is set.
 
     Returns:
         ``{"table": Table, "files": {name: Path}}``.
@@ -454,22 +525,25 @@ def build_report(source: str | Path, out_dir: str | Path | None = None, *,
             cmap="Reds", vmin=0.0, vmax=1.0),
         "tracking_error_heatmap": plot_heatmap(
             table, "tracking_error", out_dir / "tracking_error_heatmap.png",
-            title=r"mean tracking error $|\theta - \theta^*|$ (rad)", label="rad",
+            title=_plant(table.plant).tracking_title, label=_plant(table.plant).tracking_unit,
             cmap="viridis", log=True),
         "bound_heatmap": plot_bound_heatmap(table, out_dir / "bound_heatmap.png"),
     }
     for w in table.warnings:
         print(f"warning: {w}")
     if table.missing:
-        names = ", ".join(f"(omega_n={m['omega_n']:g}, zeta={m['zeta']:g})"
-                          for m in table.missing)
+        g = table.gains
+        names = ", ".join(f"({g[0]}={m[g[0]]:g}, {g[1]}={m[g[1]]:g})" for m in table.missing)
         print(f"missing gain pairs ({len(table.missing)}): {names}")
     print(format_grid(table.rows, "failure_probability", "failure probability", table.missing))
     print(f"wrote {csv_path}, {json_path} and {', '.join(p.name for p in images.values())} "
           f"in {out_dir}")
     if logger_cfg is not None and logger_cfg.backend != "none":
         try:
-            logger = make_logger(logger_cfg, out_dir, "report", table.settings)
+            if config is None:
+                config = {"source": str(Path(source).resolve()), "settings": table.settings}
+            logger = make_logger(logger_cfg, out_dir, "report", config,
+                                 group=_multirun_group(src) if table.source == "multirun" else None)
         except ImportError as err:  # e.g. tensorboard not installed
             raise ReportError(f"cannot log to {logger_cfg.backend}: {err} (the table and the "
                               f"heatmaps are written in {out_dir})") from err
@@ -497,9 +571,12 @@ def main(argv: list[str] | None = None) -> int:
                         help="tracking backend for the table and images (default: none)")
     parser.add_argument("--project", default="cascade_rl", help="wandb project")
     parser.add_argument("--mode", default="offline", choices=["offline", "online", "disabled"],
-                        help="wandb mode (default offline; WANDB_MODE wins when set)")
+                        help="wandb mode (default offline; WANDB_MODE=online also makes it live)")
+    parser.add_argument("--group", default=None,
+                        help="wandb group (default: a multirun's own group, see docs/tracking.md)")
     args = parser.parse_args(argv)
-    cfg = LoggerConfig(backend=args.logger, project=args.project, mode=args.mode)
+    cfg = LoggerConfig(backend=args.logger, project=args.project, mode=args.mode,
+                       group=args.group)
     try:
         build_report(args.source, args.output, logger_cfg=cfg)
     except ReportError as err:

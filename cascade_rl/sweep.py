@@ -15,6 +15,10 @@ Examples (shell)::
 
     python -m cascade_rl.sweep policy=results/policy.pt
     python -m cascade_rl.sweep policy=results/policy.pt omega_n=[2,6] zeta=[0.2,0.5] report=true
+    python -m cascade_rl.sweep env=motor_cart policy=cart.pt k_p=[0,1] k_i=[2,8] report=true
+
+Another plant sweeps its own gains (``env=motor_cart``: ``k_p`` × ``k_i``, the lists of the
+same names; rows keyed by them, :func:`cascade_rl.gain_grid.grid_keys`).
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ from __future__ import annotations
 import itertools
 import sys
 import time
+from dataclasses import asdict
 from pathlib import Path
 
 import hydra
@@ -31,6 +36,7 @@ from omegaconf import DictConfig
 
 from cascade_rl.checkpoint import atomic_write_json
 from cascade_rl.config import ConfigError, SweepConfig, register_configs, to_settings
+from cascade_rl.envs.registry import get_plant
 from cascade_rl.evaluation import evaluation_initial_states
 from cascade_rl.gain_grid import evaluate_gain_grid, load_eval_policy, run_settings, split_reduced
 
@@ -64,11 +70,13 @@ def run(cfg: SweepConfig, run_dir: str | Path, policy=None) -> dict:
 
     torch.set_num_threads(cfg.threads)
     policy = policy if policy is not None else load_eval_policy(cfg.policy, cfg.device)
+    plant = get_plant(cfg.env.name)
     if cfg.env.cost_margin:
         print(f"note: env.cost_margin={cfg.env.cost_margin} ignored: the sweep evaluates the "
-              "true cost 1{p_x > 9}")
-    pairs = list(itertools.product(cfg.omega_n, cfg.zeta))
-    ics = evaluation_initial_states(cfg.eval.num_initial_states, cfg.eval.seed)
+              f"true cost {plant.cost_text}")
+    axes = plant.grid(cfg)
+    pairs = list(itertools.product(*axes))
+    ics = evaluation_initial_states(cfg.eval.num_initial_states, cfg.eval.seed, plant=plant.name)
     t0 = time.perf_counter()
     results = evaluate_gain_grid(
         policy, [w for w, _ in pairs], [z for _, z in pairs], ics, env=cfg.env,
@@ -82,8 +90,8 @@ def run(cfg: SweepConfig, run_dir: str | Path, policy=None) -> dict:
         num_initial_states=cfg.eval.num_initial_states, seed=cfg.eval.seed, delta=cfg.delta,
         lyapunov_margin=cfg.lyapunov_margin, device=cfg.device, threads=cfg.threads,
     )
-    settings.update({"omega_n": [float(w) for w in cfg.omega_n],
-                     "zeta": [float(z) for z in cfg.zeta], "num_pairs": len(pairs),
+    settings.update({plant.gain_names[0]: [float(w) for w in axes[0]],
+                     plant.gain_names[1]: [float(z) for z in axes[1]], "num_pairs": len(pairs),
                      "wall_time_s": round(wall, 4)})
     doc = {"settings": settings, "reduced": reduced_block(reduced, cfg.delta), "grid": rows}
     path = Path(run_dir) / cfg.output
@@ -96,7 +104,10 @@ def run(cfg: SweepConfig, run_dir: str | Path, policy=None) -> dict:
     if cfg.report:
         from cascade_rl.report import build_report
 
-        build_report(path, path.parent, logger_cfg=cfg.logger)
+        build_report(path, path.parent, logger_cfg=cfg.logger, config=asdict(cfg))
+    elif cfg.logger.backend != "none":
+        print(f"note: logger.backend={cfg.logger.backend} logs the grid and the heatmaps only "
+              "with report=true")
     return doc
 
 

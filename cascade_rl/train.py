@@ -14,7 +14,7 @@ from tqdm import tqdm
 
 from cascade_rl.checkpoint import atomic_write_json
 from cascade_rl.config import ConfigError, TrainConfig, register_configs, to_settings
-from cascade_rl.tracking import finish, log_metrics, make_logger
+from cascade_rl.tracking import finish, log_metrics, log_summary, make_logger
 from cascade_rl.trainer import PPOLagrangianTrainer
 
 register_configs()
@@ -26,6 +26,10 @@ def run(cfg: TrainConfig, run_dir: str | Path) -> dict:
     ``metrics.json`` is the per-iteration history kept in the checkpoint, so a run killed and
     resumed has one entry per iteration, without gaps or duplicates.
     """
+    if cfg.safety.target_delta is not None:  # certified training (docs/certify.md)
+        from cascade_rl.certified_training import run_certified
+
+        return run_certified(cfg, run_dir)
     run_dir = Path(run_dir)
     torch.set_num_threads(cfg.threads)
     logger = make_logger(cfg.logger, run_dir, "train", asdict(cfg))
@@ -50,6 +54,8 @@ def run(cfg: TrainConfig, run_dir: str | Path) -> dict:
         trainer.save_checkpoint()
         trainer.save_policy(run_dir / cfg.output)
         atomic_write_json(trainer.history, run_dir / "metrics.json")
+        log_summary(logger, {"iterations": trainer.iteration, "frames": trainer.frames,
+                             "trained_at": trainer.trained_at})
     finally:
         bar.close()
         trainer.shutdown()

@@ -8,13 +8,14 @@ from dataclasses import asdict
 from pathlib import Path
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from torchrl.collectors import Collector
 from torchrl.envs import EnvBase, TransformedEnv
+from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from cascade_rl.checkpoint import atomic_save, load_checkpoint, save_policy
-from cascade_rl.config import TrainConfig
-from cascade_rl.envs import ReducedQuadrotorEnv
+from cascade_rl.config import ConfigError, TrainConfig
+from cascade_rl.envs.registry import get_plant
 from cascade_rl.evaluation import (
     episode_metrics,
     evaluation_initial_states,
@@ -24,21 +25,68 @@ from cascade_rl.evaluation import (
 from cascade_rl.models import GaussianHead, make_actor, make_critic
 from cascade_rl.objectives.lagrangian import LagrangeMultiplier
 from cascade_rl.objectives.ppo_lagrangian import PPOLagrangianLoss
-from cascade_rl.plants.quadrotor import QuadrotorParams
 from cascade_rl.transforms import InitialStateCurriculum
 
-__all__ = ["PPOLagrangianTrainer", "discounted_cost_estimate", "make_reduced_env"]
+__all__ = ["PPOLagrangianTrainer", "discounted_cost_estimate", "make_reduced_env",
+           "multiplier_kwargs", "reference_increments"]
 
 
 def make_reduced_env(cfg: TrainConfig, num_envs: int, *, cost_margin: float,
-                     seed: int) -> ReducedQuadrotorEnv:
-    """The reduced env of ``cfg.env`` with ``num_envs`` rows."""
-    e = cfg.env
-    return ReducedQuadrotorEnv(
-        batch_size=[num_envs], device=cfg.device, params=QuadrotorParams(noise_std=e.noise_std),
-        max_steps=e.max_steps, dF_max=e.dF_max, theta_max=e.theta_max, cost_margin=cost_margin,
-        seed=seed,
-    )
+                     seed: int) -> EnvBase:
+    """The reduced env of ``cfg.env`` (plant ``cfg.env.name``) with ``num_envs`` rows."""
+    return get_plant(cfg.env.name).make_reduced_env(cfg.env, num_envs, cost_margin=cost_margin,
+                                                    seed=seed, device=cfg.device)
+
+
+def multiplier_kwargs(cfg: TrainConfig) -> dict:
+    """:class:`LagrangeMultiplier` arguments: ``cfg.lagrangian``'s, plus with
+    ``constraint.kind="lagrangian"`` a second constraint ``D <= constraint.d_max`` (dual ascent
+    with the constraint's own steps; in PID mode ``ki = constraint.lr``, ``kp = kd = 0``, which
+    is dual ascent with that step).
+
+    Examples:
+        >>> cfg = TrainConfig()
+        >>> cfg.constraint.kind, cfg.constraint.d_max = "lagrangian", 0.05
+        >>> kw = multiplier_kwargs(cfg)
+        >>> kw["delta"], kw["lambda_0"], kw["lr"]
+        ([0.025, 0.05], [1.0, 0.0], [0.02, 0.05])
+    """
+    lg, con = cfg.lagrangian, cfg.constraint
+    kw = {"delta": lg.delta, "lambda_0": lg.lambda_0, "mode": lg.mode, "lr": lg.lr,
+          "lr_up": lg.lr_up, "lambda_max": lg.lambda_max, "kp": lg.kp, "ki": lg.ki, "kd": lg.kd,
+          "ema_alpha_p": lg.ema_alpha_p, "ema_alpha_d": lg.ema_alpha_d}
+    if con.kind != "lagrangian":
+        return kw
+    pair = {"delta": con.d_max, "lambda_0": con.lambda_0, "lr": con.lr, "kp": 0.0,
+            "ki": con.lr, "kd": 0.0, "ema_alpha_p": 0.0, "ema_alpha_d": 0.0}
+    out = {k: [kw[k], v] for k, v in pair.items()}
+    out["mode"] = lg.mode
+    out["lr_up"] = [lg.lr if lg.lr_up is None else lg.lr_up,
+                    con.lr if con.lr_up is None else con.lr_up]
+    out["lambda_max"] = None if lg.lambda_max is None and con.lambda_max is None else [
+        math.inf if v is None else v for v in (lg.lambda_max, con.lambda_max)]
+    return out
+
+
+def reference_increments(reference: torch.Tensor,
+                         traj_ids: torch.Tensor | None = None) -> torch.Tensor:
+    """Per-step reference variation ``|r_t - r_{t-1}|`` along the last dim ``[..., T]``.
+
+    0 at ``t = 0`` and wherever ``traj_ids`` changes (a new episode starts), so that the sum over
+    an episode is its ``sum_{t>=1} |r_t - r_{t-1}|`` (Theorem 1's ``D`` before the expectation).
+
+    Examples:
+        >>> reference_increments(torch.tensor([[0.0, 0.1, -0.1, -0.1]]))
+        tensor([[0.0000, 0.1000, 0.2000, 0.0000]])
+        >>> reference_increments(torch.tensor([0.0, 0.1, 0.5]), torch.tensor([0, 0, 1]))
+        tensor([0.0000, 0.1000, 0.0000])
+    """
+    inc = torch.zeros_like(reference)
+    inc[..., 1:] = (reference[..., 1:] - reference[..., :-1]).abs()
+    if traj_ids is not None:
+        new = traj_ids[..., 1:] != traj_ids[..., :-1]
+        inc[..., 1:] = torch.where(new, torch.zeros_like(inc[..., 1:]), inc[..., 1:])
+    return inc
 
 
 def discounted_cost_estimate(cost: torch.Tensor, gamma: float) -> torch.Tensor:
@@ -75,30 +123,35 @@ class PPOLagrangianTrainer:
         self.cfg, self.run_dir, self.logger = cfg, Path(run_dir), logger
         torch.manual_seed(cfg.seed)
         e, p, a = cfg.env, cfg.actor, cfg.algo
+        self.plant = plant = get_plant(e.name)
+        anchor = cfg.curriculum.anchor
+        anchor = list(plant.curriculum_anchor) if anchor is None else list(anchor)
+        if len(anchor) != plant.obs_dim:
+            raise ConfigError(
+                f"invalid config value curriculum.anchor={anchor!r}: allowed {plant.obs_dim} "
+                f"finite numbers (the outer state of {plant.name}) or null"
+            )
         base = make_reduced_env(cfg, e.num_envs, cost_margin=e.cost_margin, seed=cfg.seed)
-        self.curriculum = InitialStateCurriculum(cfg.curriculum.anchor, weight=0.0)
+        self.curriculum = InitialStateCurriculum(anchor, weight=0.0)
         self.env: EnvBase = TransformedEnv(base, self.curriculum)
         self.eval_env = make_reduced_env(cfg, cfg.eval.num_initial_states, cost_margin=0.0,
                                          seed=cfg.seed)
-        self.eval_states = evaluation_initial_states(cfg.eval.num_initial_states, cfg.eval.seed)
+        self.eval_states = evaluation_initial_states(cfg.eval.num_initial_states, cfg.eval.seed,
+                                                     plant=e.name)
+        bounds = plant.actor_spec(e, p)
         self.actor_spec = {
-            "action_low": [-min(p.dF_bound, e.dF_max), -min(p.theta_bound, e.theta_max)],
-            "action_high": [min(p.dF_bound, e.dF_max), min(p.theta_bound, e.theta_max)],
+            "action_low": bounds.pop("action_low"), "action_high": bounds.pop("action_high"),
             "hidden": list(p.hidden), "activation": p.activation,
-            "init_log_std": p.init_log_std,
+            "init_log_std": p.init_log_std, **bounds,
         }
         self.actor = make_actor(**self.actor_spec).to(cfg.device)
-        self.critic = make_critic(hidden=p.hidden, activation=p.activation).to(cfg.device)
+        ckw = plant.critic_kwargs()
+        self.critic = make_critic(hidden=p.hidden, activation=p.activation, **ckw).to(cfg.device)
         self.cost_critic = None
         if a.loss_mode == "cost_critic":
             self.cost_critic = make_critic(hidden=p.hidden, activation=p.activation,
-                                           out_key="cost_value").to(cfg.device)
-        lg = cfg.lagrangian
-        self.multiplier = LagrangeMultiplier(
-            delta=lg.delta, lambda_0=lg.lambda_0, mode=lg.mode, lr=lg.lr, lr_up=lg.lr_up,
-            lambda_max=lg.lambda_max, kp=lg.kp, ki=lg.ki, kd=lg.kd,
-            ema_alpha_p=lg.ema_alpha_p, ema_alpha_d=lg.ema_alpha_d,
-        )
+                                           out_key="cost_value", **ckw).to(cfg.device)
+        self.multiplier = LagrangeMultiplier(**multiplier_kwargs(cfg))
         self.loss = PPOLagrangianLoss(
             self.actor, self.critic, self.multiplier, cost_critic=self.cost_critic,
             mode=a.loss_mode, gamma=a.gamma, lmbda=a.lmbda, clip_epsilon=a.clip_epsilon,
@@ -170,6 +223,7 @@ class PPOLagrangianTrainer:
     def _update(self, batch: TensorDictBase) -> dict:
         a = self.cfg.algo
         self.loss.compute_advantage(batch)
+        smooth_coeff = self._smoothness_coeff()
         flat = batch.reshape(-1)
         n = flat.shape[0]
         mb = min(a.minibatch_size, n)
@@ -178,8 +232,13 @@ class PPOLagrangianTrainer:
         for _ in range(a.epochs):
             perm = torch.randperm(n, device=flat.device)
             for start in range(0, n - mb + 1, mb):
-                out = self.loss(flat[perm[start:start + mb]])
+                minibatch = flat[perm[start:start + mb]]
+                out = self.loss(minibatch)
                 actor_loss = out["loss_objective"] + out.get("loss_entropy", 0.0)
+                if smooth_coeff is not None:  # reference variation, penalised on the policy
+                    smooth = self._reference_smoothness(minibatch)
+                    actor_loss = actor_loss + smooth_coeff * smooth
+                    out.set("loss_reference_smoothness", smooth.detach())
                 critic_loss = out["loss_critic"] + out.get("loss_cost_critic", 0.0)
                 self.actor_opt.zero_grad(set_to_none=True)
                 self.critic_opt.zero_grad(set_to_none=True)
@@ -197,15 +256,78 @@ class PPOLagrangianTrainer:
     def evaluate(self) -> dict:
         """Deterministic policy on the reduced model over the fixed evaluation set."""
         rollout = rollout_from(self.eval_env, self.actor, self.eval_states)
-        m = episode_metrics(rollout)
+        m = episode_metrics(rollout, plant=self.plant.name)
         return {
             "eval/p_fail": m["failed"].float().mean().item(),
             "eval/return": m["return"].mean().item(),
             "eval/final_distance": m["final_distance"].mean().item(),
             "eval/reference_variation": m["reference_variation"].mean().item(),
             "eval/trained": float(is_trained(m, self.cfg.lagrangian.delta,
-                                             self.cfg.eval.goal_distance)),
+                                             self.cfg.eval.goal_distance) and (
+                # a reference-variation constraint is part of "trained" (docs/certify.md)
+                self.cfg.constraint.kind != "lagrangian"
+                or m["reference_variation"].mean().item() <= self.cfg.constraint.d_max)),
         }
+
+    def _reference_costs(self, batch: TensorDictBase, cost: torch.Tensor) -> dict:
+        """Reference-variation control (``cfg.constraint``), before the update.
+
+        Writes the per-step ``|theta*_t - theta*_{t-1}|`` of the collected (sampled) references
+        into ``batch`` for the loss: with the fixed coefficient as ``("next", "reward_penalty")``
+        (``kind="penalty"``), or beside the cost as ``("next", "constraint_costs")`` ``[..., 2]``
+        (``kind="lagrangian"``). Returns metrics; ``"_reference_estimate"`` is the ``D`` the
+        second multiplier is updated with (``constraint.measure``).
+        """
+        con = self.cfg.constraint
+        if con.kind == "none":
+            return {}
+        idx, bound = self.plant.reference_index, self.plant.reference_bound(self.cfg.env)
+        traj = batch.get(("collector", "traj_ids"), None)
+        inc = reference_increments(batch.get("action")[..., idx].clamp(-bound, bound), traj)
+        out = {"train/reference_variation": inc.sum(-1).mean().item()}
+        if con.penalize == "policy":  # the previous state of every step, itself at a reset
+            obs = batch.get("observation")
+            prev = torch.cat([obs[..., :1, :], obs[..., :-1, :]], dim=-2)
+            if traj is not None:
+                new = torch.ones_like(traj, dtype=torch.bool)
+                new[..., 1:] = traj[..., 1:] != traj[..., :-1]
+                prev = torch.where(new[..., None], obs, prev)
+            batch.set("prev_observation", prev)
+            inc_reward = torch.zeros_like(inc)
+        else:
+            inc_reward = inc
+        if con.kind == "penalty":
+            if con.penalize == "reward":
+                batch.set(("next", "reward_penalty"), (con.coeff * inc).unsqueeze(-1))
+            return out
+        batch.set(("next", "constraint_costs"), torch.stack([cost, inc_reward], -1))
+        estimate = out["train/reference_variation"]
+        if con.measure == "deterministic":
+            with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+                det = self.actor(batch.select("observation").clone()).get("action")[..., idx]
+            estimate = reference_increments(det.clamp(-bound, bound), traj).sum(-1).mean().item()
+            out["train/reference_variation_deterministic"] = estimate
+        out["train/lambda_reference"] = self.multiplier.lambda_[1].item()
+        out["_reference_estimate"] = estimate
+        return out
+
+    def _smoothness_coeff(self) -> float | None:
+        """The coefficient of the policy-side reference-variation term (``None``: not used)."""
+        con = self.cfg.constraint
+        if con.kind == "none" or con.penalize != "policy":
+            return None
+        return con.coeff if con.kind == "penalty" else self.multiplier.lambda_[1].item()
+
+    def _reference_smoothness(self, minibatch: TensorDictBase) -> torch.Tensor:
+        """``T * mean |theta*(s_t) - theta*(s_{t-1})|`` of the *deterministic* reference over
+        the minibatch's steps (differentiable; a per-episode D), ``constraint.penalize=policy``.
+        """
+        idx = self.plant.reference_index
+        obs = torch.cat([minibatch.get("observation"), minibatch.get("prev_observation")])
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            ref = self.actor(TensorDict({"observation": obs}, obs.shape[:-1])).get("action")
+        cur, prev = ref[..., idx].chunk(2)
+        return (cur - prev).abs().mean() * self.cfg.env.max_steps
 
     def _log_std(self) -> torch.Tensor:
         head = next(m for m in self.actor.modules() if isinstance(m, GaussianHead))
@@ -232,9 +354,11 @@ class PPOLagrangianTrainer:
             "train/discounted_cost": c_est, "train/lambda": lam,
             "train/curriculum_weight": self.curriculum.weight,
         }
+        metrics.update(self._reference_costs(batch, cost))
+        d_est = metrics.pop("_reference_estimate", None)
         metrics.update(self._update(batch))
         metrics["train/policy_log_std"] = self._log_std().mean().item()
-        self.multiplier.update(c_est)
+        self.multiplier.update(c_est if d_est is None else torch.tensor([c_est, d_est]))
         self.frames += batch.numel()
         self.iteration += 1
         dt = time.perf_counter() - t0

@@ -15,6 +15,9 @@ defaults:
 policy: results/policy.pt
 omega_n: [2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0, 11.0, 12.0]
 zeta: [0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0]
+# env=motor_cart sweeps its PI gains k_p x k_i instead (docs/motor_cart.md)
+k_p: [0.0, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0]
+k_i: [0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0]
 delta: 0.025
 lyapunov_margin: 0.2
 output: sweep.json

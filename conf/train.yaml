@@ -8,6 +8,8 @@ defaults:
   - curriculum: goal_anchor
   - logger: wandb
   - eval: default
+  - constraint: none
+  - inner_loop: pd
   - _self_
 
 seed: 0

@@ -25,6 +25,6 @@ hydra:
     dir: outputs/transfer/${now:%Y-%m-%d_%H-%M-%S}
   sweep:
     dir: multirun/transfer/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${hydra.job.num}_omega_n=${inner_loop.omega_n}_zeta=${inner_loop.zeta}
+    subdir: ${hydra.job.num}_${cascade_gains:${env.name},${inner_loop}}
   job:
     chdir: false

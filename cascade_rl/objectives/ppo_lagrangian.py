@@ -29,10 +29,16 @@ class PPOLagrangianLoss(LossModule):
     within an iteration; the multiplier is updated by the training loop from the iteration's
     cost estimate. The actor and critic terms come from TorchRL's :class:`ClipPPOLoss`.
 
+    Several constraints (a multiplier with ``n > 1``, ``"penalized_reward"`` mode only): the
+    batch carries their per-step costs as ``("next", "constraint_costs")`` ``[*B, T, n]`` and the
+    penalised reward is ``r - sum_i lambda_i c_i`` (:meth:`LagrangeMultiplier.penalty`). A fixed,
+    multiplier-free penalty (e.g. the reference variation in penalty form) is read from
+    ``("next", "reward_penalty")`` ``[*B, T, 1]`` when the batch has it and subtracted as well.
+
     Args:
         actor (ProbabilisticActor): the policy (``"observation" -> "action"``, with log-prob).
         critic (ValueOperator): reward (or penalized-reward) critic writing ``"state_value"``.
-        multiplier (LagrangeMultiplier): one constraint.
+        multiplier (LagrangeMultiplier): one constraint (or several, see above).
 
     Keyword Args:
         cost_critic (ValueOperator, optional): writes ``"cost_value"``; required in
@@ -73,6 +79,9 @@ class PPOLagrangianLoss(LossModule):
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
         if mode == "cost_critic" and cost_critic is None:
             raise ValueError("mode='cost_critic' needs a cost_critic")
+        if mode == "cost_critic" and multiplier.n != 1:
+            raise ValueError(f"mode='cost_critic' supports one constraint, the multiplier has "
+                             f"n={multiplier.n}; use mode='penalized_reward'")
         for name, value, lo, hi in (("gamma", gamma, 0.0, 1.0), ("lmbda", lmbda, 0.0, 1.0),
                                     ("clip_epsilon", clip_epsilon, 0.0, 1.0)):
             if not lo < value <= hi:
@@ -116,12 +125,25 @@ class PPOLagrangianLoss(LossModule):
 
         Args:
             batch (TensorDictBase): ``[*B, T]`` rollout with ``("next", "reward")`` and
-                ``("next", "cost")``; time is the last batch dim.
+                ``("next", "cost")`` (and ``("next", "constraint_costs")`` for ``n > 1``
+                constraints, optionally ``("next", "reward_penalty")``); time is the last
+                batch dim.
         """
         lam = self.multiplier.lambda_.to(batch.device).squeeze(-1)
         reward, cost = batch.get(("next", "reward")), batch.get(("next", "cost"))
+        fixed = batch.get(("next", "reward_penalty"), None)
+        if fixed is not None:
+            reward = reward - fixed
         if self.mode == "penalized_reward":
-            batch.set(("next", "penalized_reward"), self.reward_scale * (reward - lam * cost))
+            if self.multiplier.n == 1:
+                penalty = lam * cost
+            else:
+                costs = batch.get(("next", "constraint_costs"), None)
+                if costs is None or costs.shape[-1] != self.multiplier.n:
+                    raise KeyError(f"{self.multiplier.n} constraints need their per-step costs "
+                                   "as ('next', 'constraint_costs') [..., n] in the batch")
+                penalty = self.multiplier.penalty(costs).unsqueeze(-1)
+            batch.set(("next", "penalized_reward"), self.reward_scale * (reward - penalty))
             self.gae(batch)
         else:
             batch.set(("next", "scaled_reward"), self.reward_scale * reward)

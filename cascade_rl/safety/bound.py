@@ -63,6 +63,7 @@ __all__ = [
     "dlyap",
     "p_norm",
     "analytic_alpha_beta",
+    "lyapunov_certificate",
     "fit_alpha_beta",
     "lipschitz_tv",
     "transfer_bound",
@@ -101,7 +102,8 @@ class ContractionCertificate(NamedTuple):
 
     All fields have leading gain shape ``[*G]``. Entries where the error dynamics do not
     contract (``contracts == False``) have ``alpha = inf`` and NaN in ``P``, ``beta``,
-    ``c_e`` and ``p11``.
+    ``c_e`` and ``p11``. The shapes below are the PD pitch loop's (``n = 3``); from
+    :func:`lyapunov_certificate` they are ``[*G, n, n]`` and ``[*G, n]``.
 
     Attributes:
         A: Error-state transition matrix, ``[*G, 3, 3]``.
@@ -335,6 +337,36 @@ def analytic_alpha_beta(
         True
     """
     A, B = error_dynamics(omega_n, zeta, dt, T_f)
+    return lyapunov_certificate(A, B, Q, margin)
+
+
+def lyapunov_certificate(
+    A: Tensor,
+    B: Tensor,
+    Q: Tensor | None = None,
+    margin: Tensor | float = 1.0,
+) -> ContractionCertificate:
+    """The certificate of :func:`analytic_alpha_beta` for any linear error dynamics.
+
+    ``xi_{t+1} = A xi_t + B dr_{t+1}`` with the tracked error in ``xi[..., 0]``: ``alpha``,
+    ``beta``, ``c_e`` and ``p11`` as in :func:`analytic_alpha_beta`, for an ``n``-dimensional
+    error state (e.g. another plant's inner loop; ``n = 3`` for the PD pitch loop).
+
+    Args:
+        A: Error-state transition matrices ``[*G, n, n]``.
+        B: Reference-increment input vectors ``[*G, n]``.
+        Q: Positive-definite ``[n, n]`` or ``[*G, n, n]`` Lyapunov weight (identity default).
+        margin: as in :func:`analytic_alpha_beta`, in ``(0, 1]``.
+
+    Returns:
+        A :class:`ContractionCertificate` with ``[*G]``-shaped fields.
+
+    Examples:
+        >>> cert = lyapunov_certificate(torch.tensor([[0.5]]), torch.tensor([-1.0]))
+        >>> round(float(cert.alpha), 4), round(float(cert.beta), 4), bool(cert.contracts)
+        (0.5, 1.1547, True)
+    """
+    A, B = _t(A), _t(B)
     batch = A.shape[:-2]
     rho = torch.linalg.eigvals(A).abs().amax(dim=-1)
     stable = rho < 1.0

@@ -2,6 +2,7 @@
 
 from cascade_rl.transforms.curriculum import InitialStateCurriculum
 from cascade_rl.transforms.inner_loop import InnerLoop, PDController, PDInnerLoop
+from cascade_rl.transforms.pi_controller import PIController, PIInnerLoop
 from cascade_rl.transforms.reference_rate import ReferenceRateFilter
 
 __all__ = [
@@ -9,5 +10,7 @@ __all__ = [
     "InnerLoop",
     "PDController",
     "PDInnerLoop",
+    "PIController",
+    "PIInnerLoop",
     "ReferenceRateFilter",
 ]

@@ -4,7 +4,9 @@
 action are inner-state references, which tensordict key holds the plant's inner state, and a
 controller ``u = K(r, x, *extras)``; on the inverse path it turns the policy action into the
 plant action, and it presents the reduced action spec to the policy. :class:`PDController` and
-:class:`PDInnerLoop` are the PD law of SPEC §3 on top of it.
+:class:`PDInnerLoop` are the PD law of SPEC §3 on top of it. A controller may also carry a state of
+its own (e.g. a PI law's integrator, :class:`~cascade_rl.transforms.PIController`), which the loop
+keeps in the tensordict.
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ from collections.abc import Sequence
 
 import torch
 from tensordict import TensorDictBase
-from tensordict.utils import NestedKey
+from tensordict.utils import NestedKey, expand_as_right
 from torch import nn
 from torchrl.data import Bounded, Composite, TensorSpec, Unbounded
 from torchrl.envs.transforms import Transform
@@ -119,6 +121,13 @@ class InnerLoop(Transform):
     ``[*B, n_u]``) and ``tracking_error_key`` (``|x[..., tracked_index] - r|`` at the state where
     ``r`` is issued, ``[*B, n_ref]``).
 
+    Controller state: a controller with an attribute ``state_size = k > 0`` (e.g. an integrator)
+    is called as ``u, s_t = controller(r, x, s_{t-1}, *extras)``. The loop keeps ``s`` under
+    ``controller_state_key`` (``[*B, k]``, an observation and a state entry, so it is per-env and
+    travels through ``SerialEnv``/``ParallelEnv``): ``s_{t-1}`` at the root of step t, ``s_t``
+    under ``"next"``; zeros after a reset (masked rows only on a partial reset). Without
+    ``state_size`` (or with 0) the controller is stateless and no key is added.
+
     Args:
         controller (nn.Module): ``u = controller(r, x, *extras)``, ``[*B, len(control_index)]``.
         action_spec (Bounded): the reduced-order action spec the policy sees, shape ``[*B, n_a]``.
@@ -133,6 +142,10 @@ class InnerLoop(Transform):
         action_key (NestedKey): Defaults to ``"action"``.
         plant_action_key (NestedKey): Defaults to ``"plant_action"``.
         tracking_error_key (NestedKey): Defaults to ``"tracking_error"``.
+        controller_state_key (NestedKey): the controller's carried state, if it has one.
+            Defaults to ``"controller_state"``.
+        controller_state_update_key (NestedKey): where ``s_t`` is written on the inverse path
+            (transient, not an observation). Defaults to ``"controller_state_update"``.
     """
 
     def __init__(
@@ -149,6 +162,8 @@ class InnerLoop(Transform):
         action_key: NestedKey = "action",
         plant_action_key: NestedKey = "plant_action",
         tracking_error_key: NestedKey = "tracking_error",
+        controller_state_key: NestedKey = "controller_state",
+        controller_state_update_key: NestedKey = "controller_state_update",
     ):
         if not isinstance(action_spec, Bounded):
             raise ValueError(
@@ -185,6 +200,11 @@ class InnerLoop(Transform):
         self.plant_action_key, self.tracking_error_key = plant_action_key, tracking_error_key
         self._low = action_spec.space.low.reshape(-1, n_a)[0]
         self._high = action_spec.space.high.reshape(-1, n_a)[0]
+        self.state_size = int(getattr(controller, "state_size", 0))
+        if self.state_size < 0:
+            raise ValueError(f"controller.state_size must be >= 0, got {self.state_size}")
+        self.controller_state_key = controller_state_key
+        self.controller_state_update_key = controller_state_update_key
 
     def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get(self.action_key)
@@ -201,7 +221,11 @@ class InnerLoop(Transform):
                     "provides it, put the filter after the inner loop in the Compose (inverse "
                     "transforms run last to first)"
                 )
-        u = self.controller(ref, x, *extras)
+        if self.state_size:
+            u, state = self.controller(ref, x, tensordict.get(self.controller_state_key), *extras)
+            tensordict.set(self.controller_state_update_key, state)  # _step carries it to "next"
+        else:
+            u = self.controller(ref, x, *extras)
         plant = action.new_empty((*action.shape[:-1], self.n_plant))
         plant[..., self.control_index] = u
         plant[..., self.plant_feed_index] = action[..., self.feedthrough_index] + (
@@ -215,6 +239,10 @@ class InnerLoop(Transform):
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase):
         next_tensordict.set(self.plant_action_key, tensordict.get(self.plant_action_key))
         next_tensordict.set(self.tracking_error_key, tensordict.get(self.tracking_error_key))
+        if self.state_size:
+            next_tensordict.set(
+                self.controller_state_key, tensordict.get(self.controller_state_update_key)
+            )
         return next_tensordict
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
@@ -229,6 +257,14 @@ class InnerLoop(Transform):
             self.tracking_error_key,
             torch.zeros((*shape, len(self.reference_index)), device=device),
         )
+        if self.state_size:
+            fresh = torch.zeros((*shape, self.state_size), device=device)
+            source = tensordict if tensordict is not None else tensordict_reset.empty()
+            reset = source.get("_reset", None)
+            current = source.get(self.controller_state_key, None)
+            if reset is not None and current is not None:
+                fresh = torch.where(expand_as_right(reset.reshape(shape), fresh), fresh, current)
+            tensordict_reset.set(self.controller_state_key, fresh)
         return tensordict_reset
 
     def transform_action_spec(self, action_spec: TensorSpec) -> TensorSpec:
@@ -253,7 +289,26 @@ class InnerLoop(Transform):
         observation_spec[self.tracking_error_key] = Unbounded(
             (*shape, len(self.reference_index)), device=device
         )
+        if self.state_size:
+            observation_spec[self.controller_state_key] = Unbounded(
+                (*shape, self.state_size), device=device
+            )
         return observation_spec
+
+    def transform_state_spec(self, state_spec: Composite) -> Composite:
+        if not self.state_size:
+            return state_spec
+        shape, device = state_spec.shape, state_spec.device
+        state_spec[self.controller_state_key] = Unbounded((*shape, self.state_size), device=device)
+        return state_spec
+
+    def transform_input_spec(self, input_spec: Composite) -> Composite:
+        if self.state_size and input_spec.get("full_state_spec", None) is None:
+            input_spec = input_spec.clone()
+            input_spec["full_state_spec"] = Composite(
+                shape=input_spec.shape, device=input_spec.device
+            )
+        return super().transform_input_spec(input_spec)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         raise NotImplementedError("InnerLoop reads the plant state: it only runs inside an env.")

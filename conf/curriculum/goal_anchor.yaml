@@ -1,5 +1,6 @@
-# Start episodes near (8.925, 9), strictly inside the safe part of the goal ball, then release.
+# Start episodes near a point strictly inside the safe part of the goal ball, then release.
+# anchor null: the plant's own point (quadrotor [8.925, 0, 9, 0], motor_cart [0.8, 0]).
 enabled: true
-anchor: [8.925, 0.0, 9.0, 0.0]
+anchor: null
 start_weight: 1.0
 decay_iterations: 60

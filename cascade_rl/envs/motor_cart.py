@@ -1,0 +1,241 @@
+"""Reduced- and full-order motor-cart envs and the cart's closed loop (``docs/motor_cart.md``).
+
+A second cascade plant on the same env base and inner-loop transform as the quadrotor, built
+without touching the quadrotor code: a cart on a rail whose motor force lags its command.
+
+Key layout (batch shape ``B``):
+
+============================  ==========  ================================================
+key                           shape       meaning
+============================  ==========  ================================================
+``"observation"``             ``[*B, 2]``  ``[x, v]`` (m, m/s): outer state
+``"inner_state"`` (full)      ``[*B, 1]``  ``[f]`` (N): the motor force
+``"action"`` (reduced)        ``[*B, 1]``  ``[f*]`` (N): the force reference
+``"action"`` (full)           ``[*B, 1]``  ``[u]`` (N): the motor command
+``"controller_state"`` (cl.)  ``[*B, 1]``  the PI integrator ``q`` (N·s)
+``"step_count"``              ``[*B, 1]``  steps since reset (int64)
+``("next", "reward")``        ``[*B, 1]``  task reward of the post-step state
+``("next", "cost")``          ``[*B, 1]``  ``1{x > x_max - cost_margin}`` of the post-step state
+============================  ==========  ================================================
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from torchrl.data import Bounded
+from torchrl.envs import TransformedEnv
+
+from cascade_rl.envs.base import CascadeEnvBase
+from cascade_rl.plants import motor_cart as cart
+from cascade_rl.transforms.pi_controller import PIInnerLoop
+from cascade_rl.validation import check_positive
+
+__all__ = ["ReducedMotorCartEnv", "FullMotorCartEnv", "make_motor_cart_closed_loop_env"]
+
+
+class _MotorCartEnv(CascadeEnvBase):
+    """Shared parameters, sampling, reward and cost of the two cart envs."""
+
+    def __init__(self, state_dims, action_low, action_high, *, params, task, cost_margin,
+                 batch_size, device, max_steps, seed):
+        params = params or cart.MotorCartParams()
+        batch = torch.Size([batch_size] if isinstance(batch_size, int) else batch_size)
+        for name in ("mass", "motor_time_constant", "dt", "noise_std"):
+            value = getattr(params, name)
+            try:
+                ok = torch.broadcast_shapes(value.shape, batch) == batch
+            except RuntimeError:
+                ok = False
+            if not ok:
+                raise ValueError(
+                    f"params.{name} of shape {tuple(value.shape)} does not broadcast to the "
+                    f"batch shape {tuple(batch)}"
+                )
+        self.params = params.to(device)
+        self.task = task or cart.MotorCartTask()
+        self.cost_margin = float(check_positive("cost_margin", cost_margin, allow_zero=True))
+        super().__init__(state_dims, action_low, action_high, batch_size=batch, device=device,
+                         max_steps=max_steps, seed=seed)
+
+    def _outer_noise(self, shape: torch.Size) -> torch.Tensor | None:
+        if not bool((self.params.noise_std > 0).any()):
+            return None
+        return torch.randn((*shape, 1), generator=self.rng, device=self.device)
+
+    def _sample_state(self, shape):
+        return {"observation": cart.sample_initial_state(shape, self.rng, self.device)}
+
+    def _reward_cost(self, next_state):
+        s = next_state["observation"]
+        return cart.reward(s, self.task), cart.cost(s, self.task, self.cost_margin)
+
+
+class ReducedMotorCartEnv(_MotorCartEnv):
+    """Reduced-order cart: the force reference ``f*`` acts on the cart directly.
+
+    State ``"observation"`` = ``[x, v]``; action ``[f*]`` clipped to ``[-force_max, force_max]``.
+
+    Keyword Args:
+        batch_size (int or sequence of int): batch shape ``B``. Defaults to 1.
+        device (torch.device or str): Defaults to ``"cpu"``.
+        params (MotorCartParams, optional): physics; fields may carry the batch shape.
+        task (MotorCartTask, optional): goal and safe set.
+        max_steps (int): horizon T. Defaults to 100 (5 s).
+        force_max (float): force-reference bound in N. Defaults to 2.
+        cost_margin (float): training-only tightening of the safe set in m. Defaults to 0.
+        seed (int, optional): seed of the env's generator.
+
+    Examples:
+        >>> from torchrl.envs.utils import check_env_specs
+        >>> env = ReducedMotorCartEnv(batch_size=[4], seed=0)
+        >>> check_env_specs(env)
+        >>> env.rollout(3)["next", "observation"].shape
+        torch.Size([4, 3, 2])
+    """
+
+    def __init__(
+        self,
+        *,
+        batch_size: int | Sequence[int] = 1,
+        device: torch.device | str = "cpu",
+        params: cart.MotorCartParams | None = None,
+        task: cart.MotorCartTask | None = None,
+        max_steps: int = 100,
+        force_max: float = 2.0,
+        cost_margin: float = 0.0,
+        seed: int | None = None,
+    ):
+        spec = self.reduced_action_spec((), force_max)
+        super().__init__({"observation": 2}, spec.space.low, spec.space.high, params=params,
+                         task=task, cost_margin=cost_margin, batch_size=batch_size,
+                         device=device, max_steps=max_steps, seed=seed)
+
+    @staticmethod
+    def reduced_action_spec(batch_size: Sequence[int], force_max: float = 2.0,
+                            device=None) -> Bounded:
+        """Reduced action spec: ``[f*] ∈ [-force_max, force_max]`` (N)."""
+        force_max = float(check_positive("force_max", force_max))
+        high = torch.tensor([force_max], device=device).expand(*batch_size, 1)
+        return Bounded(-high.clone(), high.clone(), device=device)
+
+    def _transition(self, state, action):
+        obs = state["observation"]
+        return {"observation": cart.outer_step(obs, action, self.params,
+                                               self._outer_noise(obs.shape[:-1]))}
+
+
+class FullMotorCartEnv(_MotorCartEnv):
+    """Full-order cart with the motor command ``[u]`` (N) as its action.
+
+    State: ``"observation"`` = ``[x, v]`` and ``"inner_state"`` = ``[f]`` (zero at reset unless
+    given). The command is clipped to ``|u| <= command_max``.
+
+    Keyword Args:
+        batch_size, device, params, task, max_steps, cost_margin, seed: as
+            :class:`ReducedMotorCartEnv`.
+        command_max (float): motor-command bound in N. Defaults to 10 (our choice).
+
+    Examples:
+        >>> from torchrl.envs.utils import check_env_specs
+        >>> env = FullMotorCartEnv(batch_size=[2], seed=0)
+        >>> check_env_specs(env)
+        >>> env.reset()["inner_state"]
+        tensor([[0.],
+                [0.]])
+    """
+
+    def __init__(
+        self,
+        *,
+        batch_size: int | Sequence[int] = 1,
+        device: torch.device | str = "cpu",
+        params: cart.MotorCartParams | None = None,
+        task: cart.MotorCartTask | None = None,
+        max_steps: int = 100,
+        command_max: float = 10.0,
+        cost_margin: float = 0.0,
+        seed: int | None = None,
+    ):
+        command_max = float(check_positive("command_max", command_max))
+        super().__init__({"observation": 2, "inner_state": 1}, torch.tensor([-command_max]),
+                         torch.tensor([command_max]), params=params, task=task,
+                         cost_margin=cost_margin, batch_size=batch_size, device=device,
+                         max_steps=max_steps, seed=seed)
+
+    def _sample_state(self, shape):
+        state = super()._sample_state(shape)
+        state["inner_state"] = torch.zeros((*shape, 1), device=self.device)
+        return state
+
+    def _transition(self, state, action):
+        obs, force = state["observation"], state["inner_state"]
+        return {
+            "observation": cart.outer_step(obs, force, self.params,
+                                           self._outer_noise(obs.shape[:-1])),
+            "inner_state": cart.inner_step(force, action, self.params),
+        }
+
+
+def make_motor_cart_closed_loop_env(
+    batch_size: int | Sequence[int] = 1,
+    k_p: float | torch.Tensor = 1.0,
+    k_i: float | torch.Tensor = 8.0,
+    *,
+    device: torch.device | str = "cpu",
+    params: cart.MotorCartParams | None = None,
+    task: cart.MotorCartTask | None = None,
+    max_steps: int = 100,
+    force_max: float = 2.0,
+    command_max: float = 10.0,
+    feedforward: float = 0.0,
+    cost_margin: float = 0.0,
+    seed: int | None = None,
+) -> TransformedEnv:
+    """The closed-loop full-order cart, whose action spec is the reduced cart's ``[f*]``.
+
+    ``TransformedEnv(FullMotorCartEnv, PIInnerLoop)``: on each step the PI law turns the policy's
+    force reference into the motor command (``u = k_p e + k_i q``, ``e = f* - f``,
+    ``q <- q + dt e``) and the plant steps. A policy trained on :class:`ReducedMotorCartEnv` runs
+    on it unchanged. No reference-rate filter: the PI law needs no reference derivative.
+
+    Args:
+        batch_size (int or sequence of int): batch shape ``B``. Defaults to 1.
+        k_p (float or Tensor): proportional gain, scalar or ``[*B]``. Defaults to 1.
+        k_i (float or Tensor): integral gain in 1/s, scalar or ``[*B]``. Defaults to 8.
+
+    Keyword Args:
+        device, params, task, max_steps, command_max, cost_margin, seed: see
+            :class:`FullMotorCartEnv`.
+        force_max (float): bound of the force reference in N. Defaults to 2.
+        feedforward (float): reference feed-forward of the PI law. Defaults to 0.
+
+    Examples:
+        >>> from torchrl.envs.utils import check_env_specs
+        >>> env = make_motor_cart_closed_loop_env(3, k_p=torch.tensor([0.5, 1, 2]), seed=0)
+        >>> check_env_specs(env)
+        >>> env.action_spec == ReducedMotorCartEnv(batch_size=[3]).action_spec
+        True
+    """
+    params = params or cart.MotorCartParams()
+    base = FullMotorCartEnv(batch_size=batch_size, device=device, params=params, task=task,
+                            max_steps=max_steps, command_max=command_max,
+                            cost_margin=cost_margin, seed=seed)
+    for name, value in (("k_p", k_p), ("k_i", k_i)):
+        shape = torch.as_tensor(value).shape
+        try:
+            ok = torch.broadcast_shapes(shape, base.batch_size) == base.batch_size
+        except RuntimeError:
+            ok = False
+        if not ok:
+            raise ValueError(f"{name} of shape {tuple(shape)} does not broadcast to the batch "
+                             f"shape {tuple(base.batch_size)}")
+    spec = ReducedMotorCartEnv.reduced_action_spec(base.batch_size, force_max, base.device)
+    dt = params.dt
+    if dt.ndim:
+        raise ValueError("the closed-loop cart needs a scalar dt (the PI law's integrator step)")
+    loop = PIInnerLoop(torch.as_tensor(k_p, device=base.device),
+                       torch.as_tensor(k_i, device=base.device), spec, dt=float(dt),
+                       feedforward=feedforward).to(base.device)
+    return TransformedEnv(base, loop)

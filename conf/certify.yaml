@@ -1,0 +1,33 @@
+# python -m cascade_rl.certify policy=PATH inner_loop.omega_n=6 inner_loop.zeta=0.7 \
+#     env.noise_std=2.0 target_delta=0.5 [omega_n=[2,6] zeta=[0.2,0.7]] [key=value ...]
+# The Theorem-1 terms of the policy from rollouts at one gain pair (or the grid omega_n x zeta),
+# its bound, and the reduced-order delta_R = target_delta - L/(1-alpha)(e0 + beta D) that a
+# retrained policy (with the same e0, D) would need for a full-order failure <= target_delta.
+# Writes certify.json and certify.csv in the run dir (docs/certify.md). noise_std is
+# env.noise_std (both models); without noise L is infinite and no delta_R exists.
+defaults:
+  - certify_schema
+  - env: quadrotor_paper
+  - inner_loop: pd
+  - logger: none
+  - _self_
+
+policy: results/policy.pt
+omega_n: null
+zeta: null
+target_delta: 0.05
+delta: 0.025
+lyapunov_margin: 0.2
+output: certify.json
+table: certify.csv
+device: cpu
+threads: 1
+eval:
+  num_initial_states: 100
+  seed: 2024
+
+hydra:
+  run:
+    dir: outputs/certify/${now:%Y-%m-%d_%H-%M-%S}
+  job:
+    chdir: false

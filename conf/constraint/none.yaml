@@ -1,0 +1,2 @@
+# No reference-variation control (the default): the multiplier has one constraint, the cost.
+kind: none
