@@ -76,7 +76,7 @@ DESCRIPTIONS: dict[str, str] = {
     # logger
     "logger.backend": "`wandb` (offline by default), `csv`, `tensorboard` or `none`",
     "logger.project": "wandb project",
-    "logger.mode": "wandb mode: `offline`, `online`, `disabled` (the environment's WANDB_MODE wins)",
+    "logger.mode": "wandb mode: `offline`, `online`, `disabled` (online if this or WANDB_MODE says so; `disabled` wins)",
     "logger.group": "wandb group (null: none)",
     # eval
     "eval.num_initial_states": "N, the fixed evaluation initial conditions (SPEC §6)",
