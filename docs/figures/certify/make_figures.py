@@ -147,13 +147,16 @@ def plot(rows: list[dict]) -> None:
     ax2 = ax.twinx()
     ax2.plot(list(x), [b["full_failure_mean"] for b in base], "ko-",
              label="full-order p_fail (grid mean)")
+    ax2.plot(list(x), [b["full_failure_max"] for b in base], "rs-",
+             label="full-order p_fail (grid max)")
     ax2.plot(list(x), [b["pairs_failing"] / b["num_pairs"] for b in base], "k^--",
              label="fraction of pairs with failures")
-    ax2.set_ylim(0, 1)
+    ax2.set_ylim(0, 1.45)
     ax2.set_ylabel("probability / fraction")
     h1, l1 = ax.get_legend_handles_labels()
     h2, l2 = ax2.get_legend_handles_labels()
-    ax.legend(h1 + h2, l1 + l2, fontsize=7, loc="upper left")
+    ax.set_ylim(0, 1.45 * max(b["closed_loop_D_mean"] for b in base))
+    ax.legend(h1 + h2, l1 + l2, fontsize=7, loc="upper right", ncol=2)
     ax.set_title("(a) noise-free: D and full-order failure")
     # (b) the transfer term vs noise
     ax = axes[1]
