@@ -44,10 +44,10 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
 from cascade_rl.checkpoint import atomic_write_json, atomic_write_text
-from cascade_rl.config import CertifyConfig, ConfigError, register_configs, to_settings
+from cascade_rl.config import CertifyConfig, register_configs
 from cascade_rl.envs.registry import get_plant
 from cascade_rl.evaluation import evaluation_initial_states
-from cascade_rl.gain_grid import evaluate_gain_grid, load_eval_policy, run_settings
+from cascade_rl.gain_grid import evaluate_gain_grid, load_eval_policy, run_policy_job, run_settings
 from cascade_rl.safety import NO_CONTRACTION, NO_NOISE, REASONS, certified_delta_r
 from cascade_rl.tracking import finish, log_metrics, make_logger
 
@@ -396,14 +396,7 @@ def run(cfg: CertifyConfig, run_dir: str | Path, policy=None) -> dict:
 
 def run_from_config(cfg: DictConfig, run_dir: str | Path) -> int:
     """Validates ``cfg``, loads the policy and runs; returns the exit code (2 on a bad input)."""
-    try:
-        settings = to_settings(cfg, CertifyConfig)
-        policy = load_eval_policy(settings.policy, settings.device)
-    except (ConfigError, FileNotFoundError, ValueError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
-    run(settings, run_dir, policy)
-    return 0
+    return run_policy_job(cfg, CertifyConfig, run, run_dir)
 
 
 @hydra.main(config_path="../conf", config_name="certify", version_base=None)

@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -51,7 +52,7 @@ from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
 from cascade_rl.checkpoint import load_policy
-from cascade_rl.config import EnvConfig, InnerLoopConfig
+from cascade_rl.config import ConfigError, EnvConfig, InnerLoopConfig, to_settings
 from cascade_rl.envs.registry import PlantSpec, get_plant
 from cascade_rl.safety import (
     NO_CONTRACTION,
@@ -64,8 +65,8 @@ from cascade_rl.safety import (
 
 __all__ = [
     "PAIR_KEYS", "GRID_KEYS", "REDUCED_KEYS", "DIVERGED_REASON", "SATURATED_REASON",
-    "evaluate_gain_grid", "evaluate_reduced", "load_eval_policy", "split_reduced",
-    "run_settings", "grid_keys", "pair_keys",
+    "evaluate_gain_grid", "evaluate_reduced", "load_eval_policy", "run_policy_job",
+    "split_reduced", "run_settings", "grid_keys", "pair_keys",
 ]
 
 #: Reason of a vacuous bound at a pair whose closed loop went non-finite.
@@ -136,6 +137,27 @@ def load_eval_policy(path: str | Path, device: str | torch.device = "cpu"):
 
 
 @torch.no_grad()
+
+def run_policy_job(cfg, schema: type, run, run_dir: str | Path) -> int:
+    """The shared body of the policy entry points (``transfer``, ``sweep``, ``certify``).
+
+    Validates ``cfg`` against ``schema``, loads ``settings.policy`` with
+    :func:`load_eval_policy` and calls ``run(settings, run_dir, policy)``.
+
+    Returns:
+        0, or 2 after printing ``error: ...`` when a config value is invalid or the policy file
+        is missing or corrupt (nothing is written then).
+    """
+    try:
+        settings = to_settings(cfg, schema)
+        policy = load_eval_policy(settings.policy, settings.device)
+    except (ConfigError, FileNotFoundError, ValueError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    run(settings, run_dir, policy)
+    return 0
+
+
 def _rollout(env: EnvBase, policy, initial_states: torch.Tensor, steps: int,
              plant: PlantSpec | None = None, gains: tuple | None = None) -> dict:
     """Deterministic rollout from ``initial_states`` keeping only what the figures need.

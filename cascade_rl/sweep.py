@@ -35,10 +35,16 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
 from cascade_rl.checkpoint import atomic_write_json
-from cascade_rl.config import ConfigError, SweepConfig, register_configs, to_settings
+from cascade_rl.config import SweepConfig, register_configs
 from cascade_rl.envs.registry import get_plant
 from cascade_rl.evaluation import evaluation_initial_states
-from cascade_rl.gain_grid import evaluate_gain_grid, load_eval_policy, run_settings, split_reduced
+from cascade_rl.gain_grid import (
+    evaluate_gain_grid,
+    load_eval_policy,
+    run_policy_job,
+    run_settings,
+    split_reduced,
+)
 
 __all__ = ["run", "run_from_config", "reduced_block", "main"]
 
@@ -113,14 +119,7 @@ def run(cfg: SweepConfig, run_dir: str | Path, policy=None) -> dict:
 
 def run_from_config(cfg: DictConfig, run_dir: str | Path) -> int:
     """Validates ``cfg``, loads the policy and runs; returns the exit code (2 on a bad input)."""
-    try:
-        settings = to_settings(cfg, SweepConfig)
-        policy = load_eval_policy(settings.policy, settings.device)
-    except (ConfigError, FileNotFoundError, ValueError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
-    run(settings, run_dir, policy)
-    return 0
+    return run_policy_job(cfg, SweepConfig, run, run_dir)
 
 
 @hydra.main(config_path="../conf", config_name="sweep", version_base=None)

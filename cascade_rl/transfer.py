@@ -31,10 +31,10 @@ from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
 from cascade_rl.checkpoint import atomic_write_json
-from cascade_rl.config import ConfigError, TransferConfig, register_configs, to_settings
+from cascade_rl.config import TransferConfig, register_configs
 from cascade_rl.envs.registry import get_plant
 from cascade_rl.evaluation import evaluation_initial_states
-from cascade_rl.gain_grid import evaluate_gain_grid, load_eval_policy, run_settings
+from cascade_rl.gain_grid import evaluate_gain_grid, load_eval_policy, run_policy_job, run_settings
 from cascade_rl.tracking import finish, log_metrics, log_summary, make_logger
 
 __all__ = ["run", "run_from_config", "format_pair", "main"]
@@ -137,14 +137,7 @@ def run_from_config(cfg: DictConfig, run_dir: str | Path) -> int:
     A bad config value, or a missing or corrupt policy file, prints ``error: ...`` naming it
     and writes nothing.
     """
-    try:
-        settings = to_settings(cfg, TransferConfig)
-        policy = load_eval_policy(settings.policy, settings.device)
-    except (ConfigError, FileNotFoundError, ValueError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
-    run(settings, run_dir, policy)
-    return 0
+    return run_policy_job(cfg, TransferConfig, run, run_dir)
 
 
 class JobFailed(RuntimeError):
