@@ -192,3 +192,17 @@ def test_eval_policy_acts_like_the_saved_policy(tmp_path):
     obs = TensorDict({"observation": evaluation_initial_states(64)}, [64])
     fast, ref = load_eval_policy(path)(obs.clone()), load_policy(path)(obs.clone())
     assert torch.equal(fast["action"], ref["action"])
+
+
+def test_same_seed_same_grid_different_seed_differs(policy):
+    """Determinism on CPU: with velocity noise on, the seed alone decides the grid."""
+    env = EnvConfig(max_steps=30, noise_std=0.3)
+    ics = evaluation_initial_states(16)
+
+    def grid(seed):
+        return evaluate_gain_grid(policy, WN, ZETA, ics, env=env, inner_loop=InnerLoopConfig(),
+                                  seed=seed)
+
+    a, b, c = grid(1), grid(1), grid(2)
+    assert a == b
+    assert [r["tracking_error"] for r in a] != [r["tracking_error"] for r in c]
