@@ -41,3 +41,22 @@ def compose_eval(name: str, overrides: list[str]) -> DictConfig:
 
     with initialize_config_dir(str(EVAL_CONF), version_base=None):
         return compose(name, overrides=overrides)
+
+
+def small_train_cfg(**over):
+    """A tiny :class:`~cascade_rl.config.TrainConfig` (4 envs x 20 steps, 2 iterations, no logger);
+    ``over`` sets dotted keys, e.g. ``small_train_cfg(**{"algo.epochs": 1})``."""
+    from cascade_rl.config import TrainConfig
+
+    cfg = TrainConfig()
+    cfg.env.num_envs, cfg.env.max_steps = 4, 20
+    cfg.algo.iterations, cfg.algo.epochs, cfg.algo.minibatch_size = 2, 2, 40
+    cfg.eval.num_initial_states, cfg.eval.every = 4, 1
+    cfg.logger.backend, cfg.progress = "none", False
+    for key, value in over.items():
+        obj = cfg
+        *path, last = key.split(".")
+        for p in path:
+            obj = getattr(obj, p)
+        setattr(obj, last, value)
+    return cfg

@@ -7,7 +7,7 @@ import math
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
-from policy_helpers import EVAL_CONF
+from policy_helpers import EVAL_CONF, small_train_cfg
 from tensordict import TensorDict
 
 import cascade_rl.train  # noqa: F401  (registers the schemas)
@@ -18,18 +18,7 @@ from cascade_rl.trainer import PPOLagrangianTrainer, multiplier_kwargs, referenc
 
 
 def small_cfg(**over) -> TrainConfig:
-    cfg = TrainConfig()
-    cfg.env.num_envs, cfg.env.max_steps = 4, 20
-    cfg.algo.iterations, cfg.algo.epochs, cfg.algo.minibatch_size = 2, 1, 40
-    cfg.eval.num_initial_states, cfg.eval.every = 4, 1
-    cfg.logger.backend, cfg.progress = "none", False
-    for key, value in over.items():
-        obj = cfg
-        *path, last = key.split(".")
-        for p in path:
-            obj = getattr(obj, p)
-        setattr(obj, last, value)
-    return cfg
+    return small_train_cfg(**{"algo.epochs": 1, **over})
 
 
 def test_vector_multiplier_updates_each_lambda_independently():

@@ -4,6 +4,7 @@ import sys
 
 import pytest
 import torch
+from policy_helpers import small_train_cfg
 from tensordict import TensorDict
 
 from cascade_rl.checkpoint import load_policy
@@ -13,18 +14,7 @@ from cascade_rl.trainer import PPOLagrangianTrainer, discounted_cost_estimate
 
 
 def small_cfg(**over) -> TrainConfig:
-    cfg = TrainConfig()
-    cfg.env.num_envs, cfg.env.max_steps = 4, 20
-    cfg.algo.iterations, cfg.algo.epochs, cfg.algo.minibatch_size = 2, 2, 40
-    cfg.eval.num_initial_states, cfg.eval.every = 4, 1
-    cfg.logger.backend, cfg.progress = "none", False
-    for key, value in over.items():
-        obj = cfg
-        *path, last = key.split(".")
-        for p in path:
-            obj = getattr(obj, p)
-        setattr(obj, last, value)
-    return cfg
+    return small_train_cfg(**over)
 
 
 def test_discounted_cost_estimate_formula():
