@@ -8,7 +8,7 @@ import math
 from pathlib import Path
 
 import pytest
-from policy_helpers import EVAL_CONF, compose_eval, save_test_policy
+from policy_helpers import EVAL_CONF, compose_eval, save_test_policy, small_train_cfg
 
 import cascade_rl.certify  # noqa: F401  (registers the certify schema)
 from cascade_rl.certify import (
@@ -139,18 +139,7 @@ def test_certify_default_pair_from_inner_loop_and_bad_values(tmp_path, policy_fi
 
 
 def _small_train(**over) -> TrainConfig:
-    cfg = TrainConfig()
-    cfg.env.num_envs, cfg.env.max_steps = 4, 20
-    cfg.algo.iterations, cfg.algo.epochs, cfg.algo.minibatch_size = 2, 1, 40
-    cfg.eval.num_initial_states, cfg.eval.every = 16, 1
-    cfg.logger.backend, cfg.progress = "none", False
-    for key, value in over.items():
-        obj = cfg
-        *path, last = key.split(".")
-        for q in path:
-            obj = getattr(obj, q)
-        setattr(obj, last, value)
-    return cfg
+    return small_train_cfg(**{"algo.epochs": 1, "eval.num_initial_states": 16, **over})
 
 
 def test_certified_training_without_noise_refuses_at_once():
