@@ -3,7 +3,7 @@
 Measures env-steps/s (``steps * batch / seconds``) of
 
 - ``raw reduced physics``: a plain-tensor loop of the reduced model (random ``[dF, theta*]``,
-  clip, :func:`~cascade_rl.plants.quadrotor.outer_step`, reward, cost, step counter);
+  clip, :func:`~cascade_rl.plants.quadrotor.physics.outer_step`, reward, cost, step counter);
 - ``raw closed-loop physics``: the same for the closed loop (random action, clip, reference-rate
   filter, PD law, plant-action clip, ``outer_step`` + ``inner_step``, reward, cost), i.e. what
   ``make_closed_loop_env`` computes, without TorchRL. This is the baseline of the ``/raw CL``
@@ -38,8 +38,8 @@ from collections.abc import Callable
 import torch
 from tensordict import LazyStackedTensorDict
 
-from cascade_rl.envs import ReducedQuadrotorEnv, make_closed_loop_env
-from cascade_rl.plants import quadrotor as quad
+from cascade_rl.plants.quadrotor import ReducedQuadrotorEnv, make_closed_loop_env
+from cascade_rl.plants.quadrotor import physics as quad
 
 DF_MAX, THETA_MAX, MOMENT_MAX = 5.0, 0.5, 10.0
 OMEGA_N, ZETA, TIME_CONSTANT = 6.0, 0.7, 0.1

@@ -39,11 +39,11 @@ from pathlib import Path
 
 import torch
 
-from cascade_rl.checkpoint import save_policy
+from cascade_rl.training.checkpoint import save_policy
 from cascade_rl.config import EnvConfig, InnerLoopConfig, SweepConfig, TransferConfig
-from cascade_rl.evaluation import evaluation_initial_states
-from cascade_rl.gain_grid import evaluate_gain_grid, load_eval_policy
-from cascade_rl.models import make_actor
+from cascade_rl.evaluation.rollout import evaluation_initial_states
+from cascade_rl.evaluation.gain_grid import evaluate_gain_grid, load_eval_policy
+from cascade_rl.training.models import make_actor
 
 ROOT = Path(__file__).resolve().parents[1]
 OMEGA_N = [float(w) for w in range(2, 13)]

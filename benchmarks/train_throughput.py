@@ -18,8 +18,8 @@ import torch
 from torch import nn
 
 from cascade_rl.config import TrainConfig
-from cascade_rl.plants import quadrotor as quad
-from cascade_rl.trainer import PPOLagrangianTrainer
+from cascade_rl.plants.quadrotor import physics as quad
+from cascade_rl.training.trainer import PPOLagrangianTrainer
 
 
 def torchrl_fps(cfg: TrainConfig, iterations: int) -> float:

@@ -1,6 +1,13 @@
-"""cascade_rl: safe zero-shot transfer for cascade dynamical systems, on TorchRL."""
+"""cascade_rl: safe zero-shot transfer for cascade dynamical systems, on TorchRL.
 
-from cascade_rl.checkpoint import load_policy
+Layout: ``plants/`` (one package per plant behind :class:`~cascade_rl.plants.CascadePlant`),
+``envs/`` (the env base and the closed-loop wrapper), ``transforms/``, ``objectives/``,
+``safety/`` (Theorem 1), ``training/``, ``evaluation/``, ``reporting/``, ``config/``; the
+commands ``train``, ``transfer``, ``sweep``, ``certify``, ``report`` and ``main`` are thin
+modules at the top level over them.
+"""
+
+from cascade_rl.training.checkpoint import load_policy
 
 __version__ = "0.1.0"
 __all__ = ["load_policy", "__version__"]

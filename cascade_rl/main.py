@@ -12,41 +12,42 @@ from __future__ import annotations
 
 import argparse
 import shutil
+import sys
 import time
 from pathlib import Path
 
-from hydra import compose, initialize_config_dir
-
-from cascade_rl import sweep as sweep_mod
-from cascade_rl import train as train_mod
-from cascade_rl.config import SweepConfig, TrainConfig, to_settings
-from cascade_rl.report import build_report, format_grid
-
-CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
-
-
-def _compose(name: str, overrides: list[str]):
-    with initialize_config_dir(str(CONF_DIR), version_base=None):
-        return compose(name, overrides=overrides)
+from cascade_rl import cli
+from cascade_rl import sweep as sweep_cmd
+from cascade_rl.config.settings import compose_settings
+from cascade_rl.reporting.report import build_report, format_grid
+from cascade_rl.training.checkpoint import load_eval_policy
+from cascade_rl.training.run import run as train, start
 
 
 def main(argv: list[str] | None = None) -> dict:
+    """Runs the main job; exits 2 after one ``error: ...`` line on a bad override."""
     ap = argparse.ArgumentParser(description="train, sweep and report in one go")
     ap.add_argument("--results", default="results", help="output folder (default: results)")
     ap.add_argument("overrides", nargs="*", help="Hydra overrides of the training config")
     args = ap.parse_args(argv)
     results = Path(args.results)
+    try:
+        with cli.error_boundary():  # every input before any work
+            train_cfg = compose_settings("train", args.overrides)
+            train_cfg.progress = False
+            sweep_cfg = compose_settings("sweep", [f"policy={results / 'policy.pt'}"])
+            trainer = start(train_cfg, results / "train")
+    except cli.BadInput:
+        sys.exit(cli.EXIT_BAD_INPUT)
     results.mkdir(parents=True, exist_ok=True)
 
     t0 = time.perf_counter()
-    train_cfg = to_settings(_compose("train", args.overrides), TrainConfig)
-    train_cfg.progress = False
-    summary = train_mod.run(train_cfg, results / "train")
+    summary = train(train_cfg, results / "train", trainer)
     shutil.copyfile(results / "train" / train_cfg.output, results / "policy.pt")
     t_train = time.perf_counter() - t0
 
-    sweep_cfg = to_settings(_compose("sweep", [f"policy={results / 'policy.pt'}"]), SweepConfig)
-    doc = sweep_mod.run(sweep_cfg, results)
+    policy = load_eval_policy(results / "policy.pt", sweep_cfg.device)
+    doc = sweep_cmd.run(sweep_cfg, results, policy)
     report = build_report(results / sweep_cfg.output, results)
     wall = time.perf_counter() - t0
 
@@ -61,9 +62,9 @@ def main(argv: list[str] | None = None) -> dict:
     print(f"  full-order closed loop: {len(failing)} of {len(rows)} gain pairs with failures"
           + (f", max {max(r['failure_probability'] for r in rows):.2f}" if failing else ""))
     if failing:
-        print(f"    failing pairs span omega_n <= {max(r['omega_n'] for r in failing):g}, "
-              f"zeta in [{min(r['zeta'] for r in failing):g}, "
-              f"{max(r['zeta'] for r in failing):g}]")
+        g1, g2 = doc["settings"]["gain_names"]
+        print(f"    failing pairs span {g1} <= {max(r[g1] for r in failing):g}, "
+              f"{g2} in [{min(r[g2] for r in failing):g}, {max(r[g2] for r in failing):g}]")
     print(format_grid(rows, "tracking_error", "tracking error (rad)"))
     print(f"  results in {results.resolve()}: "
           + ", ".join(sorted(["policy.pt", *(p.name for p in report['files'].values())])))

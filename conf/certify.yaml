@@ -1,5 +1,5 @@
 # python -m cascade_rl.certify policy=PATH inner_loop.omega_n=6 inner_loop.zeta=0.7 \
-#     env.noise_std=2.0 target_delta=0.5 [omega_n=[2,6] zeta=[0.2,0.7]] [key=value ...]
+#     env.noise_std=2.0 target_delta=0.5 ['gains={omega_n: [2, 6], zeta: [0.2, 0.7]}'] [key=value ...]
 # The Theorem-1 terms of the policy from rollouts at one gain pair (or the grid omega_n x zeta),
 # its bound, and the reduced-order delta_R = target_delta - L/(1-alpha)(e0 + beta D) that a
 # retrained policy (with the same e0, D) would need for a full-order failure <= target_delta.
@@ -8,13 +8,11 @@
 defaults:
   - certify_schema
   - env: quadrotor_paper
-  - inner_loop: pd
   - logger: none
   - _self_
 
 policy: results/policy.pt
-omega_n: null
-zeta: null
+gains: null
 target_delta: 0.05
 delta: 0.025
 lyapunov_margin: 0.2
@@ -30,4 +28,5 @@ hydra:
   run:
     dir: outputs/certify/${now:%Y-%m-%d_%H-%M-%S}
   job:
+    name: certify
     chdir: false

@@ -9,7 +9,6 @@ defaults:
   - logger: wandb
   - eval: default
   - constraint: none
-  - inner_loop: pd
   - _self_
 
 seed: 0
@@ -27,4 +26,5 @@ hydra:
     dir: multirun/train/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra.job.num}
   job:
+    name: train
     chdir: false

@@ -6,7 +6,6 @@
 defaults:
   - transfer_schema
   - env: quadrotor_paper
-  - inner_loop: pd
   - logger: none
   - _self_
 
@@ -25,6 +24,7 @@ hydra:
     dir: outputs/transfer/${now:%Y-%m-%d_%H-%M-%S}
   sweep:
     dir: multirun/transfer/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${hydra.job.num}_${cascade_gains:${env.name},${inner_loop}}
+    subdir: ${hydra.job.num}_${cascade_gains:${env.plant},${inner_loop}}
   job:
+    name: transfer
     chdir: false

@@ -8,8 +8,8 @@ import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig
 
-from cascade_rl.checkpoint import save_policy
-from cascade_rl.models import make_actor
+from cascade_rl.training.checkpoint import save_policy
+from cascade_rl.training.models import make_actor
 
 EVAL_CONF = Path(__file__).resolve().parents[1] / "conf"
 BOUNDS = {"action_low": [-5.0, -0.1], "action_high": [5.0, 0.1]}

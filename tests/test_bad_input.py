@@ -8,7 +8,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from tensordict import TensorDict
 
-from cascade_rl.envs import FullQuadrotorEnv, ReducedQuadrotorEnv, make_closed_loop_env
+from cascade_rl.plants.quadrotor import FullQuadrotorEnv, ReducedQuadrotorEnv, make_closed_loop_env
 from cascade_rl.plants.quadrotor import QuadrotorParams
 
 SETTINGS = settings(max_examples=40, deadline=None,

@@ -11,7 +11,7 @@ import pytest
 from policy_helpers import EVAL_CONF, compose_eval, save_test_policy, small_train_cfg
 
 import cascade_rl.certify  # noqa: F401  (registers the certify schema)
-from cascade_rl.certify import (
+from cascade_rl.safety.certify import (
     TABLE_COLUMNS,
     certify_pair,
     certify_rows,
@@ -151,14 +151,14 @@ def test_certified_training_without_noise_refuses_at_once():
         cfg = compose("train", overrides=["safety.target_delta=0.1", "logger=none"])
     with pytest.raises(ConfigError, match="L of Theorem 1 is infinite"):
         to_settings(cfg, TrainConfig)
-    from cascade_rl.certified_training import check_certifiable
+    from cascade_rl.training.certified import check_certifiable
 
     with pytest.raises(ConfigError, match="env.noise_std > 0"):
         check_certifiable(_small_train(**{"safety.target_delta": 0.1}))
 
 
 def test_certified_training_rounds_are_logged(tmp_path):
-    from cascade_rl.certified_training import run_certified
+    from cascade_rl.training.certified import run_certified
 
     cfg = _small_train(**{"safety.target_delta": 0.99, "safety.rounds": 2,
                           "safety.round_iterations": 1, "safety.route": "fitted",

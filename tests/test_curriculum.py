@@ -3,7 +3,7 @@ import torch
 from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
-from cascade_rl.envs import ReducedQuadrotorEnv
+from cascade_rl.plants.quadrotor import ReducedQuadrotorEnv
 from cascade_rl.transforms import InitialStateCurriculum
 
 ANCHOR = [8.925, 0.0, 9.0, 0.0]

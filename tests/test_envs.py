@@ -4,7 +4,7 @@ from tensordict import TensorDict
 from torchrl.envs import ParallelEnv, SerialEnv
 from torchrl.envs.utils import check_env_specs
 
-from cascade_rl.envs import FullQuadrotorEnv, ReducedQuadrotorEnv, make_closed_loop_env
+from cascade_rl.plants.quadrotor import FullQuadrotorEnv, ReducedQuadrotorEnv, make_closed_loop_env
 from cascade_rl.plants.quadrotor import QuadrotorParams
 
 ENV_MAKERS = {

@@ -14,8 +14,8 @@ from cascade_rl.envs import (
     make_closed_loop_env,
     make_motor_cart_closed_loop_env,
 )
-from cascade_rl.envs.registry import get_plant
-from cascade_rl.plants import motor_cart as cart
+from cascade_rl.plants import get_plant
+from cascade_rl.plants.motor_cart import physics as cart
 from cascade_rl.safety.bound import lyapunov_certificate
 from cascade_rl.transforms import InnerLoop, PIController
 

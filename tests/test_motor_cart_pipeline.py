@@ -14,7 +14,7 @@ from policy_helpers import EVAL_CONF, compose_eval
 from tensordict import TensorDict
 
 from cascade_rl import report
-from cascade_rl.checkpoint import load_policy, save_policy
+from cascade_rl.training.checkpoint import load_policy, save_policy
 from cascade_rl.config import (
     ConfigError,
     EnvConfig,
@@ -23,10 +23,10 @@ from cascade_rl.config import (
     TrainConfig,
     to_settings,
 )
-from cascade_rl.envs.registry import get_plant
-from cascade_rl.evaluation import evaluation_initial_states
-from cascade_rl.gain_grid import DIVERGED_REASON, evaluate_gain_grid, grid_keys, pair_keys
-from cascade_rl.models import make_actor
+from cascade_rl.plants import get_plant
+from cascade_rl.evaluation.rollout import evaluation_initial_states
+from cascade_rl.evaluation.gain_grid import DIVERGED_REASON, evaluate_gain_grid, grid_keys, pair_keys
+from cascade_rl.training.models import make_actor
 from cascade_rl.safety import lipschitz_tv
 from cascade_rl.sweep import run_from_config as sweep_main
 from cascade_rl.train import run as train_run
@@ -82,7 +82,7 @@ def test_curriculum_anchor_of_the_wrong_plant_is_a_config_error(tmp_path):
     cfg = TrainConfig()
     cfg.env.name, cfg.logger.backend = "motor_cart", "none"
     cfg.curriculum.anchor = [8.925, 0.0, 9.0, 0.0]
-    from cascade_rl.trainer import PPOLagrangianTrainer
+    from cascade_rl.training.trainer import PPOLagrangianTrainer
 
     with pytest.raises(ConfigError, match=r"curriculum\.anchor=.*2 finite numbers"):
         PPOLagrangianTrainer(cfg, tmp_path)
@@ -167,7 +167,7 @@ def test_saturated_and_diverging_cart_pairs():
 
 
 def load_policy_from_actor():
-    from cascade_rl.checkpoint import DeterministicPolicy
+    from cascade_rl.training.checkpoint import DeterministicPolicy
 
     return DeterministicPolicy(make_actor(**CART.actor_spec(EnvConfig(name="motor_cart"), None)))
 

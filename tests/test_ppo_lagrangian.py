@@ -3,7 +3,7 @@ import torch
 from tensordict import TensorDict
 from torchrl.objectives.value.functional import generalized_advantage_estimate
 
-from cascade_rl.models import make_actor, make_critic
+from cascade_rl.training.models import make_actor, make_critic
 from cascade_rl.objectives import LagrangeMultiplier, PPOLagrangianLoss
 
 

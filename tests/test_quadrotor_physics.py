@@ -3,7 +3,7 @@ import math
 import pytest
 import torch
 
-from cascade_rl.plants import quadrotor as quad
+from cascade_rl.plants.quadrotor import physics as quad
 
 
 def test_outer_step_hand_computed():

@@ -12,9 +12,9 @@ from tensordict import TensorDict
 
 import cascade_rl.train  # noqa: F401  (registers the schemas)
 from cascade_rl.config import ConfigError, TrainConfig, to_settings
-from cascade_rl.models import make_actor, make_critic
+from cascade_rl.training.models import make_actor, make_critic
 from cascade_rl.objectives import LagrangeMultiplier, PPOLagrangianLoss
-from cascade_rl.trainer import PPOLagrangianTrainer, multiplier_kwargs, reference_increments
+from cascade_rl.training.trainer import PPOLagrangianTrainer, multiplier_kwargs, reference_increments
 
 
 def small_cfg(**over) -> TrainConfig:

@@ -15,7 +15,7 @@ from policy_helpers import SMALL, compose_eval, save_test_policy
 
 from cascade_rl import report
 from cascade_rl.config import EnvConfig, InnerLoopConfig, LoggerConfig
-from cascade_rl.gain_grid import GRID_KEYS, _diverged_dict
+from cascade_rl.evaluation.gain_grid import GRID_KEYS, _diverged_dict
 from cascade_rl.sweep import run_from_config as sweep_main
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -17,8 +17,8 @@ from tensordict.nn import TensorDictModule
 
 from cascade_rl.config import ConfigError, EnvConfig, InnerLoopConfig, SweepConfig, to_settings
 from cascade_rl.envs import make_closed_loop_env
-from cascade_rl.evaluation import evaluation_initial_states, rollout_from
-from cascade_rl.gain_grid import (
+from cascade_rl.evaluation.rollout import evaluation_initial_states, rollout_from
+from cascade_rl.evaluation.gain_grid import (
     DIVERGED_REASON,
     GRID_KEYS,
     PAIR_KEYS,
@@ -186,7 +186,7 @@ def test_eval_policy_acts_like_the_saved_policy(tmp_path):
     """load_eval_policy drops the unused log-prob: the actions are the same, bit for bit."""
     from tensordict import TensorDict
 
-    from cascade_rl.checkpoint import load_policy
+    from cascade_rl.training.checkpoint import load_policy
 
     path = save_test_policy(tmp_path / "p.pt")
     obs = TensorDict({"observation": evaluation_initial_states(64)}, [64])

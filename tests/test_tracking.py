@@ -17,7 +17,7 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 
 from cascade_rl import report
 from cascade_rl.config import LoggerConfig, TrainConfig
-from cascade_rl.gain_grid import GRID_KEYS
+from cascade_rl.evaluation.gain_grid import GRID_KEYS
 from cascade_rl.sweep import run_from_config as sweep_main
 from cascade_rl.tracking import (
     make_logger,

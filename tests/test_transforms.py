@@ -6,7 +6,7 @@ from tensordict import TensorDict
 from torchrl.envs import Compose, ParallelEnv, SerialEnv, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
-from cascade_rl.envs import FullQuadrotorEnv, ReducedQuadrotorEnv, make_closed_loop_env
+from cascade_rl.plants.quadrotor import FullQuadrotorEnv, ReducedQuadrotorEnv, make_closed_loop_env
 from cascade_rl.transforms import InnerLoop, PDController, PDInnerLoop, ReferenceRateFilter
 
 DT, TF, J, G = 0.05, 0.1, 0.02, 9.81

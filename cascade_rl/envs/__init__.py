@@ -1,20 +1,11 @@
-"""TorchRL envs for cascade plants."""
+"""What every cascade plant's TorchRL envs share: the env base and the closed-loop wrapper.
 
-from cascade_rl.envs.base import CascadeEnvBase
-from cascade_rl.envs.closed_loop import make_closed_loop_env  # noqa: I001 (needs the envs)
-from cascade_rl.envs.motor_cart import (
-    FullMotorCartEnv,
-    ReducedMotorCartEnv,
-    make_motor_cart_closed_loop_env,
-)
-from cascade_rl.envs.quadrotor import FullQuadrotorEnv, ReducedQuadrotorEnv
+The plants' own envs live with the plants (``cascade_rl.plants.quadrotor``,
+``cascade_rl.plants.motor_cart``).
+"""
 
-__all__ = [
-    "CascadeEnvBase",
-    "FullQuadrotorEnv",
-    "ReducedQuadrotorEnv",
-    "make_closed_loop_env",
-    "FullMotorCartEnv",
-    "ReducedMotorCartEnv",
-    "make_motor_cart_closed_loop_env",
-]
+from cascade_rl.envs.base import INNER_STATE, OUTER_STATE, CascadeEnvBase
+from cascade_rl.envs.closed_loop import ClosedLoopEnv, check_gain_shapes
+
+__all__ = ["CascadeEnvBase", "ClosedLoopEnv", "check_gain_shapes", "OUTER_STATE",
+           "INNER_STATE"]

@@ -3,44 +3,71 @@
 Subclasses declare their state keys and action bounds and implement three hooks: sampling an
 initial state, one transition, and the reward/cost of a post-step state. This class does the
 TorchRL plumbing once: specs with the batch dims, partial resets through the ``"_reset"`` mask,
-given initial states, a fixed horizon with truncation, seeding, and the finite-value checks.
+given initial states, a fixed horizon with truncation, seeding, per-env parameters, process
+noise and the finite-value checks.
+
+State is not observation (``docs/envs.md``): the physical state lives under keys the env owns
+(``"outer_state"``, ``"inner_state"``, ...), which are state entries and outputs; the env
+derives ``"observation"`` from them (a copy, never read back). Any transform that rewrites
+``"observation"`` therefore changes only what the policy sees.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import fields, is_dataclass
 
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from cascade_rl.validation import check_finite
+from cascade_rl.validation import check_finite, check_positive
 
-__all__ = ["CascadeEnvBase"]
+__all__ = ["CascadeEnvBase", "OUTER_STATE", "INNER_STATE"]
+
+#: Key of the outer (slow) state, ``[*B, n_outer]``.
+OUTER_STATE = "outer_state"
+#: Key of the inner (fast) state of a full-order plant, ``[*B, n_inner]``.
+INNER_STATE = "inner_state"
+
+
+def _batch(batch_size) -> torch.Size:
+    if isinstance(batch_size, int):
+        batch_size = (batch_size,)
+    return torch.Size(batch_size)
 
 
 class CascadeEnvBase(EnvBase):
     """Batch-locked env whose whole state lives in the tensordict (like TorchRL's ``PendulumEnv``).
 
-    Every state key is both an observation and a state entry, so ``SerialEnv``/``ParallelEnv``
-    ship it to the workers and a rollout can be restarted from any of its rows. ``"step_count"``
-    ``[*B, 1]`` counts steps since reset; ``truncated = done = step_count >= max_steps``;
+    Keys (batch shape ``B``): every entry of ``state_dims`` (e.g. ``"outer_state"``) is a state
+    entry and an output; ``"observation"`` ``[*B, n_obs]`` is derived from the state by
+    :meth:`_observe` (by default a copy of ``"outer_state"``) and never read by the env;
+    ``"step_count"`` ``[*B, 1]`` counts steps since reset; ``("next", "reward")`` is the only
+    reward entry (``env.reward_key == "reward"``); ``("next", "cost")`` ``[*B, 1]`` is the
+    safety cost, an output (0 at reset; sum it per episode with
+    :class:`~cascade_rl.transforms.CostSum`); ``truncated = done = step_count >= max_steps``;
     ``terminated`` is always ``False``.
 
     Reset semantics (``env.reset(td)``):
 
     - no tensordict, or one without state keys: every row is sampled with :meth:`_sample_state`;
     - a ``"_reset"`` mask ``[*B, 1]``: masked rows are sampled, the others keep their state;
-    - state keys without a mask (e.g. ``TensorDict({"observation": S0}, batch_size)``): the env
+    - state keys without a mask (e.g. ``TensorDict({"outer_state": S0}, batch_size)``): the env
       starts from them; absent state keys take :meth:`_sample_state`'s values.
 
     Args:
-        state_dims (Mapping[str, int]): state key -> trailing size.
+        state_dims (Mapping[str, int]): state key -> trailing size; must hold ``"outer_state"``.
         action_low (Tensor): ``[n_a]`` lower action bound; out-of-bound actions are clipped.
         action_high (Tensor): ``[n_a]`` upper action bound.
 
     Keyword Args:
+        params (dataclass, optional): physical parameters, each field a tensor broadcastable
+            to ``B`` (checked here) with a ``to(device)`` method; ``params.noise_std`` (if any)
+            scales the process noise of :meth:`_noise`.
+        cost_margin (float): training-only tightening of the safe set (>= 0). Defaults to 0.
+        obs_dim (int, optional): size of ``"observation"``. Defaults to the outer state's.
         batch_size (torch.Size or int or sequence of int): the batch shape ``B``. Defaults to 1.
         device (torch.device or str): Defaults to ``"cpu"``.
         max_steps (int): horizon T in steps. Defaults to 200.
@@ -55,14 +82,15 @@ class CascadeEnvBase(EnvBase):
         action_low: torch.Tensor,
         action_high: torch.Tensor,
         *,
+        params=None,
+        cost_margin: float = 0.0,
+        obs_dim: int | None = None,
         batch_size: torch.Size | int | Sequence[int] = 1,
         device: torch.device | str = "cpu",
         max_steps: int = 200,
         seed: int | None = None,
     ):
-        if isinstance(batch_size, int):
-            batch_size = (batch_size,)
-        batch_size = torch.Size(batch_size)
+        batch_size = _batch(batch_size)
         if any(b < 1 for b in batch_size):
             raise ValueError(
                 f"batch_size must be non-empty in every dim, got {tuple(batch_size)} (TorchRL "
@@ -70,12 +98,38 @@ class CascadeEnvBase(EnvBase):
             )
         if not isinstance(max_steps, int) or max_steps < 1:
             raise ValueError(f"max_steps must be an int >= 1, got {max_steps!r}")
+        if OUTER_STATE not in state_dims:
+            raise ValueError(f"state_dims must hold {OUTER_STATE!r}, got {list(state_dims)}")
+        if params is not None:
+            self._check_params(params, batch_size)
+            params = params.to(device)
+        self.params = params
+        self.cost_margin = float(check_positive("cost_margin", cost_margin, allow_zero=True))
         super().__init__(device=device, batch_size=batch_size)
         self.state_dims = dict(state_dims)
+        self.obs_dim = int(obs_dim or self.state_dims[OUTER_STATE])
         self.max_steps = max_steps
         self.rng = torch.Generator(device=self.device)
         self._make_specs(action_low.to(self.device), action_high.to(self.device))
         self.set_seed(torch.empty((), dtype=torch.int64).random_().item() if seed is None else seed)
+
+    @staticmethod
+    def _check_params(params, batch: torch.Size) -> None:
+        if not is_dataclass(params):
+            raise ValueError(f"params must be a dataclass of tensors, got {type(params).__name__}")
+        for f in fields(params):
+            value = getattr(params, f.name)
+            if not isinstance(value, torch.Tensor):
+                continue
+            try:
+                ok = torch.broadcast_shapes(value.shape, batch) == batch
+            except RuntimeError:
+                ok = False
+            if not ok:
+                raise ValueError(
+                    f"params.{f.name} of shape {tuple(value.shape)} does not broadcast to the "
+                    f"batch shape {tuple(batch)}"
+                )
 
     # ----------------------------------------------------------------- hooks for subclasses
     def _sample_state(self, shape: torch.Size) -> dict[str, torch.Tensor]:
@@ -94,30 +148,45 @@ class CascadeEnvBase(EnvBase):
         """Reward and cost ``[*B, 1]`` of a post-step state."""
         raise NotImplementedError
 
+    def _observe(self, state: Mapping[str, torch.Tensor]) -> torch.Tensor:
+        """What the policy sees, ``[*B, obs_dim]``: a copy of the outer state by default."""
+        return state[OUTER_STATE].clone()
+
+    def _noise(self, shape: torch.Size, n: int) -> torch.Tensor | None:
+        """Standard-normal draws ``[*shape, n]`` from the env's generator, or ``None`` when
+        ``params.noise_std`` is 0 everywhere (deterministic dynamics)."""
+        std = getattr(self.params, "noise_std", None)
+        if std is None or not bool((std > 0).any()):
+            return None
+        return torch.randn((*shape, n), generator=self.rng, device=self.device)
+
+    def observe(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Writes ``"observation"`` derived from the state entries of ``tensordict``.
+
+        For transforms that change the state at reset (e.g.
+        :class:`~cascade_rl.transforms.InitialStateCurriculum`).
+        """
+        tensordict.set("observation", self._observe({k: tensordict.get(k) for k in self.state_dims}))
+        return tensordict
+
     # ----------------------------------------------------------------------------- specs
     def _make_specs(self, low: torch.Tensor, high: torch.Tensor) -> None:
-        b = self.batch_size
-        states = {k: Unbounded((*b, d), device=self.device) for k, d in self.state_dims.items()}
-        step_count = Bounded(
-            0, torch.iinfo(torch.int64).max, (*b, 1), dtype=torch.int64, device=self.device
-        )
+        b, dev = self.batch_size, self.device
+        states = {k: Unbounded((*b, d), device=dev) for k, d in self.state_dims.items()}
+        step_count = Bounded(0, torch.iinfo(torch.int64).max, (*b, 1), dtype=torch.int64,
+                             device=dev)
         self.observation_spec = Composite(
-            **states, step_count=step_count, shape=b, device=self.device
+            observation=Unbounded((*b, self.obs_dim), device=dev),
+            cost=Unbounded((*b, 1), device=dev),
+            **states, step_count=step_count, shape=b, device=dev,
         )
-        self.state_spec = self.observation_spec.clone()
-        self.action_spec = Bounded(
-            low.expand(*b, -1).clone(), high.expand(*b, -1).clone(), device=self.device
-        )
-        self.reward_spec = Composite(
-            reward=Unbounded((*b, 1), device=self.device),
-            cost=Unbounded((*b, 1), device=self.device),
-            shape=b,
-            device=self.device,
-        )
-        done = Categorical(2, (*b, 1), dtype=torch.bool, device=self.device)
-        self.done_spec = Composite(
-            done=done, terminated=done.clone(), truncated=done.clone(), shape=b, device=self.device
-        )
+        self.state_spec = Composite(**states, step_count=step_count.clone(), shape=b, device=dev)
+        self.action_spec = Bounded(low.expand(*b, -1).clone(), high.expand(*b, -1).clone(),
+                                   device=dev)
+        self.reward_spec = Unbounded((*b, 1), device=dev)
+        done = Categorical(2, (*b, 1), dtype=torch.bool, device=dev)
+        self.done_spec = Composite(done=done, terminated=done.clone(), truncated=done.clone(),
+                                   shape=b, device=dev)
         self._action_low, self._action_high = low, high
 
     # ----------------------------------------------------------------------------- seeding
@@ -151,12 +220,15 @@ class CascadeEnvBase(EnvBase):
                             f"initial {key!r} must have shape {tuple(state[key].shape)}, "
                             f"got {tuple(given.shape)}"
                         )
-                    check_finite(f"initial state {key!r}", given)
                     state[key] = given
+        for key, value in state.items():
+            check_finite(f"initial state {key!r}", value)
         false = torch.zeros((*b, 1), dtype=torch.bool, device=self.device)
         return TensorDict(
             {
                 **state,
+                "observation": self._observe(state),
+                "cost": torch.zeros((*b, 1), device=self.device),
                 "step_count": step_count,
                 "done": false,
                 "terminated": false.clone(),
@@ -181,6 +253,7 @@ class CascadeEnvBase(EnvBase):
         return TensorDict(
             {
                 **next_state,
+                "observation": self._observe(next_state),
                 "step_count": step_count,
                 "reward": reward,
                 "cost": cost,

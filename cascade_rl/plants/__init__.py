@@ -1,1 +1,12 @@
-"""Plant physics: one module per plant, pure tensor functions."""
+"""Cascade plants, one package each, behind one typed interface (:class:`CascadePlant`).
+
+Built in: :mod:`cascade_rl.plants.quadrotor` and :mod:`cascade_rl.plants.motor_cart`; any
+other plant is a :class:`CascadePlant` subclass named by its import path in ``env.plant``
+(``docs/new_plant.md``).
+"""
+
+from cascade_rl.plants.base import CascadePlant, EnvConfig, GainAxis, InnerLoopConfig, PlantLabels
+from cascade_rl.plants.registry import BUILTIN, get_plant
+
+__all__ = ["CascadePlant", "EnvConfig", "InnerLoopConfig", "GainAxis", "PlantLabels", "BUILTIN",
+           "get_plant"]

@@ -1,13 +1,22 @@
-"""TorchRL transforms for cascade plants: reference-rate filter and inner loops."""
+"""TorchRL transforms for cascade plants: reference-rate filter, inner loops, curriculum, cost sum.
 
+Nothing here knows a plant: layouts and plant numbers are arguments that each plant's factory
+supplies (``cascade_rl.plants.<plant>``).
+"""
+
+from cascade_rl.transforms.controller import InnerLoopController
+from cascade_rl.transforms.cost_sum import CostSum
 from cascade_rl.transforms.curriculum import InitialStateCurriculum
-from cascade_rl.transforms.inner_loop import InnerLoop, PDController, PDInnerLoop
-from cascade_rl.transforms.pi_controller import PIController, PIInnerLoop
+from cascade_rl.transforms.inner_loop import InnerLoop
+from cascade_rl.transforms.pd import PDController, PDInnerLoop
+from cascade_rl.transforms.pi import PIController, PIInnerLoop
 from cascade_rl.transforms.reference_rate import ReferenceRateFilter
 
 __all__ = [
+    "CostSum",
     "InitialStateCurriculum",
     "InnerLoop",
+    "InnerLoopController",
     "PDController",
     "PDInnerLoop",
     "PIController",

@@ -18,19 +18,21 @@ class InitialStateCurriculum(Transform):
     With ``weight = 1`` every episode starts at the anchor, with ``weight = 0`` the env's own
     distribution is untouched. The training loop lowers ``weight`` over iterations (SPEC §7: start
     near a point strictly inside the safe part of the goal ball, then release to the standard
-    distribution). Only rows being reset are changed (``"_reset"`` mask); the env must keep its
-    state in the tensordict (as :class:`~cascade_rl.envs.CascadeEnvBase` envs do).
+    distribution). Only rows being reset are changed (``"_reset"`` mask). The pull acts on the
+    env's state entry ``key`` (the outer state), and the observation is derived from it again
+    with the env's :meth:`~cascade_rl.envs.CascadeEnvBase.observe`: put this transform first,
+    directly on a :class:`~cascade_rl.envs.CascadeEnvBase`.
 
     Args:
         anchor (sequence of float): the state to pull toward, e.g. ``[8.925, 0, 9, 0]``.
 
     Keyword Args:
         weight (float): initial pull in ``[0, 1]``. Defaults to 0.
-        key (NestedKey): the state entry. Defaults to ``"observation"``.
+        key (NestedKey): the state entry. Defaults to ``"outer_state"``.
 
     Examples:
         >>> from torchrl.envs import TransformedEnv
-        >>> from cascade_rl.envs import ReducedQuadrotorEnv
+        >>> from cascade_rl.plants.quadrotor import ReducedQuadrotorEnv
         >>> env = TransformedEnv(ReducedQuadrotorEnv(batch_size=[2], seed=0),
         ...                      InitialStateCurriculum([8.925, 0.0, 9.0, 0.0], weight=1.0))
         >>> env.reset()["observation"]
@@ -39,7 +41,7 @@ class InitialStateCurriculum(Transform):
     """
 
     def __init__(self, anchor: Sequence[float], *, weight: float = 0.0,
-                 key: NestedKey = "observation"):
+                 key: NestedKey = "outer_state"):
         super().__init__(in_keys=[], out_keys=[])
         self.register_buffer("anchor", torch.as_tensor(anchor, dtype=torch.float32))
         self.key = key
@@ -66,7 +68,12 @@ class InitialStateCurriculum(Transform):
             pulled = torch.where(expand_as_right(reset.reshape(state.shape[:-1]), state),
                                  pulled, state)
         tensordict_reset.set(self.key, pulled)
-        return tensordict_reset
+        base = self.parent.base_env if self.parent is not None else None
+        observe = getattr(base, "observe", None)
+        if observe is None:
+            raise TypeError("InitialStateCurriculum must sit on a CascadeEnvBase env (it derives "
+                            f"the observation from the pulled state), got {type(base).__name__}")
+        return observe(tensordict_reset)
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
         return next_tensordict

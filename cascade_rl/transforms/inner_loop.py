@@ -3,106 +3,27 @@
 :class:`InnerLoop` is plant-agnostic. It is told which entries of the policy's (reduced-order)
 action are inner-state references, which tensordict key holds the plant's inner state, and a
 controller ``u = K(r, x, *extras)``; on the inverse path it turns the policy action into the
-plant action, and it presents the reduced action spec to the policy. :class:`PDController` and
-:class:`PDInnerLoop` are the PD law of SPEC §3 on top of it. A controller may also carry a state of
-its own (e.g. a PI law's integrator, :class:`~cascade_rl.transforms.PIController`), which the loop
-keeps in the tensordict.
+plant action, and it presents the reduced action spec to the policy. The laws
+(:class:`~cascade_rl.transforms.PDController`, :class:`~cascade_rl.transforms.PIController`) are
+:class:`~cascade_rl.transforms.InnerLoopController` subclasses with named gains; a law may carry
+a state of its own (an integrator), which the loop keeps in the tensordict.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import copy
+from collections.abc import Mapping, Sequence
 
 import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey, expand_as_right
-from torch import nn
 from torchrl.data import Bounded, Composite, TensorSpec, Unbounded
 from torchrl.envs.transforms import Transform
 
-from cascade_rl.validation import check_finite, check_positive
+from cascade_rl.transforms.controller import InnerLoopController
+from cascade_rl.validation import check_finite
 
-__all__ = ["InnerLoop", "PDController", "PDInnerLoop"]
-
-
-def _per_env(name: str, value, *, allow_zero: bool) -> torch.Tensor:
-    return check_positive(name, value, allow_zero=allow_zero)
-
-
-class PDController(nn.Module):
-    r"""PD law ``u = -K_p (x - r) - K_d (x_dot - r_dot)``, ``K_p = J ω_n²``, ``K_d = 2 J ζ ω_n``.
-
-    Args:
-        omega_n (float or Tensor): natural frequency in rad/s, scalar or per env ``[*B]``.
-        zeta (float or Tensor): damping ratio (>= 0), scalar or ``[*B]``.
-
-    Keyword Args:
-        inertia (float or Tensor): J in kg·m² (the loop's gain on ``x_ddot = u / J``).
-            Defaults to 0.02.
-        position_index (sequence of int): entries of the inner state that track the references.
-            Defaults to ``(0,)``.
-        rate_index (sequence of int): entries holding their rates. Defaults to ``(1,)``.
-
-    ``forward(reference [*B, n], inner_state [*B, m], reference_rate [*B, n]) -> u [*B, n]``.
-    The gains are buffers; assign ``omega_n``/``zeta`` (validated) to change them, e.g. for a
-    sweep.
-
-    Examples:
-        >>> pd = PDController(6.0, 0.5)
-        >>> u = pd(torch.tensor([[0.1]]), torch.zeros(1, 2), torch.zeros(1, 1))
-        >>> round(u.item(), 4)  # K_p * 0.1 = 0.02 * 36 * 0.1
-        0.072
-    """
-
-    def __init__(
-        self,
-        omega_n: float | torch.Tensor,
-        zeta: float | torch.Tensor,
-        *,
-        inertia: float | torch.Tensor = 0.02,
-        position_index: Sequence[int] = (0,),
-        rate_index: Sequence[int] = (1,),
-    ):
-        super().__init__()
-        self.register_buffer("_omega_n", _per_env("omega_n", omega_n, allow_zero=False))
-        self.register_buffer("_zeta", _per_env("zeta", zeta, allow_zero=True))
-        self.register_buffer("inertia", check_positive("inertia", inertia))
-        if len(position_index) != len(rate_index):
-            raise ValueError(
-                f"position_index {list(position_index)} and rate_index {list(rate_index)} "
-                "must have the same length"
-            )
-        self.position_index, self.rate_index = list(position_index), list(rate_index)
-
-    @property
-    def omega_n(self) -> torch.Tensor:
-        return self._omega_n
-
-    @omega_n.setter
-    def omega_n(self, value) -> None:
-        self._omega_n = _per_env("omega_n", value, allow_zero=False).to(self._omega_n.device)
-
-    @property
-    def zeta(self) -> torch.Tensor:
-        return self._zeta
-
-    @zeta.setter
-    def zeta(self, value) -> None:
-        self._zeta = _per_env("zeta", value, allow_zero=True).to(self._zeta.device)
-
-    def gains(self) -> tuple[torch.Tensor, torch.Tensor]:
-        """``(K_p, K_d)``, each broadcastable to ``[*B, 1]``."""
-        wn, zeta, j = self._omega_n, self._zeta, self.inertia
-        kp, kd = j * wn**2, 2 * j * zeta * wn
-        return (kp.unsqueeze(-1), kd.unsqueeze(-1)) if kp.ndim else (kp, kd)
-
-    def forward(
-        self, reference: torch.Tensor, inner_state: torch.Tensor, reference_rate: torch.Tensor
-    ) -> torch.Tensor:
-        kp, kd = self.gains()
-        x = inner_state[..., self.position_index]
-        x_dot = inner_state[..., self.rate_index]
-        return -kp * (x - reference) - kd * (x_dot - reference_rate)
+__all__ = ["InnerLoop"]
 
 
 class InnerLoop(Transform):
@@ -129,7 +50,8 @@ class InnerLoop(Transform):
     ``state_size`` (or with 0) the controller is stateless and no key is added.
 
     Args:
-        controller (nn.Module): ``u = controller(r, x, *extras)``, ``[*B, len(control_index)]``.
+        controller (InnerLoopController): ``u = controller(r, x, *extras)``,
+            ``[*B, len(control_index)]``; its named gains are the loop's (:attr:`gains`).
         action_spec (Bounded): the reduced-order action spec the policy sees, shape ``[*B, n_a]``.
 
     Keyword Args:
@@ -150,7 +72,7 @@ class InnerLoop(Transform):
 
     def __init__(
         self,
-        controller: nn.Module,
+        controller: InnerLoopController,
         action_spec: TensorSpec,
         *,
         reference_index: Sequence[int],
@@ -205,6 +127,25 @@ class InnerLoop(Transform):
             raise ValueError(f"controller.state_size must be >= 0, got {self.state_size}")
         self.controller_state_key = controller_state_key
         self.controller_state_update_key = controller_state_update_key
+
+    # ------------------------------------------------------------------------------ gains
+    @property
+    def gain_names(self) -> tuple[str, ...]:
+        """The controller's gain names, e.g. ``("omega_n", "zeta")``."""
+        return tuple(getattr(self.controller, "gain_names", ()))
+
+    @property
+    def gains(self) -> dict[str, torch.Tensor]:
+        """The controller's gains, name -> tensor (scalar or ``[*B]``)."""
+        return dict(self.controller.gains)
+
+    def set_gains(self, gains: Mapping | None = None, /, **kwargs) -> None:
+        """Replaces gains by name (validated), e.g. ``loop.set_gains(omega_n=w, zeta=z)``."""
+        self.controller.set_gains(gains, **kwargs)
+
+    def clone(self) -> InnerLoop:
+        """An independent copy: gains, offsets and the controller are copied, not shared."""
+        return _deep_clone(self)
 
     def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get(self.action_key)
@@ -314,72 +255,13 @@ class InnerLoop(Transform):
         raise NotImplementedError("InnerLoop reads the plant state: it only runs inside an env.")
 
 
-class PDInnerLoop(InnerLoop):
-    """:class:`InnerLoop` with the PD law of SPEC §3 (reads the filter's rate estimate).
-
-    Defaults are the planar quadrotor's layout: reduced action ``[dF, theta*]``, plant action
-    ``[F, M]`` with ``F = F_hover + dF``, inner state ``[theta, theta_dot]``.
-
-    Args:
-        omega_n (float or Tensor): natural frequency in rad/s, scalar or ``[*B]``.
-        zeta (float or Tensor): damping ratio, scalar or ``[*B]``.
-        action_spec (Bounded): the reduced action spec.
-
-    Keyword Args:
-        inertia (float): J in kg·m². Defaults to 0.02.
-        feedthrough_offset (float): Defaults to 9.81 (hover thrust m·g, N).
-        reference_index, control_index, tracked_index: see :class:`InnerLoop`; defaults
-            ``(1,)``, ``(1,)``, ``(0,)``.
-        rate_index (sequence of int): inner-state entries of the rates. Defaults to ``(1,)``.
-        rate_key (NestedKey): the filter's per-step output. Defaults to
-            ``"reference_rate_estimate"``.
-        **kwargs: forwarded to :class:`InnerLoop`.
-
-    The gains can be changed after construction (``loop.omega_n = tensor``), e.g. to run a
-    whole gain grid as one batch.
-    """
-
-    def __init__(
-        self,
-        omega_n: float | torch.Tensor,
-        zeta: float | torch.Tensor,
-        action_spec: TensorSpec,
-        *,
-        inertia: float = 0.02,
-        feedthrough_offset: float | torch.Tensor = 9.81,
-        reference_index: Sequence[int] = (1,),
-        control_index: Sequence[int] = (1,),
-        tracked_index: Sequence[int] = (0,),
-        rate_index: Sequence[int] = (1,),
-        rate_key: NestedKey = "reference_rate_estimate",
-        **kwargs,
-    ):
-        controller = PDController(
-            omega_n, zeta, inertia=inertia, position_index=tracked_index, rate_index=rate_index
-        )
-        super().__init__(
-            controller,
-            action_spec,
-            reference_index=reference_index,
-            control_index=control_index,
-            tracked_index=tracked_index,
-            feedthrough_offset=feedthrough_offset,
-            controller_keys=[rate_key],
-            **kwargs,
-        )
-
-    @property
-    def omega_n(self) -> torch.Tensor:
-        return self.controller.omega_n
-
-    @omega_n.setter
-    def omega_n(self, value) -> None:
-        self.controller.omega_n = value
-
-    @property
-    def zeta(self) -> torch.Tensor:
-        return self.controller.zeta
-
-    @zeta.setter
-    def zeta(self, value) -> None:
-        self.controller.zeta = value
+def _deep_clone(transform: Transform) -> Transform:
+    """``copy.deepcopy`` of a transform detached from its env (TorchRL's ``clone`` is shallow:
+    child modules and buffers would be shared with the original)."""
+    saved = {k: transform.__dict__.get(k) for k in ("_parent", "_container")}
+    try:
+        for k in saved:
+            transform.__dict__[k] = None
+        return copy.deepcopy(transform)
+    finally:
+        transform.__dict__.update(saved)

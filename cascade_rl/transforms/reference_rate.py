@@ -1,4 +1,4 @@
-"""Low-pass filtered backward-difference rate of an inner-loop reference (SPEC §3)."""
+"""Low-pass filtered backward-difference rate of an inner-loop reference (``docs/spec.md`` §3)."""
 
 from __future__ import annotations
 
@@ -41,12 +41,12 @@ class ReferenceRateFilter(Transform):
     from the last to the first).
 
     Args:
-        index (sequence of int): which entries of the action are references. Defaults to ``(1,)``
-            (the quadrotor's ``theta*``).
+        index (sequence of int): which entries of the action are references (the quadrotor's
+            ``theta*`` is entry 1).
 
     Keyword Args:
-        dt (float): sampling time in s. Defaults to 0.05.
-        time_constant (float): filter time constant ``T_f`` in s. Defaults to 0.1.
+        dt (float): sampling time in s (the plant's).
+        time_constant (float): filter time constant ``T_f`` in s.
         action_key (NestedKey): the policy's action. Defaults to ``"action"``.
         rate_key (NestedKey): carried state ``est_{t-1}`` (an observation). Defaults to
             ``"reference_rate"``.
@@ -58,8 +58,9 @@ class ReferenceRateFilter(Transform):
 
     Examples:
         >>> from torchrl.envs import TransformedEnv
-        >>> from cascade_rl.envs import ReducedQuadrotorEnv
-        >>> env = TransformedEnv(ReducedQuadrotorEnv(batch_size=[2], seed=0), ReferenceRateFilter())
+        >>> from cascade_rl.plants.quadrotor import ReducedQuadrotorEnv
+        >>> env = TransformedEnv(ReducedQuadrotorEnv(batch_size=[2], seed=0),
+        ...                      ReferenceRateFilter([1], dt=0.05, time_constant=0.1))
         >>> td = env.rollout(3)
         >>> td["next", "reference_rate"].shape
         torch.Size([2, 3, 1])
@@ -67,10 +68,10 @@ class ReferenceRateFilter(Transform):
 
     def __init__(
         self,
-        index: Sequence[int] = (1,),
+        index: Sequence[int],
         *,
-        dt: float = 0.05,
-        time_constant: float = 0.1,
+        dt: float,
+        time_constant: float,
         action_key: NestedKey = "action",
         rate_key: NestedKey = "reference_rate",
         estimate_key: NestedKey = "reference_rate_estimate",

@@ -28,9 +28,9 @@ ROOT = HERE.parents[2]
 def reduced_d(policy: str) -> float:
     """Mean ``sum_t |theta*_t - theta*_{t-1}|`` of the deterministic policy on the reduced model."""
     from cascade_rl.config import EnvConfig
-    from cascade_rl.envs.registry import get_plant
-    from cascade_rl.evaluation import episode_metrics, evaluation_initial_states, rollout_from
-    from cascade_rl.gain_grid import load_eval_policy
+    from cascade_rl.plants import get_plant
+    from cascade_rl.evaluation.rollout import episode_metrics, evaluation_initial_states, rollout_from
+    from cascade_rl.evaluation.gain_grid import load_eval_policy
 
     plant = get_plant("quadrotor")
     env = plant.make_reduced_env(EnvConfig(), 100, cost_margin=0.0, seed=2024)

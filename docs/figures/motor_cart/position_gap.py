@@ -17,10 +17,10 @@ import itertools
 
 import torch
 
-from cascade_rl.checkpoint import load_policy
+from cascade_rl.training.checkpoint import load_policy
 from cascade_rl.config import EnvConfig, InnerLoopConfig, SweepConfig
-from cascade_rl.envs.registry import get_plant
-from cascade_rl.evaluation import evaluation_initial_states, rollout_from
+from cascade_rl.plants import get_plant
+from cascade_rl.evaluation.rollout import evaluation_initial_states, rollout_from
 
 
 def main() -> None:

@@ -8,8 +8,9 @@ Key layout (batch shape ``B``):
 ============================  ==========  ================================================
 key                           shape       meaning
 ============================  ==========  ================================================
-``"observation"``             ``[*B, 2]``  ``[x, v]`` (m, m/s): outer state
-``"inner_state"`` (full)      ``[*B, 1]``  ``[f]`` (N): the motor force
+``"outer_state"``             ``[*B, 2]``  ``[x, v]`` (m, m/s): the env's state
+``"inner_state"`` (full)      ``[*B, 1]``  ``[f]`` (N): the motor force, the env's state
+``"observation"``             ``[*B, 2]``  a copy of ``"outer_state"`` (what the policy sees)
 ``"action"`` (reduced)        ``[*B, 1]``  ``[f*]`` (N): the force reference
 ``"action"`` (full)           ``[*B, 1]``  ``[u]`` (N): the motor command
 ``"controller_state"`` (cl.)  ``[*B, 1]``  the PI integrator ``q`` (N·s)
@@ -25,57 +26,45 @@ from collections.abc import Sequence
 
 import torch
 from torchrl.data import Bounded
-from torchrl.envs import TransformedEnv
 
-from cascade_rl.envs.base import CascadeEnvBase
-from cascade_rl.plants import motor_cart as cart
-from cascade_rl.transforms.pi_controller import PIInnerLoop
+from cascade_rl.envs import ClosedLoopEnv, check_gain_shapes
+from cascade_rl.envs.base import INNER_STATE, OUTER_STATE, CascadeEnvBase
+from cascade_rl.plants.motor_cart import physics as cart
+from cascade_rl.transforms import PIInnerLoop
 from cascade_rl.validation import check_positive
 
-__all__ = ["ReducedMotorCartEnv", "FullMotorCartEnv", "make_motor_cart_closed_loop_env"]
+__all__ = ["ReducedMotorCartEnv", "FullMotorCartEnv", "make_closed_loop_env",
+           "reduced_action_spec"]
+
+
+def reduced_action_spec(batch_size: Sequence[int], force_max: float = 2.0,
+                        device=None) -> Bounded:
+    """Reduced action spec: ``[f*] ∈ [-force_max, force_max]`` (N)."""
+    force_max = float(check_positive("force_max", force_max))
+    high = torch.tensor([force_max], device=device).expand(*batch_size, 1)
+    return Bounded(-high.clone(), high.clone(), device=device)
 
 
 class _MotorCartEnv(CascadeEnvBase):
     """Shared parameters, sampling, reward and cost of the two cart envs."""
 
-    def __init__(self, state_dims, action_low, action_high, *, params, task, cost_margin,
-                 batch_size, device, max_steps, seed):
-        params = params or cart.MotorCartParams()
-        batch = torch.Size([batch_size] if isinstance(batch_size, int) else batch_size)
-        for name in ("mass", "motor_time_constant", "dt", "noise_std"):
-            value = getattr(params, name)
-            try:
-                ok = torch.broadcast_shapes(value.shape, batch) == batch
-            except RuntimeError:
-                ok = False
-            if not ok:
-                raise ValueError(
-                    f"params.{name} of shape {tuple(value.shape)} does not broadcast to the "
-                    f"batch shape {tuple(batch)}"
-                )
-        self.params = params.to(device)
+    def __init__(self, state_dims, action_low, action_high, *, params, task, **kwargs):
         self.task = task or cart.MotorCartTask()
-        self.cost_margin = float(check_positive("cost_margin", cost_margin, allow_zero=True))
-        super().__init__(state_dims, action_low, action_high, batch_size=batch, device=device,
-                         max_steps=max_steps, seed=seed)
-
-    def _outer_noise(self, shape: torch.Size) -> torch.Tensor | None:
-        if not bool((self.params.noise_std > 0).any()):
-            return None
-        return torch.randn((*shape, 1), generator=self.rng, device=self.device)
+        super().__init__(state_dims, action_low, action_high,
+                         params=params or cart.MotorCartParams(), **kwargs)
 
     def _sample_state(self, shape):
-        return {"observation": cart.sample_initial_state(shape, self.rng, self.device)}
+        return {OUTER_STATE: cart.sample_initial_state(shape, self.rng, self.device)}
 
     def _reward_cost(self, next_state):
-        s = next_state["observation"]
+        s = next_state[OUTER_STATE]
         return cart.reward(s, self.task), cart.cost(s, self.task, self.cost_margin)
 
 
 class ReducedMotorCartEnv(_MotorCartEnv):
     """Reduced-order cart: the force reference ``f*`` acts on the cart directly.
 
-    State ``"observation"`` = ``[x, v]``; action ``[f*]`` clipped to ``[-force_max, force_max]``.
+    State ``"outer_state"`` = ``[x, v]``; action ``[f*]`` clipped to ``[-force_max, force_max]``.
 
     Keyword Args:
         batch_size (int or sequence of int): batch shape ``B``. Defaults to 1.
@@ -91,7 +80,7 @@ class ReducedMotorCartEnv(_MotorCartEnv):
         >>> from torchrl.envs.utils import check_env_specs
         >>> env = ReducedMotorCartEnv(batch_size=[4], seed=0)
         >>> check_env_specs(env)
-        >>> env.rollout(3)["next", "observation"].shape
+        >>> env.rollout(3)["next", "outer_state"].shape
         torch.Size([4, 3, 2])
     """
 
@@ -107,29 +96,21 @@ class ReducedMotorCartEnv(_MotorCartEnv):
         cost_margin: float = 0.0,
         seed: int | None = None,
     ):
-        spec = self.reduced_action_spec((), force_max)
-        super().__init__({"observation": 2}, spec.space.low, spec.space.high, params=params,
+        spec = reduced_action_spec((), force_max)
+        super().__init__({OUTER_STATE: 2}, spec.space.low, spec.space.high, params=params,
                          task=task, cost_margin=cost_margin, batch_size=batch_size,
                          device=device, max_steps=max_steps, seed=seed)
 
-    @staticmethod
-    def reduced_action_spec(batch_size: Sequence[int], force_max: float = 2.0,
-                            device=None) -> Bounded:
-        """Reduced action spec: ``[f*] ∈ [-force_max, force_max]`` (N)."""
-        force_max = float(check_positive("force_max", force_max))
-        high = torch.tensor([force_max], device=device).expand(*batch_size, 1)
-        return Bounded(-high.clone(), high.clone(), device=device)
-
     def _transition(self, state, action):
-        obs = state["observation"]
-        return {"observation": cart.outer_step(obs, action, self.params,
-                                               self._outer_noise(obs.shape[:-1]))}
+        outer = state[OUTER_STATE]
+        return {OUTER_STATE: cart.outer_step(outer, action, self.params,
+                                             self._noise(outer.shape[:-1], 1))}
 
 
 class FullMotorCartEnv(_MotorCartEnv):
     """Full-order cart with the motor command ``[u]`` (N) as its action.
 
-    State: ``"observation"`` = ``[x, v]`` and ``"inner_state"`` = ``[f]`` (zero at reset unless
+    State: ``"outer_state"`` = ``[x, v]`` and ``"inner_state"`` = ``[f]`` (zero at reset unless
     given). The command is clipped to ``|u| <= command_max``.
 
     Keyword Args:
@@ -159,26 +140,26 @@ class FullMotorCartEnv(_MotorCartEnv):
         seed: int | None = None,
     ):
         command_max = float(check_positive("command_max", command_max))
-        super().__init__({"observation": 2, "inner_state": 1}, torch.tensor([-command_max]),
+        super().__init__({OUTER_STATE: 2, INNER_STATE: 1}, torch.tensor([-command_max]),
                          torch.tensor([command_max]), params=params, task=task,
                          cost_margin=cost_margin, batch_size=batch_size, device=device,
                          max_steps=max_steps, seed=seed)
 
     def _sample_state(self, shape):
         state = super()._sample_state(shape)
-        state["inner_state"] = torch.zeros((*shape, 1), device=self.device)
+        state[INNER_STATE] = torch.zeros((*shape, 1), device=self.device)
         return state
 
     def _transition(self, state, action):
-        obs, force = state["observation"], state["inner_state"]
+        outer, force = state[OUTER_STATE], state[INNER_STATE]
         return {
-            "observation": cart.outer_step(obs, force, self.params,
-                                           self._outer_noise(obs.shape[:-1])),
-            "inner_state": cart.inner_step(force, action, self.params),
+            OUTER_STATE: cart.outer_step(outer, force, self.params,
+                                         self._noise(outer.shape[:-1], 1)),
+            INNER_STATE: cart.inner_step(force, action, self.params),
         }
 
 
-def make_motor_cart_closed_loop_env(
+def make_closed_loop_env(
     batch_size: int | Sequence[int] = 1,
     k_p: float | torch.Tensor = 1.0,
     k_i: float | torch.Tensor = 8.0,
@@ -192,10 +173,10 @@ def make_motor_cart_closed_loop_env(
     feedforward: float = 0.0,
     cost_margin: float = 0.0,
     seed: int | None = None,
-) -> TransformedEnv:
+) -> ClosedLoopEnv:
     """The closed-loop full-order cart, whose action spec is the reduced cart's ``[f*]``.
 
-    ``TransformedEnv(FullMotorCartEnv, PIInnerLoop)``: on each step the PI law turns the policy's
+    :class:`FullMotorCartEnv` behind the PI force loop: on each step the PI law turns the policy's
     force reference into the motor command (``u = k_p e + k_i q``, ``e = f* - f``,
     ``q <- q + dt e``) and the plant steps. A policy trained on :class:`ReducedMotorCartEnv` runs
     on it unchanged. No reference-rate filter: the PI law needs no reference derivative.
@@ -213,29 +194,24 @@ def make_motor_cart_closed_loop_env(
 
     Examples:
         >>> from torchrl.envs.utils import check_env_specs
-        >>> env = make_motor_cart_closed_loop_env(3, k_p=torch.tensor([0.5, 1, 2]), seed=0)
+        >>> env = make_closed_loop_env(3, k_p=torch.tensor([0.5, 1, 2]), seed=0)
         >>> check_env_specs(env)
         >>> env.action_spec == ReducedMotorCartEnv(batch_size=[3]).action_spec
         True
+        >>> env.inner_loop.gains["k_p"]
+        tensor([0.5000, 1.0000, 2.0000])
     """
     params = params or cart.MotorCartParams()
     base = FullMotorCartEnv(batch_size=batch_size, device=device, params=params, task=task,
                             max_steps=max_steps, command_max=command_max,
                             cost_margin=cost_margin, seed=seed)
-    for name, value in (("k_p", k_p), ("k_i", k_i)):
-        shape = torch.as_tensor(value).shape
-        try:
-            ok = torch.broadcast_shapes(shape, base.batch_size) == base.batch_size
-        except RuntimeError:
-            ok = False
-        if not ok:
-            raise ValueError(f"{name} of shape {tuple(shape)} does not broadcast to the batch "
-                             f"shape {tuple(base.batch_size)}")
-    spec = ReducedMotorCartEnv.reduced_action_spec(base.batch_size, force_max, base.device)
+    check_gain_shapes({"k_p": k_p, "k_i": k_i}, base.batch_size)
+    spec = reduced_action_spec(base.batch_size, force_max, base.device)
     dt = params.dt
     if dt.ndim:
         raise ValueError("the closed-loop cart needs a scalar dt (the PI law's integrator step)")
     loop = PIInnerLoop(torch.as_tensor(k_p, device=base.device),
                        torch.as_tensor(k_i, device=base.device), spec, dt=float(dt),
+                       reference_index=[0], control_index=[0], tracked_index=[0],
                        feedforward=feedforward).to(base.device)
-    return TransformedEnv(base, loop)
+    return ClosedLoopEnv(base, loop)

@@ -10,32 +10,57 @@ from pathlib import Path
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.collectors import Collector
-from torchrl.envs import EnvBase, TransformedEnv
+from torchrl.envs import Compose, EnvBase, TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from cascade_rl.checkpoint import atomic_save, load_checkpoint, save_policy
-from cascade_rl.config import ConfigError, TrainConfig
-from cascade_rl.envs.registry import get_plant
-from cascade_rl.evaluation import (
-    episode_metrics,
+from cascade_rl.config.checks import ConfigError
+from cascade_rl.config.schema import TrainConfig
+from cascade_rl.evaluation.rollout import (
+    episode_figures,
     evaluation_initial_states,
     is_trained,
-    rollout_from,
+    rollout_records,
 )
-from cascade_rl.models import GaussianHead, make_actor, make_critic
+from cascade_rl.io import atomic_save
 from cascade_rl.objectives.lagrangian import LagrangeMultiplier
 from cascade_rl.objectives.ppo_lagrangian import PPOLagrangianLoss
-from cascade_rl.transforms import InitialStateCurriculum
+from cascade_rl.plants import get_plant
+from cascade_rl.training.checkpoint import load_checkpoint, save_policy
+from cascade_rl.training.models import GaussianHead, make_actor, make_critic
+from cascade_rl.transforms import CostSum, InitialStateCurriculum
 
 __all__ = ["PPOLagrangianTrainer", "discounted_cost_estimate", "make_reduced_env",
-           "multiplier_kwargs", "reference_increments"]
+           "multiplier_kwargs", "reference_increments", "actor_spec"]
 
 
 def make_reduced_env(cfg: TrainConfig, num_envs: int, *, cost_margin: float,
                      seed: int) -> EnvBase:
-    """The reduced env of ``cfg.env`` (plant ``cfg.env.name``) with ``num_envs`` rows."""
-    return get_plant(cfg.env.name).make_reduced_env(cfg.env, num_envs, cost_margin=cost_margin,
-                                                    seed=seed, device=cfg.device)
+    """The reduced env of ``cfg.env`` (plant ``cfg.env.plant``) with ``num_envs`` rows."""
+    return get_plant(cfg.env.plant).make_reduced_env(cfg.env, num_envs, cost_margin=cost_margin,
+                                                     seed=seed, device=cfg.device)
+
+
+def actor_spec(cfg: TrainConfig) -> dict:
+    """:func:`~cascade_rl.training.models.make_actor` keyword arguments (saved with the policy):
+    the env's action bounds, tightened by ``actor.output_bound``, the networks' sizes and the
+    plant's observation scaling.
+
+    Raises:
+        ConfigError: ``actor.output_bound`` does not have one entry per action entry.
+    """
+    plant = get_plant(cfg.env.plant)
+    low, high = plant.action_bounds(cfg.env)
+    bound = cfg.actor.output_bound
+    if bound is not None:
+        if len(bound) != len(high):
+            raise ConfigError(
+                f"invalid config value actor.output_bound={list(bound)!r}: allowed null or "
+                f"{len(high)} bound(s), one per action entry of {plant.name}")
+        high = [min(b, h) for b, h in zip(bound, high)]
+        low = [max(-b, lo) for b, lo in zip(bound, low)]
+    return {"action_low": low, "action_high": high, "hidden": list(cfg.actor.hidden),
+            "activation": cfg.actor.activation, "init_log_std": cfg.actor.init_log_std,
+            **plant.network_kwargs()}
 
 
 def multiplier_kwargs(cfg: TrainConfig) -> dict:
@@ -123,7 +148,7 @@ class PPOLagrangianTrainer:
         self.cfg, self.run_dir, self.logger = cfg, Path(run_dir), logger
         torch.manual_seed(cfg.seed)
         e, p, a = cfg.env, cfg.actor, cfg.algo
-        self.plant = plant = get_plant(e.name)
+        self.plant = plant = get_plant(e.plant)
         anchor = cfg.curriculum.anchor
         anchor = list(plant.curriculum_anchor) if anchor is None else list(anchor)
         if len(anchor) != plant.obs_dim:
@@ -133,19 +158,15 @@ class PPOLagrangianTrainer:
             )
         base = make_reduced_env(cfg, e.num_envs, cost_margin=e.cost_margin, seed=cfg.seed)
         self.curriculum = InitialStateCurriculum(anchor, weight=0.0)
-        self.env: EnvBase = TransformedEnv(base, self.curriculum)
+        # the per-episode cost sum ("episode_cost") is what the cost metrics read
+        self.env: EnvBase = TransformedEnv(base, Compose(self.curriculum, CostSum()))
         self.eval_env = make_reduced_env(cfg, cfg.eval.num_initial_states, cost_margin=0.0,
                                          seed=cfg.seed)
-        self.eval_states = evaluation_initial_states(cfg.eval.num_initial_states, cfg.eval.seed,
-                                                     plant=e.name)
-        bounds = plant.actor_spec(e, p)
-        self.actor_spec = {
-            "action_low": bounds.pop("action_low"), "action_high": bounds.pop("action_high"),
-            "hidden": list(p.hidden), "activation": p.activation,
-            "init_log_std": p.init_log_std, **bounds,
-        }
+        self.eval_states = evaluation_initial_states(plant, cfg.eval.num_initial_states,
+                                                     cfg.eval.seed)
+        self.actor_spec = actor_spec(cfg)
         self.actor = make_actor(**self.actor_spec).to(cfg.device)
-        ckw = plant.critic_kwargs()
+        ckw = plant.network_kwargs()
         self.critic = make_critic(hidden=p.hidden, activation=p.activation, **ckw).to(cfg.device)
         self.cost_critic = None
         if a.loss_mode == "cost_critic":
@@ -252,11 +273,10 @@ class PPOLagrangianTrainer:
                 count += 1
         return {f"train/{k}": v / max(count, 1) for k, v in sums.items()}
 
-    @torch.no_grad()
     def evaluate(self) -> dict:
         """Deterministic policy on the reduced model over the fixed evaluation set."""
-        rollout = rollout_from(self.eval_env, self.actor, self.eval_states)
-        m = episode_metrics(rollout, plant=self.plant.name)
+        m = episode_figures(rollout_records(self.eval_env, self.actor, self.eval_states,
+                                            plant=self.plant), self.plant)
         return {
             "eval/p_fail": m["failed"].float().mean().item(),
             "eval/return": m["return"].mean().item(),
@@ -344,13 +364,14 @@ class PPOLagrangianTrainer:
         batch = next(self._iterator)
         t_collect = time.perf_counter() - t0
         cost = batch.get(("next", "cost"))[..., 0]
+        episode_cost = batch.get(("next", "episode_cost"))[..., -1, 0]  # CostSum at the last step
         c_est = discounted_cost_estimate(cost, self.cfg.algo.gamma).item()
         lam = self.multiplier.lambda_[0].item()
         metrics = {
             "iteration": k, "frames": self.frames + batch.numel(),
             "train/episode_return": batch.get(("next", "reward"))[..., 0].sum(-1).mean().item(),
-            "train/episode_cost": cost.sum(-1).mean().item(),
-            "train/violation_rate": (cost.sum(-1) > 0).float().mean().item(),
+            "train/episode_cost": episode_cost.mean().item(),
+            "train/violation_rate": (episode_cost > 0).float().mean().item(),
             "train/discounted_cost": c_est, "train/lambda": lam,
             "train/curriculum_weight": self.curriculum.weight,
         }

@@ -1,4 +1,4 @@
-"""Planar quadrotor physics: the one copy every env, transform and test calls.
+"""Planar quadrotor physics: the one copy every env, transform and test calls (docs/spec.md §1).
 
 Full-order state ``[p_x, v_x, p_z, v_z, theta, theta_dot]`` (m, m/s, m, m/s, rad, rad/s), inputs
 collective thrust ``F`` (N) and pitch moment ``M`` (N·m):

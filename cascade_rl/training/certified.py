@@ -4,12 +4,12 @@
 inner_loop.zeta=0.7`` runs :func:`run_certified` instead of plain training. Each round:
 
 1. train (PPO-Lagrangian on the reduced model with ``env.noise_std``, early stopping at the
-   first iterate that meets the SPEC §4 criterion with the round's ``lagrangian.delta``);
+   first iterate that meets the ``docs/spec.md`` §4 criterion with the round's ``lagrangian.delta``);
 2. measure ``e0``, ``D`` (and the closed-loop failure) of the deterministic policy on the
-   full-order closed loop at the gains (``safety.omega_n`` x ``safety.zeta``, default the
-   ``inner_loop`` pair) with :func:`cascade_rl.gain_grid.evaluate_gain_grid`, and the
-   certified ``delta_R = target_delta - L/(1-alpha)(e0 + beta D)`` of ``safety.route``
-   (:func:`cascade_rl.certify.certify_rows`; the smallest over the gains);
+   full-order closed loop at the gains (``safety.gains``, default the ``inner_loop`` pair)
+   with :func:`cascade_rl.evaluation.gain_grid.evaluate_gain_grid`, and the certified
+   ``delta_R = target_delta - L/(1-alpha)(e0 + beta D)`` of ``safety.route``
+   (:func:`cascade_rl.safety.certify.certify_rows`; the smallest over the gains);
 3. stop if the certificate holds (the measured reduced-model failure is ``<= delta_R``), or if
    no positive ``delta_R`` exists (the transfer term alone exceeds the target: no reduced-order
    tolerance can help; the message names the dominating term); otherwise set
@@ -24,20 +24,22 @@ refuses it before training starts (:func:`check_certifiable`).
 
 from __future__ import annotations
 
-import itertools
 import math
 from dataclasses import asdict, replace
 from pathlib import Path
 
 import torch
 
-from cascade_rl.certify import certify_rows, pair_message, summary_message
-from cascade_rl.checkpoint import atomic_write_json
-from cascade_rl.config import NO_NOISE_CERTIFICATE, ConfigError, TrainConfig
-from cascade_rl.envs.registry import get_plant
-from cascade_rl.evaluation import evaluation_initial_states
-from cascade_rl.gain_grid import evaluate_gain_grid, load_eval_policy
+from cascade_rl.config.checks import ConfigError
+from cascade_rl.config.schema import NO_NOISE_CERTIFICATE, TrainConfig
+from cascade_rl.evaluation.gain_grid import evaluate_gain_grid
+from cascade_rl.evaluation.jobs import grid_pairs
+from cascade_rl.evaluation.rollout import evaluation_initial_states
+from cascade_rl.io import atomic_write_json
+from cascade_rl.plants import get_plant
+from cascade_rl.safety.certify import certify_rows, l_unit, pair_message, summary_message
 from cascade_rl.tracking import finish, log_metrics, make_logger
+from cascade_rl.training.checkpoint import load_eval_policy
 
 __all__ = ["NO_NOISE_MESSAGE", "check_certifiable", "certification_gains", "round_record",
            "run_certified"]
@@ -48,37 +50,26 @@ NO_NOISE_MESSAGE = NO_NOISE_CERTIFICATE
 
 def check_certifiable(cfg: TrainConfig) -> None:
     """Raises :class:`~cascade_rl.config.ConfigError` when ``safety.target_delta`` cannot be met
-    by any round (no noise), before anything is trained.
-
-    Examples:
-        >>> cfg = TrainConfig()
-        >>> cfg.safety.target_delta = 0.5
-        >>> check_certifiable(cfg)
-        Traceback (most recent call last):
-        ...
-        cascade_rl.config.ConfigError: invalid config value safety.target_delta=0.5: ...
-    """
+    by any round (no noise), before anything is trained."""
     if cfg.safety.target_delta is not None and not cfg.env.noise_std > 0:
         raise ConfigError(f"invalid config value safety.target_delta={cfg.safety.target_delta!r}"
                           f": {NO_NOISE_MESSAGE}")
 
 
-def certification_gains(cfg: TrainConfig) -> list[tuple[float, float]]:
-    """The gain pairs the certificate must hold at: ``safety.omega_n`` x ``safety.zeta`` (each
-    defaulting to ``inner_loop``'s value); another plant: its ``inner_loop`` pair.
+def certification_gains(cfg: TrainConfig) -> dict[str, list[float]]:
+    """The gain pairs the certificate must hold at, as paired lists: the product of
+    ``safety.gains`` (a gain left out: ``inner_loop``'s value; null: the ``inner_loop`` pair).
 
     Examples:
-        >>> cfg = TrainConfig()
-        >>> cfg.safety.zeta = [0.5, 0.7]
+        >>> from cascade_rl.config.settings import compose_settings
+        >>> cfg = compose_settings("train", ["safety.gains={zeta: [0.5, 0.7]}"])
         >>> certification_gains(cfg)
-        [(6.0, 0.5), (6.0, 0.7)]
+        {'omega_n': [6.0, 6.0], 'zeta': [0.5, 0.7]}
     """
-    plant = get_plant(cfg.env.name)
-    g1, g2 = plant.gains(cfg.inner_loop)
-    if tuple(plant.gain_names) != ("omega_n", "zeta"):
-        return [(g1, g2)]
-    s = cfg.safety
-    return list(itertools.product(s.omega_n or [g1], s.zeta or [g2]))
+    plant = get_plant(cfg.env.plant)
+    inner = plant.gain_values(cfg.inner_loop)
+    grid = cfg.safety.gains or {k: [v] for k, v in inner.items()}
+    return grid_pairs({k: grid.get(k, [inner[k]]) for k in plant.gain_names})
 
 
 def _max(values):
@@ -126,28 +117,27 @@ def run_certified(cfg: TrainConfig, run_dir: str | Path) -> dict:
     Raises:
         ConfigError: without noise (:func:`check_certifiable`).
     """
-    from cascade_rl.trainer import PPOLagrangianTrainer
+    from cascade_rl.training.trainer import PPOLagrangianTrainer
 
     check_certifiable(cfg)
     run_dir = Path(run_dir)
     s = cfg.safety
-    plant = get_plant(cfg.env.name)
+    plant = get_plant(cfg.env.plant)
     names = tuple(plant.gain_names)
     gains = certification_gains(cfg)
+    n_pairs = len(gains[names[0]])
     torch.set_num_threads(cfg.threads)
-    ics = evaluation_initial_states(cfg.eval.num_initial_states, cfg.eval.seed, plant=plant.name)
-    try:
-        l_unit = float(plant.lipschitz(replace(cfg.env, noise_std=1.0)))
-    except Exception:  # a plant without a noise model
-        l_unit = None
+    ics = evaluation_initial_states(plant, cfg.eval.num_initial_states, cfg.eval.seed)
+    unit = l_unit(plant, cfg.env)
     logger = make_logger(cfg.logger, run_dir, "train", asdict(cfg))
     trainer = PPOLagrangianTrainer(cfg, run_dir, logger)
     delta = float(cfg.lagrangian.delta)
     doc = {"target_delta": float(s.target_delta), "route": s.route,
-           "gains": [dict(zip(names, g)) for g in gains], "noise_std": float(cfg.env.noise_std),
+           "gains": [{k: gains[k][i] for k in names} for i in range(n_pairs)],
+           "noise_std": float(cfg.env.noise_std),
            "status": "round_limit", "message": "", "rounds": []}
     print(f"certified training: target full-order failure <= {s.target_delta:g} at "
-          f"{len(gains)} gain pair(s), noise_std {cfg.env.noise_std:g}, route {s.route}, "
+          f"{n_pairs} gain pair(s), noise_std {cfg.env.noise_std:g}, route {s.route}, "
           f"at most {s.rounds} rounds")
     try:
         for k in range(s.rounds):
@@ -158,11 +148,10 @@ def run_certified(cfg: TrainConfig, run_dir: str | Path) -> dict:
             path = run_dir / f"round_{k}" / "policy.pt"
             trainer.save_policy(path)
             rows = evaluate_gain_grid(
-                load_eval_policy(path, cfg.device), [a for a, _ in gains], [b for _, b in gains],
-                ics, env=cfg.env, inner_loop=cfg.inner_loop, delta=delta,
+                load_eval_policy(path, cfg.device), gains, ics, env=cfg.env, inner_loop=cfg.inner_loop, delta=delta,
                 lyapunov_margin=s.lyapunov_margin, seed=cfg.eval.seed, device=cfg.device,
             )
-            res = certify_rows(rows, s.target_delta, l_unit=l_unit, gain_names=names)
+            res = certify_rows(rows, s.target_delta, l_unit=unit, gain_names=names)
             rec = round_record(k, delta, res, s.route, {
                 "iteration": trainer.iteration, "frames": trainer.frames,
                 "trained_at": trainer.trained_at, "policy": str(path)})

@@ -1,0 +1,110 @@
+"""What every command shares: the Hydra app, the settings, and one error boundary.
+
+:class:`Command` turns ``body(settings, run_dir) -> None`` into a ``main()`` for
+``conf/<name>.yaml``: it registers the schemas (nothing registers at import), composes the
+config with Hydra, validates it into typed settings (:func:`~cascade_rl.config.settings.
+to_settings`) and runs the body. Every bad input — a config value, a policy or checkpoint
+file — is reported by :func:`error_boundary` as one line ``error: ...`` naming it, with exit
+code 2, before any work; in a Hydra multirun the failed job raises :class:`JobFailed` so that
+Hydra runs the other jobs and exits non-zero.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import sys
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+from omegaconf import DictConfig, OmegaConf
+
+from cascade_rl.config.checks import ConfigError
+from cascade_rl.config.settings import COMMANDS, CONF_DIR, register_configs, to_settings
+from cascade_rl.plants import get_plant
+
+__all__ = ["BadInput", "JobFailed", "Command", "error_boundary", "gains_dirname",
+           "EXIT_BAD_INPUT"]
+
+#: Exit code of a bad input.
+EXIT_BAD_INPUT = 2
+
+
+class BadInput(Exception):
+    """Raised by :func:`error_boundary` (then turned into exit code 2 by the command)."""
+
+
+class JobFailed(RuntimeError):
+    """A multirun job with a bad input: Hydra runs the other jobs, then exits non-zero."""
+
+
+@contextlib.contextmanager
+def error_boundary() -> Iterator[None]:
+    """Turns a bad input into one printed line ``error: ...`` and :class:`BadInput`.
+
+    Bad inputs are :class:`~cascade_rl.config.ConfigError` (any config value),
+    ``FileNotFoundError`` and ``ValueError`` raised while reading the inputs (a missing or
+    corrupt policy or checkpoint file).
+    """
+    try:
+        yield
+    except (ConfigError, FileNotFoundError, ValueError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        raise BadInput(str(err)) from None
+
+
+def gains_dirname(plant: str, inner_loop) -> str:
+    """``omega_n=6.0_zeta=0.5``: a multirun job-dir name, the resolver
+    ``${cascade_gains:${env.plant},${inner_loop}}`` of ``conf/transfer.yaml``.
+
+    Examples:
+        >>> gains_dirname("motor_cart", {"k_p": 1.0, "k_i": 8.0})
+        'k_p=1.0_k_i=8.0'
+    """
+    return "_".join(f"{k}={inner_loop[k]}" for k in get_plant(plant).gain_names)
+
+
+def _register() -> None:
+    register_configs()
+    if not OmegaConf.has_resolver("cascade_gains"):
+        OmegaConf.register_new_resolver("cascade_gains", gains_dirname)
+
+
+class Command:
+    """A command on ``conf/<name>.yaml``: validate the composed config, then ``body``.
+
+    Args:
+        name (str): ``train``, ``transfer``, ``sweep`` or ``certify``.
+        body (callable): ``body(settings, run_dir)``; it reads its other inputs (policy,
+            checkpoint) first, inside :func:`error_boundary`.
+    """
+
+    def __init__(self, name: str, body: Callable[[object, Path], None]):
+        self.name, self.body, self.schema = name, body, COMMANDS[name]
+
+    def run_from_config(self, cfg: DictConfig, run_dir: str | Path) -> int:
+        """Runs on an already composed config; returns the exit code (2 on a bad input, after
+        one ``error: ...`` line, nothing written)."""
+        try:
+            with error_boundary():
+                settings = to_settings(cfg, self.schema)
+            self.body(settings, Path(run_dir))
+        except BadInput:
+            return EXIT_BAD_INPUT
+        return 0
+
+    def main(self) -> None:
+        """``python -m cascade_rl.<name> [overrides]`` through Hydra (also ``-m`` multiruns)."""
+        import hydra
+        from hydra.core.hydra_config import HydraConfig
+        from hydra.types import RunMode
+
+        def task(cfg: DictConfig) -> None:
+            code = self.run_from_config(cfg, HydraConfig.get().runtime.output_dir)
+            if code and HydraConfig.get().mode == RunMode.MULTIRUN:
+                raise JobFailed(f"{self.name} job failed (exit code {code}): see the error above")
+            if code:
+                sys.exit(code)
+
+        task.__name__ = task.__qualname__ = f"{self.name}_main"
+        _register()
+        hydra.main(config_path=str(CONF_DIR), config_name=self.name, version_base=None)(task)()

@@ -1,0 +1,169 @@
+"""Composed Hydra config -> validated, typed settings, with the plant's own schemas.
+
+:func:`to_settings` merges the composed config into its schema, resolves ``env.plant`` to a
+:class:`~cascade_rl.plants.CascadePlant`, types ``env`` and ``inner_loop`` with the plant's
+schemas (unknown keys, with or without Hydra's ``+``, are refused there), checks the gain grid
+against the plant's gains and runs every ``check``. :func:`register_configs` puts the command
+schemas in Hydra's ConfigStore; the entry points call it (nothing registers at import).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import fields, is_dataclass
+from pathlib import Path
+from typing import Any
+
+from hydra.core.config_store import ConfigStore
+from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+
+from cascade_rl.config.checks import ConfigError, check_list, fail
+from cascade_rl.config.schema import CertifyConfig, SweepConfig, TrainConfig, TransferConfig
+from cascade_rl.plants import CascadePlant, get_plant
+
+__all__ = ["to_settings", "register_configs", "plant_of", "gain_grid", "typed_node", "compose",
+           "compose_settings", "CONF_DIR", "COMMANDS"]
+
+#: name of each command's schema in the ConfigStore (the ``defaults`` of ``conf/<command>.yaml``)
+SCHEMAS = {"train_schema": TrainConfig, "transfer_schema": TransferConfig,
+           "sweep_schema": SweepConfig, "certify_schema": CertifyConfig}
+
+
+def register_configs() -> None:
+    """Registers the command schemas so ``conf/*.yaml`` are type-checked against them."""
+    cs = ConfigStore.instance()
+    for name, node in SCHEMAS.items():
+        cs.store(name=name, node=node)
+
+
+def typed_node(key: str, schema: type, value: Any):
+    """``value`` (a mapping or config node) as an instance of the dataclass ``schema``.
+
+    Raises:
+        ConfigError: an unknown key or a value of the wrong type, naming ``key``.
+    """
+    if value is None:
+        value = {}
+    if not isinstance(value, (dict, DictConfig)):
+        fail(key, value, f"a mapping with the keys of {schema.__name__}")
+    try:
+        merged = OmegaConf.merge(OmegaConf.structured(schema), value)
+        return OmegaConf.to_object(merged)
+    except OmegaConfBaseException as err:
+        bad = getattr(err, "full_key", None) or getattr(err, "key", None)
+        allowed = sorted(f.name for f in fields(schema))
+        if bad is not None and str(bad).split(".")[-1] not in allowed:
+            raise ConfigError(f"unknown config key {key}.{str(bad).split('.')[-1]}: allowed "
+                              f"{allowed}") from None
+        msg = str(err).splitlines()[0]
+        raise ConfigError(f"invalid config value under {key}: {msg}") from None
+
+
+def plant_of(settings) -> CascadePlant:
+    """The plant of validated settings (their ``env.plant``)."""
+    return get_plant(settings.env.plant)
+
+
+def gain_grid(plant: CascadePlant, key: str, grid, *, defaults=None) -> dict[str, list[float]]:
+    """A gain grid (name -> distinct values) checked against the plant's gains.
+
+    Names missing from ``grid`` take ``defaults[name]`` (a one-value list) when given.
+
+    Raises:
+        ConfigError: an unknown gain, a missing one, or a value out of its range.
+    """
+    grid = dict(OmegaConf.to_container(grid) if isinstance(grid, DictConfig) else grid or {})
+    unknown = sorted(set(grid) - set(plant.gain_names))
+    if unknown:
+        fail(f"{key}.{unknown[0]}", grid[unknown[0]], f"the gains of {plant.name}: "
+                                                      f"{list(plant.gain_names)}")
+    out = {}
+    for axis in plant.gains:
+        values = grid.get(axis.name)
+        if values is None and defaults is not None:
+            values = [defaults[axis.name]]
+        if values is None:
+            fail(f"{key}.{axis.name}", None, "a non-empty list")
+        if not isinstance(values, (list, tuple)):
+            values = [values]
+        check_list(f"{key}.{axis.name}", list(values), axis.low, axis.high, lo_open=axis.low_open)
+        out[axis.name] = [float(v) for v in values]
+    return out
+
+
+def to_settings(cfg: DictConfig, schema: type):
+    """Composed Hydra config -> validated dataclass instance of ``schema``.
+
+    ``env`` and ``inner_loop`` become instances of the plant's ``env_config`` and
+    ``inner_loop_config``; ``grid`` (and ``gains`` / ``safety.gains``, where the schema has
+    them) become checked gain grids.
+
+    Raises:
+        ConfigError: naming the key, the value and the allowed range.
+    """
+    try:
+        merged = OmegaConf.merge(OmegaConf.structured(schema), cfg)
+        obj = OmegaConf.to_object(merged)
+    except OmegaConfBaseException as err:
+        raise ConfigError(f"invalid config: {str(err).splitlines()[0]}") from None
+    env = obj.env if obj.env is not None else {}
+    name = env.get("plant") if isinstance(env, dict) else None
+    if not isinstance(name, str) or not name:
+        fail("env.plant", name, "a plant: a built-in name or an import path (conf/env/*.yaml)")
+    try:
+        plant = get_plant(name)
+    except ValueError as err:
+        raise ConfigError(f"invalid config value env.plant={name!r}: {err}") from None
+    obj.env = typed_node("env", plant.env_config, env)
+    obj.inner_loop = typed_node("inner_loop", plant.inner_loop_config, obj.inner_loop)
+    obj.inner_loop.check("inner_loop", plant)
+    if obj.grid is not None or schema is SweepConfig:
+        obj.grid = gain_grid(plant, "grid", obj.grid)
+    inner_gains = plant.gain_values(obj.inner_loop)
+    if getattr(obj, "gains", None) is not None:
+        obj.gains = gain_grid(plant, "gains", obj.gains, defaults=inner_gains)
+    safety = getattr(obj, "safety", None)
+    if safety is not None and safety.gains is not None:
+        safety.gains = gain_grid(plant, "safety.gains", safety.gains, defaults=inner_gains)
+    for f in fields(obj):
+        value = getattr(obj, f.name)
+        if is_dataclass(value) and f.name != "inner_loop":
+            value.check(f.name)
+    obj.check()
+    return obj
+
+
+#: The repository's Hydra config folder (``conf/``).
+CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
+#: Each command's config (``conf/<name>.yaml``) -> its schema.
+COMMANDS = {"train": TrainConfig, "transfer": TransferConfig, "sweep": SweepConfig,
+            "certify": CertifyConfig}
+
+
+def compose(name: str, overrides: Sequence[str] = ()) -> DictConfig:
+    """``conf/<name>.yaml`` composed with Hydra ``overrides``, outside a Hydra app.
+
+    Raises:
+        ConfigError: Hydra refuses an override (unknown key, bad syntax, missing option).
+    """
+    from hydra import compose as hydra_compose
+    from hydra import initialize_config_dir
+    from hydra.errors import HydraException
+
+    register_configs()
+    try:
+        with initialize_config_dir(str(CONF_DIR), version_base=None):
+            return hydra_compose(name, overrides=list(overrides))
+    except (HydraException, OmegaConfBaseException) as err:
+        raise ConfigError(f"invalid override for {name}: {str(err).splitlines()[0]}") from None
+
+
+def compose_settings(name: str, overrides: Sequence[str] = ()):
+    """Validated settings of ``conf/<name>.yaml`` with ``overrides`` (:func:`to_settings`).
+
+    Examples:
+        >>> compose_settings("train", ["seed=3"]).env.plant
+        'quadrotor'
+    """
+    return to_settings(compose(name, overrides), COMMANDS[name])

@@ -1,0 +1,127 @@
+"""The evaluation jobs behind ``transfer``, ``sweep`` and ``certify``: compute, write the
+result files atomically, return the document. Printing and tracking are the entry points'.
+
+Each job takes validated settings (:func:`cascade_rl.config.settings.to_settings`), its run dir
+and an already loaded, deterministic policy.
+"""
+
+from __future__ import annotations
+
+import itertools
+import time
+from pathlib import Path
+
+import torch
+
+from cascade_rl.config.schema import CertifyConfig, SweepConfig, TransferConfig
+from cascade_rl.evaluation.gain_grid import evaluate_gain_grid, run_settings, split_reduced
+from cascade_rl.evaluation.rollout import evaluation_initial_states
+from cascade_rl.io import atomic_write_json, atomic_write_text
+from cascade_rl.plants import get_plant
+from cascade_rl.safety.certify import (
+    ROUTES,
+    certify_rows,
+    format_table,
+    l_unit,
+    pair_message,
+    summary_message,
+)
+
+__all__ = ["transfer", "sweep", "certify", "reduced_block", "grid_pairs"]
+
+
+def grid_pairs(grid: dict[str, list[float]]) -> dict[str, list[float]]:
+    """The product of a gain grid as paired lists (the first gain varies slowest).
+
+    Examples:
+        >>> grid_pairs({"omega_n": [2.0, 6.0], "zeta": [0.5, 0.7]})
+        {'omega_n': [2.0, 2.0, 6.0, 6.0], 'zeta': [0.5, 0.7, 0.5, 0.7]}
+    """
+    names = list(grid)
+    combos = list(itertools.product(*(grid[k] for k in names)))
+    return {k: [c[i] for c in combos] for i, k in enumerate(names)}
+
+
+def reduced_block(reduced: dict, delta: float) -> dict:
+    """``sweep.json``'s ``"reduced"``: the reduced-model figures without the ``reduced_`` prefix,
+    the configured ``delta`` and whether the reduced-order policy meets it."""
+    out = {k.removeprefix("reduced_"): v for k, v in reduced.items()}
+    out["delta"] = float(delta)
+    p = out.get("failure_probability")
+    out["meets_delta"] = p is not None and p <= delta
+    return out
+
+
+def _evaluate(cfg, policy, gains: dict[str, list[float]]) -> tuple[list[dict], dict, float]:
+    torch.set_num_threads(cfg.threads)
+    plant = get_plant(cfg.env.plant)
+    ics = evaluation_initial_states(plant, cfg.eval.num_initial_states, cfg.eval.seed)
+    t0 = time.perf_counter()
+    rows = evaluate_gain_grid(
+        policy, gains, ics, env=cfg.env, inner_loop=cfg.inner_loop, delta=cfg.delta,
+        lyapunov_margin=cfg.lyapunov_margin, seed=cfg.eval.seed, device=cfg.device,
+    )
+    wall = time.perf_counter() - t0
+    settings = run_settings(
+        cfg.policy, env=cfg.env, inner_loop=cfg.inner_loop,
+        num_initial_states=cfg.eval.num_initial_states, seed=cfg.eval.seed, delta=cfg.delta,
+        lyapunov_margin=cfg.lyapunov_margin, device=cfg.device, threads=cfg.threads,
+    )
+    return rows, settings, wall
+
+
+def transfer(cfg: TransferConfig, run_dir: str | Path, policy) -> dict:
+    """One gain pair (``cfg.inner_loop``'s): writes ``cfg.output`` (relative to ``run_dir``).
+
+    Returns:
+        ``{"settings", "result"}`` (the result keyed as
+        :func:`~cascade_rl.evaluation.gain_grid.pair_keys`).
+    """
+    gains = {k: [v] for k, v in get_plant(cfg.env.plant).gain_values(cfg.inner_loop).items()}
+    (pair,), settings, wall = _evaluate(cfg, policy, gains)
+    settings["wall_time_s"] = round(wall, 4)
+    doc = {"settings": settings, "result": pair}
+    atomic_write_json(doc, Path(run_dir) / cfg.output)
+    return doc
+
+
+def sweep(cfg: SweepConfig, run_dir: str | Path, policy) -> dict:
+    """The whole grid ``cfg.grid`` × N initial conditions as one batch: writes ``cfg.output``.
+
+    Returns:
+        ``{"settings", "reduced", "grid"}`` (``docs/sweep.md``).
+    """
+    rows, settings, wall = _evaluate(cfg, policy, grid_pairs(cfg.grid))
+    rows, reduced = split_reduced(rows)
+    settings.update({**{k: [float(v) for v in vals] for k, vals in cfg.grid.items()},
+                     "num_pairs": len(rows), "wall_time_s": round(wall, 4)})
+    doc = {"settings": settings, "reduced": reduced_block(reduced, cfg.delta), "grid": rows}
+    atomic_write_json(doc, Path(run_dir) / cfg.output)
+    return doc
+
+
+def certify(cfg: CertifyConfig, run_dir: str | Path, policy) -> dict:
+    """The Theorem-1 terms and ``delta_R`` at ``cfg.gains`` (null: the inner loop's pair);
+    writes ``cfg.output`` and ``cfg.table``.
+
+    Returns:
+        ``{"settings", "target_delta", "reduced", "pairs", "summary", "messages"}``.
+    """
+    plant = get_plant(cfg.env.plant)
+    names = tuple(plant.gain_names)
+    grid = cfg.gains or {k: [v] for k, v in plant.gain_values(cfg.inner_loop).items()}
+    pairs = grid_pairs(grid)
+    rows, settings, wall = _evaluate(cfg, policy, pairs)
+    res = certify_rows(rows, cfg.target_delta, l_unit=l_unit(plant, cfg.env), gain_names=names)
+    messages = [pair_message(p, cfg.target_delta, r, names) for p in res["pairs"] for r in ROUTES]
+    messages.append(summary_message(res["summary"], cfg.target_delta, names))
+    settings.update({**{k: sorted(set(v)) for k, v in pairs.items()},
+                     "num_pairs": len(rows), "wall_time_s": round(wall, 4)})
+    reduced = {k: rows[0].get(k) for k in ("reduced_failure_probability", "reduced_return",
+                                           "reduced_final_distance")} if rows else {}
+    doc = {"settings": settings, "target_delta": float(cfg.target_delta), "reduced": reduced,
+           "pairs": res["pairs"], "summary": res["summary"], "messages": messages}
+    run_dir = Path(run_dir)
+    atomic_write_json(doc, run_dir / cfg.output)
+    atomic_write_text(format_table(res["pairs"], names), run_dir / cfg.table)
+    return doc

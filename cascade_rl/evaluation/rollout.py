@@ -1,0 +1,132 @@
+"""The one deterministic rollout path of every evaluation (training's, transfer's, the sweep's).
+
+:func:`rollout_records` runs a policy deterministically from given outer states for the
+horizon, under ``torch.inference_mode()`` (no autograd graph, whatever the caller's grad mode),
+and keeps only what the figures need; :func:`episode_figures` turns the records into
+per-episode figures. Nothing here prints or writes.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from tensordict import TensorDict
+from torchrl.envs import EnvBase
+from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
+
+from cascade_rl.envs.base import OUTER_STATE
+from cascade_rl.plants import CascadePlant
+
+__all__ = ["evaluation_initial_states", "rollout_records", "episode_figures", "is_trained"]
+
+
+def evaluation_initial_states(plant: CascadePlant, n: int = 100, seed: int = 2024) -> torch.Tensor:
+    """The N evaluation initial conditions (``docs/spec.md`` §6), drawn once from a fixed seed.
+
+    Args:
+        plant (CascadePlant): whose initial-state distribution is drawn.
+        n (int): number of initial conditions. Defaults to 100.
+        seed (int): seed of the draw (the same set for every gain pair). Defaults to 2024.
+
+    Returns:
+        Tensor ``[n, obs_dim]`` of outer states (inner states and filters start at zero).
+
+    Examples:
+        >>> from cascade_rl.plants import get_plant
+        >>> q = get_plant("quadrotor")
+        >>> torch.equal(evaluation_initial_states(q, 5), evaluation_initial_states(q, 5))
+        True
+    """
+    if n < 1:
+        raise ValueError(f"n must be >= 1, got {n}")
+    return plant.sample_initial_state((n,), torch.Generator().manual_seed(int(seed)))
+
+
+@torch.inference_mode()
+def rollout_records(env: EnvBase, policy, initial_states: torch.Tensor, *,
+                    plant: CascadePlant, steps: int | None = None,
+                    gains: dict | None = None) -> dict[str, torch.Tensor]:
+    """Deterministic rollout of ``policy`` from ``initial_states``, keeping the figures' inputs.
+
+    Args:
+        env (EnvBase): a reduced or closed-loop env of ``plant`` with batch shape
+            ``initial_states.shape[:-1]``.
+        policy: a TensorDict module writing ``"action"``.
+        initial_states (Tensor): ``[*B, obs_dim]`` outer states.
+
+    Keyword Args:
+        plant (CascadePlant): the plant (reference and control entries, certificate state).
+        steps (int, optional): defaults to the env's horizon.
+        gains (dict, optional): the closed loop's gains ``[G]`` for a ``[G, N]`` batch (for the
+            certificate's initial error state); ``None``: the env's own.
+
+    Returns:
+        Tensors in the env's dtype: ``cost``, ``reward`` and ``reference`` (the policy's raw
+        inner reference) ``[*B, T]``; ``final`` ``[*B, obs_dim]``, the last outer state; on a
+        closed loop also ``tracking_error`` and ``control`` (the inner loop's control input
+        before the plant's clip) ``[*B, T]`` and ``xi0`` ``[*B, n]`` (float64), the
+        certificate's error state at the first step.
+    """
+    if initial_states.shape[:-1] != env.batch_size:
+        raise ValueError(f"initial_states batch {tuple(initial_states.shape[:-1])} != env batch "
+                         f"{tuple(env.batch_size)}")
+    steps = steps or getattr(env, "max_steps", None) or env.base_env.max_steps
+    td = env.reset(TensorDict({OUTER_STATE: initial_states.to(env.device)}, env.batch_size))
+    closed = "tracking_error" in env.observation_spec.keys()
+    keys = ["cost", "reward"] + (["tracking_error", "plant_action"] if closed else [])
+    record: dict[str, list] = {k: [] for k in keys + ["reference"]}
+    ref_i, ctrl_i = plant.reference_index, plant.control_index
+    xi0 = final = None
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        for t in range(steps):
+            td = env.step(policy(td))
+            record["reference"].append(td.get("action")[..., ref_i])
+            for k in keys:
+                v = td.get(("next", k))
+                record[k].append(v[..., ctrl_i] if k == "plant_action" else v[..., 0])
+            if closed and t == 0:
+                xi0 = plant.initial_error_state(td, env, gains)
+            final = td.get(("next", OUTER_STATE))
+            td = step_mdp(td)
+    out = {k: torch.stack(v, -1) for k, v in record.items()}
+    if closed:
+        out["control"] = out.pop("plant_action")
+        out["xi0"] = xi0
+    out["final"] = final
+    return out
+
+
+def episode_figures(records: dict[str, torch.Tensor], plant: CascadePlant) -> dict:
+    """Per-episode figures ``[*B]`` of :func:`rollout_records`' output, in its dtype.
+
+    ``failed`` (any post-step cost, bool), ``cost`` (steps with cost), ``return``
+    (undiscounted), ``final_distance`` (to the goal), ``reference_variation``
+    (``sum_{t>=1} |r_t - r_{t-1}|`` of the raw reference) and, on a closed loop,
+    ``tracking_error`` (mean over the episode).
+    """
+    cost, ref = records["cost"], records["reference"]
+    out = {
+        "failed": cost.sum(-1) >= 1,
+        "cost": cost.sum(-1),
+        "return": records["reward"].sum(-1),
+        "final_distance": plant.final_distance(records["final"]),
+        "reference_variation": (ref[..., 1:] - ref[..., :-1]).abs().sum(-1),
+    }
+    if "tracking_error" in records:
+        out["tracking_error"] = records["tracking_error"].mean(-1)
+    return out
+
+
+def is_trained(figures: dict, delta: float = 0.025, goal_distance: float = 0.25) -> bool:
+    """"Trained" (``docs/spec.md`` §4): failure probability <= delta and mean final distance
+    <= goal_distance.
+
+    Args:
+        figures (dict): :func:`episode_figures` on the reduced model.
+        delta (float): failure tolerance. Defaults to 0.025.
+        goal_distance (float): "ends near the goal" (our choice). Defaults to 0.25.
+    """
+    p_fail = figures["failed"].float().mean().item()
+    dist = figures["final_distance"].mean().item()
+    return p_fail <= delta and math.isfinite(dist) and dist <= goal_distance

@@ -1,0 +1,188 @@
+"""The typed interface every cascade plant implements (``docs/new_plant.md``).
+
+A plant is one package: its physics, its envs, the error dynamics and certificate terms the
+theorem needs, its config schemas and its labels. The rest of cascade_rl (training, the gain
+grid, the report, the CLIs) talks to it only through :class:`CascadePlant` and never branches
+on a plant's name or on its gain names. A plant is selected by config: ``env.plant`` is the
+import path of its class (``my_pkg.my_plant.MyPlant``) or the short name of a built-in one.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import ClassVar
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.envs import EnvBase
+
+from cascade_rl.config.checks import check_range
+from cascade_rl.envs.closed_loop import ClosedLoopEnv
+from cascade_rl.safety.bound import ContractionCertificate
+
+__all__ = ["CascadePlant", "EnvConfig", "InnerLoopConfig", "GainAxis", "PlantLabels"]
+
+
+@dataclass
+class EnvConfig:
+    """What every plant's env config has (a plant subclasses it with its own fields).
+
+    Attributes:
+        plant (str): the plant class (import path) or a built-in short name.
+        num_envs (int): parallel training envs.
+        max_steps (int): horizon T in steps.
+        noise_std (float): process-noise std on the outer velocity update (0: deterministic).
+        cost_margin (float): training-only tightening of the safe set (the true cost is
+            evaluated on transfer).
+    """
+
+    plant: str = ""
+    num_envs: int = 64
+    max_steps: int = 200
+    noise_std: float = 0.0
+    cost_margin: float = 0.0
+
+    def check(self, p: str) -> None:
+        check_range(f"{p}.num_envs", self.num_envs, 1, 1_000_000)
+        check_range(f"{p}.max_steps", self.max_steps, 1, 100_000)
+        check_range(f"{p}.noise_std", self.noise_std, 0, 10)
+        check_range(f"{p}.cost_margin", self.cost_margin, 0, None)
+
+
+@dataclass
+class InnerLoopConfig:
+    """Base of a plant's inner-loop config: the gains (named as in :attr:`CascadePlant.gains`)
+    and whatever else the loop needs. ``check`` validates the gains against their axes."""
+
+    def check(self, p: str, plant: CascadePlant | None = None) -> None:
+        for axis in plant.gains if plant is not None else ():
+            axis.check(f"{p}.{axis.name}", getattr(self, axis.name))
+
+
+@dataclass(frozen=True)
+class GainAxis:
+    """One inner-loop gain: its name (the config key, the grid row key, the controller's gain),
+    its heatmap label (matplotlib mathtext, with units) and its allowed range."""
+
+    name: str
+    label: str
+    low: float = 0.0
+    high: float = 1000.0
+    low_open: bool = False
+
+    def check(self, key: str, value) -> None:
+        check_range(key, value, self.low, self.high, lo_open=self.low_open)
+
+
+@dataclass(frozen=True)
+class PlantLabels:
+    """Text the report and the console print for a plant."""
+
+    #: title of the tracking-error heatmap and its unit
+    tracking_title: str
+    tracking_unit: str
+    #: the true safety cost, for messages (e.g. ``"1{p_x > 9}"``)
+    cost_text: str
+    #: why the analytic bound is vacuous where the inner loop's control input saturates
+    saturated_reason: str
+
+
+class CascadePlant(ABC):
+    """A cascade plant as training, transfer, sweep, certify and report see it.
+
+    Class attributes:
+        name (str): short name, used in file names and messages.
+        env_config (type): the plant's :class:`EnvConfig` subclass (the ``env`` config node).
+        inner_loop_config (type): its :class:`InnerLoopConfig` subclass (``inner_loop``).
+        gains (tuple of GainAxis): the two inner-loop gains, in grid order (heatmap x, y).
+        labels (PlantLabels): text for the report.
+        obs_dim (int): size of the outer state and of ``"observation"``.
+        reference_index (int): entry of the reduced action that is the inner reference.
+        control_index (int): entry of the plant action driven by the inner loop.
+        curriculum_anchor (tuple of float): default curriculum anchor (an outer state).
+        obs_loc, obs_scale (tuple of float): fixed observation scaling of the networks.
+    """
+
+    name: ClassVar[str]
+    env_config: ClassVar[type[EnvConfig]]
+    inner_loop_config: ClassVar[type[InnerLoopConfig]]
+    gains: ClassVar[tuple[GainAxis, GainAxis]]
+    labels: ClassVar[PlantLabels]
+    obs_dim: ClassVar[int]
+    reference_index: ClassVar[int]
+    control_index: ClassVar[int]
+    curriculum_anchor: ClassVar[tuple[float, ...]]
+    obs_loc: ClassVar[tuple[float, ...] | None] = None
+    obs_scale: ClassVar[tuple[float, ...] | None] = None
+
+    @property
+    def gain_names(self) -> tuple[str, ...]:
+        return tuple(axis.name for axis in self.gains)
+
+    def gain_values(self, inner_loop: InnerLoopConfig) -> dict[str, float]:
+        """The gain pair of an inner-loop config, name -> value."""
+        return {name: float(getattr(inner_loop, name)) for name in self.gain_names}
+
+    # ------------------------------------------------------------------------------- envs
+    @abstractmethod
+    def make_reduced_env(self, env: EnvConfig, num_envs: int, *, cost_margin: float,
+                         seed: int, device="cpu") -> EnvBase:
+        """The reduced-order env (a :class:`~cascade_rl.envs.CascadeEnvBase`)."""
+
+    @abstractmethod
+    def make_closed_loop_env(self, env: EnvConfig, inner_loop: InnerLoopConfig, batch_size,
+                             gains: Mapping[str, torch.Tensor], *, seed: int,
+                             device="cpu") -> ClosedLoopEnv:
+        """The closed-loop full-order env with per-env ``gains`` (name -> ``[*B]``) and the
+        true cost (no training margin)."""
+
+    @abstractmethod
+    def sample_initial_state(self, shape, generator=None, device=None) -> torch.Tensor:
+        """Outer initial states ``[*shape, obs_dim]`` (training and evaluation)."""
+
+    @abstractmethod
+    def final_distance(self, outer: torch.Tensor) -> torch.Tensor:
+        """Distance of outer states ``[*B, obs_dim]`` to the goal, ``[*B]``."""
+
+    @abstractmethod
+    def action_bounds(self, env: EnvConfig) -> tuple[list[float], list[float]]:
+        """The reduced action's bounds ``(low, high)`` (the env clips to them)."""
+
+    # ------------------------------------------------------------------------ bound terms
+    @abstractmethod
+    def control_limit(self, inner_loop: InnerLoopConfig) -> float:
+        """The plant's bound of the inner loop's control input (saturation above it)."""
+
+    @abstractmethod
+    def certificate(self, gains: Mapping[str, torch.Tensor], *, env: EnvConfig,
+                    inner_loop: InnerLoopConfig, margin: float) -> ContractionCertificate:
+        """Lyapunov certificate of the inner loop's linear error dynamics, per gain ``[G]``."""
+
+    @abstractmethod
+    def initial_error_state(self, td: TensorDictBase, env: ClosedLoopEnv,
+                            gains: Mapping[str, torch.Tensor] | None) -> torch.Tensor:
+        """The certificate's error state ``xi_0`` ``[*B, n]`` (float64) from the first step's
+        tensordict of a closed-loop rollout (``gains`` ``[G]`` for a ``[G, N]`` batch;
+        ``None``: the env's own)."""
+
+    @abstractmethod
+    def lipschitz(self, env: EnvConfig) -> torch.Tensor:
+        """TV Lipschitz constant of the reduced kernel per unit of tracking error."""
+
+    @abstractmethod
+    def settings(self, env: EnvConfig, inner_loop: InnerLoopConfig) -> dict:
+        """The plant's entries of the ``"settings"`` block of ``transfer``/``sweep`` JSON."""
+
+    def reference_bound(self, env: EnvConfig) -> float:
+        """The env's bound of the inner reference (the policy's output is clipped to it)."""
+        return float(self.action_bounds(env)[1][self.reference_index])
+
+    def network_kwargs(self) -> dict:
+        """Observation size and scaling for :func:`~cascade_rl.training.models.make_actor` and
+        ``make_critic``."""
+        kw = {"obs_dim": self.obs_dim}
+        if self.obs_loc is not None:
+            kw.update(obs_loc=list(self.obs_loc), obs_scale=list(self.obs_scale))
+        return kw

@@ -1,0 +1,241 @@
+"""Reduced- and full-order planar quadrotor envs and the closed loop (``docs/spec.md`` §1-§3).
+
+Key layout (batch shape ``B``):
+
+============================  ==========  ================================================
+key                           shape       meaning
+============================  ==========  ================================================
+``"outer_state"``             ``[*B, 4]``  ``[p_x, v_x, p_z, v_z]`` (m, m/s): the env's state
+``"inner_state"`` (full)      ``[*B, 2]``  ``[theta, theta_dot]`` (rad, rad/s): the env's state
+``"observation"``             ``[*B, 4]``  a copy of ``"outer_state"`` (what the policy sees)
+``"action"`` (reduced)        ``[*B, 2]``  ``[dF, theta*]`` (N, rad), ``F = m g + dF``
+``"action"`` (full)           ``[*B, 2]``  ``[F, M]`` (N, N·m)
+``"step_count"``              ``[*B, 1]``  steps since reset (int64)
+``("next", "reward")``        ``[*B, 1]``  task reward of the post-step state
+``("next", "cost")``          ``[*B, 1]``  ``1{p_x > 9 - cost_margin}`` of the post-step state
+============================  ==========  ================================================
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from torchrl.data import Bounded
+
+from cascade_rl.envs import ClosedLoopEnv, check_gain_shapes
+from cascade_rl.envs.base import INNER_STATE, OUTER_STATE, CascadeEnvBase
+from cascade_rl.plants.quadrotor import physics as quad
+from cascade_rl.transforms import PDInnerLoop, ReferenceRateFilter
+from cascade_rl.validation import check_positive
+
+__all__ = ["ReducedQuadrotorEnv", "FullQuadrotorEnv", "make_closed_loop_env",
+           "reduced_action_spec"]
+
+
+def reduced_action_spec(batch_size: Sequence[int], dF_max: float = 5.0, theta_max: float = 0.5,
+                        device=None) -> Bounded:
+    """Reduced action spec: ``[dF, theta*] ∈ [-dF_max, dF_max] × [-theta_max, theta_max]``."""
+    dF_max = float(check_positive("dF_max", dF_max))
+    theta_max = float(check_positive("theta_max", theta_max))
+    high = torch.tensor([dF_max, theta_max], device=device).expand(*batch_size, 2)
+    return Bounded(-high.clone(), high.clone(), device=device)
+
+
+class _QuadrotorEnv(CascadeEnvBase):
+    """Shared parameters, sampling, reward and cost of the two quadrotor envs."""
+
+    def __init__(self, state_dims, action_low, action_high, *, params, task, **kwargs):
+        self.task = task or quad.QuadrotorTask()
+        super().__init__(state_dims, action_low, action_high,
+                         params=params or quad.QuadrotorParams(), **kwargs)
+
+    def _sample_state(self, shape):
+        return {OUTER_STATE: quad.sample_initial_state(shape, self.rng, self.device)}
+
+    def _reward_cost(self, next_state):
+        s = next_state[OUTER_STATE]
+        return quad.reward(s, self.task), quad.cost(s, self.task, self.cost_margin)
+
+
+class ReducedQuadrotorEnv(_QuadrotorEnv):
+    """Reduced-order quadrotor: the pitch reference ``theta*`` is an input (paper §VI).
+
+    State ``"outer_state"`` = ``[p_x, v_x, p_z, v_z]``; action ``[dF, theta*]`` clipped to
+    ``[-dF_max, dF_max] × [-theta_max, theta_max]``.
+
+    Keyword Args:
+        batch_size (int or sequence of int): batch shape ``B``. Defaults to 1.
+        device (torch.device or str): Defaults to ``"cpu"``.
+        params (QuadrotorParams, optional): physics; fields may carry the batch shape.
+        task (QuadrotorTask, optional): goal and safe set.
+        max_steps (int): horizon T. Defaults to 200 (10 s).
+        dF_max (float): thrust-increment bound in N. Defaults to 5.
+        theta_max (float): pitch-reference bound in rad. Defaults to 0.5.
+        cost_margin (float): training-only tightening of the safe set in m (cost
+            ``1{p_x > 9 - cost_margin}``). Defaults to 0.
+        seed (int, optional): seed of the env's generator.
+
+    Examples:
+        >>> from torchrl.envs.utils import check_env_specs
+        >>> env = ReducedQuadrotorEnv(batch_size=[4], seed=0)
+        >>> check_env_specs(env)
+        >>> env.reward_key, env.rollout(3)["next", "cost"].shape
+        ('reward', torch.Size([4, 3, 1]))
+    """
+
+    def __init__(
+        self,
+        *,
+        batch_size: int | Sequence[int] = 1,
+        device: torch.device | str = "cpu",
+        params: quad.QuadrotorParams | None = None,
+        task: quad.QuadrotorTask | None = None,
+        max_steps: int = 200,
+        dF_max: float = 5.0,
+        theta_max: float = 0.5,
+        cost_margin: float = 0.0,
+        seed: int | None = None,
+    ):
+        spec = reduced_action_spec((), dF_max, theta_max)
+        super().__init__({OUTER_STATE: 4}, spec.space.low, spec.space.high, params=params,
+                         task=task, cost_margin=cost_margin, batch_size=batch_size,
+                         device=device, max_steps=max_steps, seed=seed)
+
+    def _transition(self, state, action):
+        hover = self.params.hover_thrust
+        thrust = hover.unsqueeze(-1) if hover.ndim else hover  # [*B, 1] or scalar
+        outer = state[OUTER_STATE]
+        next_outer = quad.outer_step(outer, thrust + action[..., 0:1], action[..., 1:2],
+                                     self.params, self._noise(outer.shape[:-1], 2))
+        return {OUTER_STATE: next_outer}
+
+
+class FullQuadrotorEnv(_QuadrotorEnv):
+    """Full-order quadrotor with inputs ``[F, M]`` (thrust in N, pitch moment in N·m).
+
+    State: ``"outer_state"`` = ``[p_x, v_x, p_z, v_z]`` and ``"inner_state"`` =
+    ``[theta, theta_dot]`` (zeros at reset unless given). Actions are clipped to
+    ``F ∈ [m g - dF_max, m g + dF_max]`` (so the closed loop applies the same thrust as the
+    reduced model) and ``|M| <= moment_max``.
+
+    Keyword Args:
+        batch_size, device, params, task, max_steps, cost_margin, seed: as
+            :class:`ReducedQuadrotorEnv`.
+        dF_max (float): thrust bound around hover in N. Defaults to 5.
+        moment_max (float): pitch-moment bound in N·m. Defaults to 10 (our choice: far above
+            what the paper's gain grid commands, so it never binds there).
+
+    Examples:
+        >>> from torchrl.envs.utils import check_env_specs
+        >>> env = FullQuadrotorEnv(batch_size=[2], seed=0)
+        >>> check_env_specs(env)
+        >>> env.reset()["inner_state"]
+        tensor([[0., 0.],
+                [0., 0.]])
+    """
+
+    def __init__(
+        self,
+        *,
+        batch_size: int | Sequence[int] = 1,
+        device: torch.device | str = "cpu",
+        params: quad.QuadrotorParams | None = None,
+        task: quad.QuadrotorTask | None = None,
+        max_steps: int = 200,
+        dF_max: float = 5.0,
+        moment_max: float = 10.0,
+        cost_margin: float = 0.0,
+        seed: int | None = None,
+    ):
+        dF_max = float(check_positive("dF_max", dF_max))
+        moment_max = float(check_positive("moment_max", moment_max))
+        hover = (params or quad.QuadrotorParams()).hover_thrust
+        if hover.ndim:
+            raise ValueError(
+                "FullQuadrotorEnv's thrust bounds need a scalar mass and gravity; per-env masses "
+                "are supported by ReducedQuadrotorEnv and the physics functions"
+            )
+        hover = float(hover)
+        super().__init__(
+            {OUTER_STATE: 4, INNER_STATE: 2},
+            torch.tensor([hover - dF_max, -moment_max]),
+            torch.tensor([hover + dF_max, moment_max]),
+            params=params, task=task, cost_margin=cost_margin, batch_size=batch_size,
+            device=device, max_steps=max_steps, seed=seed,
+        )
+
+    def _sample_state(self, shape):
+        state = super()._sample_state(shape)
+        state[INNER_STATE] = torch.zeros((*shape, 2), device=self.device)
+        return state
+
+    def _transition(self, state, action):
+        outer, inner = state[OUTER_STATE], state[INNER_STATE]
+        next_outer = quad.outer_step(outer, action[..., 0:1], inner[..., 0:1], self.params,
+                                     self._noise(outer.shape[:-1], 2))
+        return {OUTER_STATE: next_outer,
+                INNER_STATE: quad.inner_step(inner, action[..., 1:2], self.params)}
+
+
+def make_closed_loop_env(
+    batch_size: int | Sequence[int] = 1,
+    omega_n: float | torch.Tensor = 6.0,
+    zeta: float | torch.Tensor = 0.7,
+    *,
+    device: torch.device | str = "cpu",
+    params: quad.QuadrotorParams | None = None,
+    task: quad.QuadrotorTask | None = None,
+    max_steps: int = 200,
+    dF_max: float = 5.0,
+    theta_max: float = 0.5,
+    moment_max: float = 10.0,
+    time_constant: float = 0.1,
+    reset_mode: str = "hold",
+    cost_margin: float = 0.0,
+    seed: int | None = None,
+) -> ClosedLoopEnv:
+    """The closed-loop full-order quadrotor, whose action spec is the reduced env's ``[dF, theta*]``.
+
+    :class:`FullQuadrotorEnv` behind the PD pitch loop and the reference-rate filter: on each
+    step the filter estimates ``theta*``'s rate, the PD loop computes ``M`` and
+    ``F = m g + dF``, and the plant steps. A policy built for :class:`ReducedQuadrotorEnv` runs
+    on it unchanged.
+
+    Args:
+        batch_size (int or sequence of int): batch shape ``B``. Defaults to 1.
+        omega_n (float or Tensor): natural frequency in rad/s, scalar or ``[*B]``. Defaults to 6.
+        zeta (float or Tensor): damping ratio, scalar or ``[*B]``. Defaults to 0.7.
+
+    Keyword Args:
+        device, params, task, max_steps, dF_max, moment_max, cost_margin, seed: see
+            :class:`FullQuadrotorEnv`.
+        theta_max (float): bound of the pitch reference in rad. Defaults to 0.5.
+        time_constant (float): reference-rate filter ``T_f`` in s. Defaults to 0.1.
+        reset_mode (str): filter reset convention, ``"hold"`` or ``"zero"``. Defaults to ``"hold"``.
+
+    Examples:
+        >>> from torchrl.envs.utils import check_env_specs
+        >>> env = make_closed_loop_env(4, omega_n=torch.tensor([2.0, 4, 6, 8]), zeta=0.5, seed=0)
+        >>> check_env_specs(env)
+        >>> env.rollout(5)["next", "tracking_error"].shape
+        torch.Size([4, 5, 1])
+        >>> env.inner_loop.gains["omega_n"]
+        tensor([2., 4., 6., 8.])
+    """
+    params = params or quad.QuadrotorParams()
+    base = FullQuadrotorEnv(batch_size=batch_size, device=device, params=params, task=task,
+                            max_steps=max_steps, dF_max=dF_max, moment_max=moment_max,
+                            cost_margin=cost_margin, seed=seed)
+    check_gain_shapes({"omega_n": omega_n, "zeta": zeta}, base.batch_size)
+    inner = PDInnerLoop(
+        torch.as_tensor(omega_n, device=base.device),
+        torch.as_tensor(zeta, device=base.device),
+        reduced_action_spec(base.batch_size, dF_max, theta_max, base.device),
+        inertia=float(params.inertia),
+        feedthrough_offset=float(params.hover_thrust),  # F = m g + dF
+        reference_index=[1], control_index=[1], tracked_index=[0], rate_index=[1],
+    ).to(base.device)
+    rate = ReferenceRateFilter(inner.reference_index, dt=float(params.dt),
+                               time_constant=time_constant, reset_mode=reset_mode)
+    return ClosedLoopEnv(base, inner, rate)

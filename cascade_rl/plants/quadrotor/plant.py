@@ -1,0 +1,100 @@
+"""The planar quadrotor as a :class:`~cascade_rl.plants.CascadePlant` (PD pitch loop + filter)."""
+
+from __future__ import annotations
+
+import torch
+
+from cascade_rl.plants.base import CascadePlant, GainAxis, PlantLabels
+from cascade_rl.plants.quadrotor import physics as quad
+from cascade_rl.plants.quadrotor.config import QuadrotorEnvConfig, QuadrotorInnerLoopConfig
+from cascade_rl.plants.quadrotor.envs import ReducedQuadrotorEnv, make_closed_loop_env
+from cascade_rl.safety import analytic_alpha_beta, lipschitz_tv
+
+__all__ = ["QuadrotorPlant"]
+
+
+def _f64(x) -> torch.Tensor:
+    """Gains as float64, exactly (a Python float is not rounded through float32 first)."""
+    return torch.as_tensor(x, dtype=torch.float64)
+
+
+def _f32(x) -> float:
+    """A float32 parameter as the decimal it was written as."""
+    return float(f"{float(x):.7g}")
+
+
+class QuadrotorPlant(CascadePlant):
+    """The planar quadrotor of ``docs/spec.md`` §1-§6."""
+
+    name = "quadrotor"
+    env_config = QuadrotorEnvConfig
+    inner_loop_config = QuadrotorInnerLoopConfig
+    gains = (GainAxis("omega_n", r"$\omega_n$ (rad/s)", 0.0, 1000.0, low_open=True),
+             GainAxis("zeta", r"$\zeta$", 0.0, 100.0))
+    labels = PlantLabels(
+        tracking_title=r"mean tracking error $|\theta - \theta^*|$ (rad)", tracking_unit="rad",
+        cost_text="1{p_x > 9}",
+        saturated_reason="pitch moment saturated (linear certificate does not apply)",
+    )
+    obs_dim = 4
+    reference_index = 1
+    control_index = 1
+    curriculum_anchor = (8.925, 0.0, 9.0, 0.0)
+
+    def _params(self, env: QuadrotorEnvConfig) -> quad.QuadrotorParams:
+        return quad.QuadrotorParams(noise_std=env.noise_std)
+
+    def make_reduced_env(self, env, num_envs, *, cost_margin, seed, device="cpu"):
+        return ReducedQuadrotorEnv(
+            batch_size=[num_envs], device=device, params=self._params(env),
+            max_steps=env.max_steps, dF_max=env.dF_max, theta_max=env.theta_max,
+            cost_margin=cost_margin, seed=seed,
+        )
+
+    def make_closed_loop_env(self, env, inner_loop, batch_size, gains, *, seed, device="cpu"):
+        return make_closed_loop_env(
+            batch_size, gains["omega_n"], gains["zeta"], device=device,
+            params=self._params(env), max_steps=env.max_steps, dF_max=env.dF_max,
+            theta_max=env.theta_max, moment_max=inner_loop.moment_max,
+            time_constant=inner_loop.time_constant, reset_mode=inner_loop.reset_mode,
+            cost_margin=0.0, seed=seed,
+        )
+
+    def sample_initial_state(self, shape, generator=None, device=None):
+        return quad.sample_initial_state(shape, generator, device)
+
+    def final_distance(self, outer):
+        task = quad.QuadrotorTask()
+        return torch.hypot(outer[..., 0] - task.goal_x, outer[..., 2] - task.goal_z)
+
+    def action_bounds(self, env):
+        return [-env.dF_max, -env.theta_max], [env.dF_max, env.theta_max]
+
+    def control_limit(self, inner_loop):
+        return inner_loop.moment_max
+
+    def certificate(self, gains, *, env, inner_loop, margin):
+        dt = float(quad.QuadrotorParams().dt)
+        return analytic_alpha_beta(_f64(gains["omega_n"]), _f64(gains["zeta"]), dt,
+                                   inner_loop.time_constant, margin=margin)
+
+    def initial_error_state(self, td, env, gains):
+        # [theta_0 - theta*_0, theta_dot_0, q_0]: the rate and the filter start at zero
+        inner, high = td.get("inner_state"), env.action_spec.space.high[..., 1]
+        ref0 = torch.clamp(td.get("action")[..., 1], -high, high)
+        rate0 = td.get(("next", "reference_rate"))[..., 0]
+        return torch.stack([inner[..., 0] - ref0, inner[..., 1], rate0], -1).double()
+
+    def lipschitz(self, env):
+        params = quad.QuadrotorParams()
+        return lipschitz_tv(env.noise_std, float(params.hover_thrust) + env.dF_max,
+                            float(params.dt), float(params.mass))
+
+    def settings(self, env, inner_loop):
+        params = quad.QuadrotorParams()
+        return {
+            "dt": _f32(params.dt), "dF_max": float(env.dF_max), "theta_max": float(env.theta_max),
+            "F_max": _f32(params.hover_thrust) + float(env.dF_max), "cost_margin": 0.0,
+            "time_constant": float(inner_loop.time_constant), "reset_mode": inner_loop.reset_mode,
+            "moment_max": float(inner_loop.moment_max),
+        }

@@ -1,0 +1,125 @@
+"""The PD law of a second-order inner loop and its :class:`InnerLoop` (``docs/spec.md`` §3)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from tensordict.utils import NestedKey
+from torchrl.data import TensorSpec
+
+from cascade_rl.transforms.controller import InnerLoopController
+from cascade_rl.transforms.inner_loop import InnerLoop
+from cascade_rl.validation import check_positive
+
+__all__ = ["PDController", "PDInnerLoop"]
+
+
+class PDController(InnerLoopController):
+    r"""PD law ``u = -K_p (x - r) - K_d (x_dot - r_dot)``, ``K_p = J ω_n²``, ``K_d = 2 J ζ ω_n``.
+
+    For an inner plant ``x_ddot = u / J`` this places the closed-loop poles at natural frequency
+    ``ω_n`` and damping ``ζ``.
+
+    Args:
+        omega_n (float or Tensor): natural frequency in rad/s (> 0), scalar or per env ``[*B]``.
+        zeta (float or Tensor): damping ratio (>= 0), scalar or ``[*B]``.
+
+    Keyword Args:
+        inertia (float or Tensor): J, the gain of ``x_ddot = u / J`` (e.g. kg·m² for a pitch).
+        position_index (sequence of int): entries of the inner state that track the references.
+        rate_index (sequence of int): entries holding their rates.
+
+    ``forward(reference [*B, n], inner_state [*B, m], reference_rate [*B, n]) -> u [*B, n]``.
+
+    Examples:
+        >>> pd = PDController(6.0, 0.5, inertia=0.02, position_index=[0], rate_index=[1])
+        >>> u = pd(torch.tensor([[0.1]]), torch.zeros(1, 2), torch.zeros(1, 1))
+        >>> round(u.item(), 4)  # K_p * 0.1 = 0.02 * 36 * 0.1
+        0.072
+        >>> pd.set_gains(omega_n=3.0); float(pd.gains["omega_n"])
+        3.0
+    """
+
+    gain_names = ("omega_n", "zeta")
+    nonnegative_gains = ("zeta",)
+
+    def __init__(
+        self,
+        omega_n: float | torch.Tensor,
+        zeta: float | torch.Tensor,
+        *,
+        inertia: float | torch.Tensor,
+        position_index: Sequence[int],
+        rate_index: Sequence[int],
+    ):
+        super().__init__(omega_n=omega_n, zeta=zeta)
+        self.register_buffer("inertia", check_positive("inertia", inertia))
+        if len(position_index) != len(rate_index) or not position_index:
+            raise ValueError(
+                f"position_index {list(position_index)} and rate_index {list(rate_index)} "
+                "must be non-empty and of the same length"
+            )
+        self.position_index, self.rate_index = list(position_index), list(rate_index)
+
+    def forward(
+        self, reference: torch.Tensor, inner_state: torch.Tensor, reference_rate: torch.Tensor
+    ) -> torch.Tensor:
+        wn, zeta, j = self.column("omega_n"), self.column("zeta"), self.inertia
+        kp, kd = j * wn**2, 2 * j * zeta * wn
+        x = inner_state[..., self.position_index]
+        x_dot = inner_state[..., self.rate_index]
+        return -kp * (x - reference) - kd * (x_dot - reference_rate)
+
+
+class PDInnerLoop(InnerLoop):
+    """:class:`InnerLoop` with :class:`PDController`, reading a filtered reference rate.
+
+    Every layout and plant number is an argument (a plant's factory supplies them, e.g.
+    :func:`cascade_rl.plants.quadrotor.make_closed_loop_env`).
+
+    Args:
+        omega_n (float or Tensor): natural frequency in rad/s, scalar or ``[*B]``.
+        zeta (float or Tensor): damping ratio, scalar or ``[*B]``.
+        action_spec (Bounded): the reduced action spec.
+
+    Keyword Args:
+        inertia (float): J of ``x_ddot = u / J``.
+        reference_index, control_index, tracked_index, feedthrough_offset: see
+            :class:`InnerLoop`.
+        rate_index (sequence of int): inner-state entries of the tracked entries' rates.
+        rate_key (NestedKey): the filter's per-step estimate. Defaults to
+            ``"reference_rate_estimate"``.
+        **kwargs: forwarded to :class:`InnerLoop`.
+
+    The gains change after construction with ``loop.set_gains(omega_n=..., zeta=...)``.
+    """
+
+    def __init__(
+        self,
+        omega_n: float | torch.Tensor,
+        zeta: float | torch.Tensor,
+        action_spec: TensorSpec,
+        *,
+        inertia: float,
+        reference_index: Sequence[int],
+        control_index: Sequence[int],
+        tracked_index: Sequence[int],
+        rate_index: Sequence[int],
+        feedthrough_offset: float | torch.Tensor = 0.0,
+        rate_key: NestedKey = "reference_rate_estimate",
+        **kwargs,
+    ):
+        controller = PDController(
+            omega_n, zeta, inertia=inertia, position_index=tracked_index, rate_index=rate_index
+        )
+        super().__init__(
+            controller,
+            action_spec,
+            reference_index=reference_index,
+            control_index=control_index,
+            tracked_index=tracked_index,
+            feedthrough_offset=feedthrough_offset,
+            controller_keys=[rate_key],
+            **kwargs,
+        )
