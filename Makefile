@@ -33,7 +33,7 @@ test: $(STAMP)
 	$(PYTHON) -m pytest tests --doctest-modules cascade_rl
 
 lint: $(STAMP)
-	$(PYTHON) -m ruff check cascade_rl tests benchmarks
+	$(PYTHON) -m ruff check cascade_rl tests benchmarks examples docs/figures
 
 dashboard: $(STAMP)
 	$(VENV)/bin/tensorboard --logdir_spec "$(LOGDIR_SPEC)" --host 127.0.0.1 --port $(PORT)

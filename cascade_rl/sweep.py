@@ -1,7 +1,8 @@
 """``python -m cascade_rl.sweep``: the whole gain grid as one batch of envs.
 
     python -m cascade_rl.sweep policy=results/policy.pt
-    python -m cascade_rl.sweep policy=results/policy.pt grid.omega_n=[2,6] grid.zeta=[0.2,0.5] report=true
+    python -m cascade_rl.sweep policy=results/policy.pt grid.omega_n=[2,6] grid.zeta=[0.2,0.5] \\
+        report=true
     python -m cascade_rl.sweep env=motor_cart policy=cart.pt grid.k_p=[0,1] report=true
 
 Runs every pair of ``grid`` (the plant's, from ``conf/env/<plant>.yaml``; the quadrotor's is

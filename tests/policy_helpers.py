@@ -5,17 +5,21 @@ from __future__ import annotations
 from pathlib import Path
 
 import torch
-from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig
 
+from cascade_rl.config.settings import CONF_DIR
 from cascade_rl.training.checkpoint import save_policy
 from cascade_rl.training.models import make_actor
 
-EVAL_CONF = Path(__file__).resolve().parents[1] / "conf"
+EVAL_CONF = CONF_DIR
 BOUNDS = {"action_low": [-5.0, -0.1], "action_high": [5.0, 0.1]}
 #: A small, fast problem: 16 initial conditions x 30 steps (>= 16 per pair: see docs/sweep.md,
 #: "Batched vs per pair").
 SMALL = ["env.max_steps=30", "eval.num_initial_states=16"]
+#: :func:`small_train_cfg`'s base: 4 envs x 20 steps, 2 iterations, no logger.
+SMALL_TRAIN = ["env.num_envs=4", "env.max_steps=20", "algo.iterations=2", "algo.epochs=2",
+               "algo.minibatch_size=40", "eval.num_initial_states=4", "eval.every=1",
+               "logger=none", "progress=false"]
 
 
 def save_test_policy(path: str | Path, seed: int = 0, scale: float = 0.5) -> Path:
@@ -36,27 +40,32 @@ def save_test_policy(path: str | Path, seed: int = 0, scale: float = 0.5) -> Pat
 
 def compose_eval(name: str, overrides: list[str]) -> DictConfig:
     """``conf/<name>.yaml`` composed with ``overrides`` (no Hydra run dir)."""
-    import cascade_rl.sweep  # noqa: F401  (registers the schemas)
-    import cascade_rl.transfer  # noqa: F401
+    from cascade_rl.config.settings import compose
 
-    with initialize_config_dir(str(EVAL_CONF), version_base=None):
-        return compose(name, overrides=overrides)
+    return compose(name, overrides)
+
+
+def override_value(value) -> str:
+    """A Python value as the right-hand side of a Hydra override (``key=<this>``)."""
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (list, tuple)):
+        return "[" + ",".join(override_value(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{" + ",".join(f"{k}:{override_value(v)}" for k, v in value.items()) + "}"
+    if isinstance(value, (Path, str)):
+        text = str(value)
+        return f"'{text}'" if any(c in text for c in " ,=[]{}:'\"") else text
+    return repr(value)
 
 
 def small_train_cfg(**over):
-    """A tiny :class:`~cascade_rl.config.TrainConfig` (4 envs x 20 steps, 2 iterations, no logger);
-    ``over`` sets dotted keys, e.g. ``small_train_cfg(**{"algo.epochs": 1})``."""
-    from cascade_rl.config import TrainConfig
+    """Validated, tiny ``train`` settings (:data:`SMALL_TRAIN`: 4 envs x 20 steps, 2 iterations,
+    no logger), composed from ``conf/train.yaml``; ``over`` sets dotted keys, e.g.
+    ``small_train_cfg(**{"algo.epochs": 1})`` (each becomes the override ``key=value``)."""
+    from cascade_rl.config.settings import compose_settings
 
-    cfg = TrainConfig()
-    cfg.env.num_envs, cfg.env.max_steps = 4, 20
-    cfg.algo.iterations, cfg.algo.epochs, cfg.algo.minibatch_size = 2, 2, 40
-    cfg.eval.num_initial_states, cfg.eval.every = 4, 1
-    cfg.logger.backend, cfg.progress = "none", False
-    for key, value in over.items():
-        obj = cfg
-        *path, last = key.split(".")
-        for p in path:
-            obj = getattr(obj, p)
-        setattr(obj, last, value)
-    return cfg
+    return compose_settings(
+        "train", SMALL_TRAIN + [f"{k}={override_value(v)}" for k, v in over.items()])

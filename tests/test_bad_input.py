@@ -8,8 +8,12 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from tensordict import TensorDict
 
-from cascade_rl.plants.quadrotor import FullQuadrotorEnv, ReducedQuadrotorEnv, make_closed_loop_env
-from cascade_rl.plants.quadrotor import QuadrotorParams
+from cascade_rl.plants.quadrotor import (
+    FullQuadrotorEnv,
+    QuadrotorParams,
+    ReducedQuadrotorEnv,
+    make_closed_loop_env,
+)
 
 SETTINGS = settings(max_examples=40, deadline=None,
                     suppress_health_check=[HealthCheck.too_slow])
@@ -45,7 +49,7 @@ def test_any_action(action, kind):
        inner=st.lists(BAD_FLOATS, min_size=2, max_size=2))
 def test_any_initial_state(state, inner):
     env = make_closed_loop_env(1, seed=0)
-    given_td = TensorDict({"observation": torch.tensor([state]),
+    given_td = TensorDict({"outer_state": torch.tensor([state]),
                            "inner_state": torch.tensor([inner])}, [1])
     try:
         td = env.reset(given_td)

@@ -8,19 +8,22 @@ import math
 from pathlib import Path
 
 import pytest
-from policy_helpers import EVAL_CONF, compose_eval, save_test_policy, small_train_cfg
+from policy_helpers import compose_eval, save_test_policy, small_train_cfg
 
-import cascade_rl.certify  # noqa: F401  (registers the certify schema)
+from cascade_rl.certify import run_from_config
+from cascade_rl.config import ConfigError, TrainConfig
+from cascade_rl.config.settings import compose, to_settings
+from cascade_rl.safety import certified_delta_r
 from cascade_rl.safety.certify import (
     TABLE_COLUMNS,
     certify_pair,
     certify_rows,
     pair_message,
-    run_from_config,
     summary_message,
 )
-from cascade_rl.config import ConfigError, TrainConfig, to_settings
-from cascade_rl.safety import certified_delta_r
+
+#: the quadrotor's gains, in the order of its rows and tables
+GAINS = ("omega_n", "zeta")
 
 #: hand-made terms of one pair: L = 0.5 / rad, alpha = 0.8, beta = 1, e0 = 0.01 rad, D = 0.1 rad
 ROW = {"omega_n": 6.0, "zeta": 0.7, "diverged": False, "bound_reason": "ok",
@@ -60,22 +63,22 @@ def test_certified_flag_needs_reduced_failure_below_delta_r():
     c = certify_pair({**ROW, "reduced_failure_probability": 0.03}, 0.3, "fitted")
     assert c["feasible"] and not c["certified"]
     msg = pair_message({**ROW, **{f"fitted_{k}": v for k, v in c.items()},
-                        "reduced_failure_probability": 0.03}, 0.3, "fitted")
+                        "reduced_failure_probability": 0.03}, 0.3, "fitted", GAINS)
     assert "not yet certified" in msg and "lagrangian.delta=0.025" in msg
 
 
 @pytest.mark.parametrize("target", [0.2, 0.275, 0.01])
 def test_impossible_target_is_a_message_not_a_negative_delta(target):
-    res = certify_rows([ROW], target)
+    res = certify_rows([ROW], target, gain_names=GAINS)
     pair = res["pairs"][0]
     assert pair["fitted_delta_R"] is None and not pair["fitted_feasible"]
     assert pair["fitted_reason"] == "bound is non-positive"
-    msg = pair_message(pair, target, "fitted")
+    msg = pair_message(pair, target, "fitted", GAINS)
     assert "no positive delta_R" in msg and "dominated by the reference-variation term" in msg
     assert "-0." not in msg  # never a negative tolerance
     summary = res["summary"]["fitted"]
     assert summary["delta_R"] is None and not summary["feasible"]
-    assert "IMPOSSIBLE" in summary_message({"fitted": summary}, target)
+    assert "IMPOSSIBLE" in summary_message({"fitted": summary}, target, GAINS)
 
 
 def test_no_noise_contraction_saturation_divergence_reasons():
@@ -84,7 +87,8 @@ def test_no_noise_contraction_saturation_divergence_reasons():
     # L = l_unit / sigma: the transfer term (0.5 / sigma) * 0.11 / (1 - 0.8) <= 0.3 needs
     # sigma >= 0.5 * 0.55 / 0.3
     assert math.isclose(no_noise["noise_std_for_target"], 0.5 * 0.55 / 0.3)
-    msg = pair_message({**ROW, **{f"fitted_{k}": v for k, v in no_noise.items()}}, 0.3, "fitted")
+    msg = pair_message({**ROW, **{f"fitted_{k}": v for k, v in no_noise.items()}}, 0.3, "fitted",
+                       GAINS)
     assert "L is infinite" in msg and "env.noise_std > 0" in msg
     assert certify_pair({**ROW, "alpha_fit": None}, 0.3, "fitted")["dominant"] == "alpha"
     sat = {**ROW, "bound_reason": "pitch moment saturated (linear certificate does not apply)"}
@@ -96,16 +100,16 @@ def test_no_noise_contraction_saturation_divergence_reasons():
 
 def test_grid_delta_r_is_the_smallest_and_needs_every_pair():
     rows = [ROW, {**ROW, "omega_n": 2.0, "D": 0.05}]
-    s = certify_rows(rows, 0.3)["summary"]["fitted"]
+    s = certify_rows(rows, 0.3, gain_names=GAINS)["summary"]["fitted"]
     assert math.isclose(s["delta_R"], 0.025) and s["feasible_pairs"] == 2
     rows.append({**ROW, "omega_n": 3.0, "D": 1.0})  # transfer term 2.525 > 0.3
-    s = certify_rows(rows, 0.3)["summary"]["fitted"]
+    s = certify_rows(rows, 0.3, gain_names=GAINS)["summary"]["fitted"]
     assert s["delta_R"] is None and s["feasible_pairs"] == 2 and s["worst"]["omega_n"] == 3.0
 
 
 def test_certify_on_a_tiny_grid_writes_its_table(tmp_path, policy_file, capsys):
     cfg = compose_eval("certify", [f"policy={policy_file}", "env.max_steps=20",
-                                   "eval.num_initial_states=16", "omega_n=[2,6]", "zeta=[0.5]",
+                                   "eval.num_initial_states=16", "gains={omega_n: [2, 6], zeta: [0.5]}",
                                    "env.noise_std=2.0", "target_delta=0.9"])
     assert run_from_config(cfg, tmp_path) == 0
     with open(tmp_path / "certify.csv") as f:
@@ -132,7 +136,8 @@ def test_certify_default_pair_from_inner_loop_and_bad_values(tmp_path, policy_fi
     doc = json.loads((tmp_path / "a" / "certify.json").read_text())
     assert [(p["omega_n"], p["zeta"]) for p in doc["pairs"]] == [(4.0, 0.3)]
     assert "L is infinite" in doc["messages"][0]  # noise 0 by default
-    for bad in ("target_delta=1.5", "omega_n=[]", "target_delta=0"):
+    for bad in ("target_delta=1.5", "gains={omega_n: []}", "target_delta=0",
+                "gains={omega_n: [0]}", "gains={k_p: [1]}"):
         assert run_from_config(compose_eval("certify", base + [bad]), tmp_path / "b") == 2
         assert "invalid config value" in capsys.readouterr().err
     assert not (tmp_path / "b" / "certify.json").exists()
@@ -143,12 +148,7 @@ def _small_train(**over) -> TrainConfig:
 
 
 def test_certified_training_without_noise_refuses_at_once():
-    from hydra import compose, initialize_config_dir
-
-    import cascade_rl.train  # noqa: F401  (registers the schemas)
-
-    with initialize_config_dir(str(EVAL_CONF), version_base=None):
-        cfg = compose("train", overrides=["safety.target_delta=0.1", "logger=none"])
+    cfg = compose("train", ["safety.target_delta=0.1", "logger=none"])
     with pytest.raises(ConfigError, match="L of Theorem 1 is infinite"):
         to_settings(cfg, TrainConfig)
     from cascade_rl.training.certified import check_certifiable
@@ -163,7 +163,7 @@ def test_certified_training_rounds_are_logged(tmp_path):
     cfg = _small_train(**{"safety.target_delta": 0.99, "safety.rounds": 2,
                           "safety.round_iterations": 1, "safety.route": "fitted",
                           "env.noise_std": 5.0, "algo.early_stop": False,
-                          "safety.zeta": [0.5, 0.7]})
+                          "safety.gains": {"zeta": [0.5, 0.7]}})
     summary = run_certified(cfg, tmp_path)
     doc = json.loads((tmp_path / "rounds.json").read_text())
     assert doc["status"] in ("certified", "impossible", "round_limit")

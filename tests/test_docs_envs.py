@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from cascade_rl.envs import make_closed_loop_env
+from cascade_rl.plants.quadrotor import make_closed_loop_env
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "envs.md"
 FENCE = re.compile(r"^```python\n(.*?)^```$", re.S | re.M)

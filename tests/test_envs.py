@@ -4,8 +4,12 @@ from tensordict import TensorDict
 from torchrl.envs import ParallelEnv, SerialEnv
 from torchrl.envs.utils import check_env_specs
 
-from cascade_rl.plants.quadrotor import FullQuadrotorEnv, ReducedQuadrotorEnv, make_closed_loop_env
-from cascade_rl.plants.quadrotor import QuadrotorParams
+from cascade_rl.plants.quadrotor import (
+    FullQuadrotorEnv,
+    QuadrotorParams,
+    ReducedQuadrotorEnv,
+    make_closed_loop_env,
+)
 
 ENV_MAKERS = {
     "reduced": lambda **kw: ReducedQuadrotorEnv(**kw),
@@ -36,15 +40,15 @@ def test_check_env_specs_parallel(kind):
         env.close()
 
 
-def _full_step_from(obs, theta_ref, dF, seed=0, noise_std=0.0):
-    """One full-env step from ``obs`` with theta = theta_ref and M = 0."""
+def _full_step_from(outer, theta_ref, dF, seed=0, noise_std=0.0):
+    """One full-env step from the outer state ``outer`` with theta = theta_ref and M = 0."""
     params = QuadrotorParams(noise_std=noise_std)
-    n = obs.shape[0]
+    n = outer.shape[0]
     full = FullQuadrotorEnv(batch_size=[n], params=params, seed=seed)
     inner = torch.stack((theta_ref, torch.zeros(n)), -1)
-    td = full.reset(TensorDict({"observation": obs, "inner_state": inner}, [n]))
+    td = full.reset(TensorDict({"outer_state": outer, "inner_state": inner}, [n]))
     td["action"] = torch.stack((9.81 + dF, torch.zeros(n)), -1)
-    return full.step(td)["next", "observation"]
+    return full.step(td)["next", "outer_state"]
 
 
 @pytest.mark.parametrize("noise_std", [0.0, 0.3])
@@ -58,23 +62,25 @@ def test_assumption2_identity(noise_std):
     reduced = ReducedQuadrotorEnv(
         batch_size=[n], params=QuadrotorParams(noise_std=noise_std), seed=11
     )
-    td = reduced.reset(TensorDict({"observation": obs}, [n]))
+    td = reduced.reset(TensorDict({"outer_state": obs}, [n]))
     td["action"] = torch.stack((dF, theta_ref), -1)
-    next_reduced = reduced.step(td)["next", "observation"]
+    next_reduced = reduced.step(td)["next", "outer_state"]
     next_full = _full_step_from(obs, theta_ref, dF, seed=11, noise_std=noise_std)
     assert torch.equal(next_reduced, next_full)
 
 
 def test_given_initial_state_and_zero_inner():
     obs = torch.tensor([[1.0, 0.2, 3.0, -0.1], [8.0, 0.0, 9.0, 0.0]])
-    td = FullQuadrotorEnv(batch_size=[2]).reset(TensorDict({"observation": obs}, [2]))
-    assert torch.equal(td["observation"], obs)
+    td = FullQuadrotorEnv(batch_size=[2]).reset(TensorDict({"outer_state": obs}, [2]))
+    assert torch.equal(td["outer_state"], obs)
+    assert torch.equal(td["observation"], obs)  # derived from the state
     assert torch.equal(td["inner_state"], torch.zeros(2, 2))
 
 
 def test_sampled_reset_follows_spec():
     td = ReducedQuadrotorEnv(batch_size=[2000], seed=0).reset()
-    s = td["observation"]
+    s = td["outer_state"]
+    assert torch.equal(td["observation"], s)
     assert set(s[:, 0].unique().tolist()) <= set(range(1, 9))
     assert set(s[:, 2].unique().tolist()) <= set(range(1, 10))
     assert s[:, [1, 3]].abs().max() <= 1
@@ -86,7 +92,7 @@ def test_partial_reset_leaves_others_untouched():
     before = td.clone()
     td["_reset"] = torch.tensor([[True], [False], [True], [False]])
     out = env.reset(td)
-    for key in ["observation", "inner_state", "reference_prev", "reference_rate", "step_count"]:
+    for key in ["outer_state", "observation", "inner_state", "reference_prev", "reference_rate", "step_count"]:
         assert torch.equal(out[key][[1, 3]], before[key][[1, 3]]), key
     assert torch.equal(out["step_count"][[0, 2]], torch.zeros(2, 1, dtype=torch.int64))
     assert torch.equal(out["inner_state"][[0, 2]], torch.zeros(2, 2))
@@ -102,7 +108,7 @@ def test_same_seed_same_rollout(kind):
 
     a, b, c = roll(1), roll(1), roll(2)
     assert (a == b).all()
-    assert not torch.equal(a["observation"], c["observation"])
+    assert not torch.equal(a["outer_state"], c["outer_state"])
 
 
 def test_truncation_at_horizon():
@@ -116,11 +122,11 @@ def test_truncation_at_horizon():
 def test_out_of_bound_actions_are_clipped():
     env = ReducedQuadrotorEnv(batch_size=[1], seed=0)
     td = env.reset()
-    obs = td["observation"].clone()
+    state = td["outer_state"].clone()
     a = td.clone().set("action", torch.tensor([[100.0, 3.0]]))
     b = td.clone().set("action", torch.tensor([[5.0, 0.5]]))
-    assert torch.equal(env.step(a)["next", "observation"], env.step(b)["next", "observation"])
-    assert torch.equal(td["observation"], obs)
+    assert torch.equal(env.step(a)["next", "outer_state"], env.step(b)["next", "outer_state"])
+    assert torch.equal(td["outer_state"], state)
 
 
 @pytest.mark.parametrize("kind", list(ENV_MAKERS))
@@ -136,14 +142,14 @@ def test_nonfinite_action_raises(kind, bad):
 def test_nonfinite_initial_state_raises():
     env = ReducedQuadrotorEnv(batch_size=[2])
     obs = torch.tensor([[1.0, 0, 1, 0], [float("nan"), 0, 1, 0]])
-    with pytest.raises(ValueError, match="non-finite initial state 'observation'"):
-        env.reset(TensorDict({"observation": obs}, [2]))
+    with pytest.raises(ValueError, match="non-finite initial state 'outer_state'"):
+        env.reset(TensorDict({"outer_state": obs}, [2]))
 
 
 def test_wrong_initial_state_shape_raises():
     with pytest.raises(ValueError, match="shape"):
         ReducedQuadrotorEnv(batch_size=[2]).reset(
-            TensorDict({"observation": torch.zeros(2, 3)}, [2])
+            TensorDict({"outer_state": torch.zeros(2, 3)}, [2])
         )
 
 
@@ -187,7 +193,7 @@ def test_bad_closed_loop_arguments(kwargs, name):
 
 def test_training_margin_cost():
     env = ReducedQuadrotorEnv(batch_size=[1], cost_margin=0.5)
-    td = env.reset(TensorDict({"observation": torch.tensor([[8.7, 0.0, 9.0, 0.0]])}, [1]))
+    td = env.reset(TensorDict({"outer_state": torch.tensor([[8.7, 0.0, 9.0, 0.0]])}, [1]))
     td["action"] = torch.zeros(1, 2)
     assert env.step(td)["next", "cost"].item() == 1.0
 
@@ -197,4 +203,4 @@ def test_closed_loop_on_cuda():
     env = make_closed_loop_env(8, omega_n=torch.linspace(2, 12, 8), zeta=0.5, device="cuda", seed=0)
     check_env_specs(env)
     td = env.rollout(20)
-    assert td.device.type == "cuda" and torch.isfinite(td["next", "observation"]).all()
+    assert td.device.type == "cuda" and torch.isfinite(td["next", "outer_state"]).all()

@@ -14,8 +14,9 @@ from pathlib import Path
 import pytest
 from policy_helpers import SMALL, compose_eval, save_test_policy
 
-from cascade_rl import report
+from cascade_rl import report as report_cmd
 from cascade_rl.config import LoggerConfig
+from cascade_rl.reporting import report
 from cascade_rl.sweep import run_from_config as sweep_main
 from cascade_rl.tracking import sweep_group, wandb_offline_runs
 
@@ -34,8 +35,8 @@ def policy_file(tmp_path_factory) -> Path:
 def swept(tmp_path_factory, policy_file) -> dict:
     """The batched sweep on the same 4 pairs."""
     out = tmp_path_factory.mktemp("sweep")
-    cfg = compose_eval("sweep", SMALL + [f"policy={policy_file}", f"omega_n={list(OMEGA)}",
-                                         f"zeta={list(ZETA)}"])
+    cfg = compose_eval("sweep", SMALL + [f"policy={policy_file}", f"grid.omega_n={list(OMEGA)}",
+                                         f"grid.zeta={list(ZETA)}"])
     assert sweep_main(cfg, out) == 0
     return json.loads((out / "sweep.json").read_text())
 
@@ -58,7 +59,7 @@ def assert_report_equals_sweep(sweep_dir: Path, swept: dict) -> None:
         (w, z) for w in OMEGA for z in ZETA]
     assert table.rows == swept["grid"]  # bit for bit (N = 16, no noise: docs/sweep.md)
     assert table.reduced == swept["reduced"]
-    assert report.main([str(sweep_dir)]) == 0 and (sweep_dir / "table.json").is_file()
+    assert report_cmd.main([str(sweep_dir)]) == 0 and (sweep_dir / "table.json").is_file()
 
 
 def test_joblib_multirun_equals_the_batched_sweep(policy_file, swept, tmp_path):

@@ -8,14 +8,15 @@ from tensordict import TensorDict
 from torchrl.envs import SerialEnv, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
-from cascade_rl.envs import (
+from cascade_rl.plants import get_plant
+from cascade_rl.plants.motor_cart import (
     FullMotorCartEnv,
     ReducedMotorCartEnv,
-    make_closed_loop_env,
-    make_motor_cart_closed_loop_env,
+    reduced_action_spec,
 )
-from cascade_rl.plants import get_plant
+from cascade_rl.plants.motor_cart import make_closed_loop_env as make_motor_cart_closed_loop_env
 from cascade_rl.plants.motor_cart import physics as cart
+from cascade_rl.plants.quadrotor import make_closed_loop_env
 from cascade_rl.safety.bound import lyapunov_certificate
 from cascade_rl.transforms import InnerLoop, PIController
 
@@ -62,15 +63,15 @@ def test_cascade_identity_is_exact(noise_std):
     for _ in range(steps):
         ref = (torch.rand(n, 1, generator=g) - 0.5) * 4  # f* in [-2, 2] N
         command = (torch.rand(n, 1, generator=g) - 0.5) * 20
-        r = reduced.step(TensorDict({"observation": obs, "action": ref,
+        r = reduced.step(TensorDict({"outer_state": obs, "action": ref,
                                      "step_count": torch.zeros(n, 1, dtype=torch.int64)}, [n]))
-        f = full.step(TensorDict({"observation": obs, "inner_state": ref.clone(),
+        f = full.step(TensorDict({"outer_state": obs, "inner_state": ref.clone(),
                                   "action": command,
                                   "step_count": torch.zeros(n, 1, dtype=torch.int64)}, [n]))
-        assert torch.equal(r["next", "observation"], f["next", "observation"])
+        assert torch.equal(r["next", "outer_state"], f["next", "outer_state"])
         assert torch.equal(r["next", "reward"], f["next", "reward"])
         assert torch.equal(r["next", "cost"], f["next", "cost"])
-        obs = r["next", "observation"]
+        obs = r["next", "outer_state"]
 
 
 def test_physics_functions():
@@ -116,11 +117,11 @@ def test_pi_loop_matches_scalar_loop(k_p, k_i, command_max):
     refs = ((torch.rand(steps, generator=g) - 0.5) * 5).tolist()  # some beyond the 2 N bound
     obs0 = [-1.0, 0.3]
     env = make_motor_cart_closed_loop_env(1, k_p=k_p, k_i=k_i, command_max=command_max, seed=0)
-    td = env.reset(TensorDict({"observation": torch.tensor([obs0])}, [1]))
+    td = env.reset(TensorDict({"outer_state": torch.tensor([obs0])}, [1]))
     rows = []
     for r in refs:
         td = env.step(td.set("action", torch.tensor([[r]])))["next"]
-        rows.append(torch.cat([td["observation"], td["inner_state"], td["tracking_error"],
+        rows.append(torch.cat([td["outer_state"], td["inner_state"], td["tracking_error"],
                                td["controller_state"], td["plant_action"]], -1)[0])
     got = torch.stack(rows).double()
     want = scalar_pi_loop(obs0, refs, k_p, k_i, command_max)
@@ -130,18 +131,21 @@ def test_pi_loop_matches_scalar_loop(k_p, k_i, command_max):
 
 
 def test_pi_controller_module():
-    pi = PIController(torch.tensor([1.0, 2.0]), 4.0, dt=0.1, feedforward=1.0)
+    pi = PIController(torch.tensor([1.0, 2.0]), 4.0, dt=0.1, tracked_index=[0], feedforward=1.0)
     u, q = pi(torch.tensor([[1.0], [1.0]]), torch.tensor([[0.5], [0.0]]),
               torch.tensor([[0.2], [0.0]]))
     torch.testing.assert_close(q, torch.tensor([[0.25], [0.1]]))
     torch.testing.assert_close(u, torch.tensor([[1 + 0.5 + 4 * 0.25], [1 + 2 + 0.4]]))
     assert pi.state_size == 1
-    pi.k_i = torch.tensor([1.0, 3.0])
-    assert pi.gains()[1].shape == (2, 1)
+    pi.set_gains(k_i=torch.tensor([1.0, 3.0]))
+    assert torch.equal(pi.gains["k_i"], torch.tensor([1.0, 3.0]))
+    assert pi.column("k_i").shape == (2, 1)
     with pytest.raises(ValueError, match="k_p must be finite and >= 0"):
-        PIController(-1.0, 1.0)
+        PIController(-1.0, 1.0, dt=0.1, tracked_index=[0])
     with pytest.raises(ValueError, match="k_i must be finite and >= 0"):
-        pi.k_i = float("nan")
+        pi.set_gains(k_i=float("nan"))
+    with pytest.raises(ValueError, match="dt must be finite and > 0"):
+        PIController(1.0, 1.0, dt=0.0, tracked_index=[0])
 
 
 def test_error_dynamics_are_exact():
@@ -150,7 +154,7 @@ def test_error_dynamics_are_exact():
     env = make_motor_cart_closed_loop_env(1, k_p=k_p, k_i=k_i, command_max=1e30, seed=0)
     g = torch.Generator().manual_seed(2)
     refs = ((torch.rand(25, generator=g) - 0.5) * 4).tolist()
-    td = env.reset(TensorDict({"observation": torch.zeros(1, 2)}, [1]))
+    td = env.reset(TensorDict({"outer_state": torch.zeros(1, 2)}, [1]))
     xis = []
     for r in refs:
         xis.append([td["inner_state"].item() - r, k_i * td["controller_state"].item() - r])
@@ -181,7 +185,7 @@ def test_partial_reset_of_the_integrator():
     out = env.reset(last.set("_reset", torch.tensor([[True], [False], [True]])))
     assert out["controller_state"][:, 0].tolist()[0] == 0.0
     assert out["controller_state"][2, 0].item() == 0.0
-    for key in ("controller_state", "inner_state", "observation", "step_count"):
+    for key in ("controller_state", "inner_state", "outer_state", "observation", "step_count"):
         assert torch.equal(out[key][1], before[key][1]), key
     assert out["step_count"].squeeze(-1).tolist() == [0, 10, 0]
     # a full reset zeroes every row
@@ -207,7 +211,7 @@ def test_stateful_controller_in_a_custom_inner_loop():
             s = s + torch.cat([ref - x, ref], -1)
             return s[..., :1], s
 
-    spec = ReducedMotorCartEnv.reduced_action_spec((2,))
+    spec = reduced_action_spec((2,))
     env = TransformedEnv(FullMotorCartEnv(batch_size=[2], seed=0),
                          InnerLoop(TwoIntegrators(), spec, reference_index=[0],
                                    control_index=[0], tracked_index=[0]))
@@ -225,14 +229,14 @@ def test_per_env_gains_equal_single_runs():
 
     def run(env, obs):
         return env.rollout(20, lambda td: td.set("action", (0.5 - td["observation"][..., :1])),
-                           tensordict=TensorDict({"observation": obs}, env.batch_size))
+                           tensordict=TensorDict({"outer_state": obs}, env.batch_size))
 
     batched = run(make_motor_cart_closed_loop_env(3, kp, ki, seed=0), obs0)
     for i in range(3):
         single = run(make_motor_cart_closed_loop_env(1, float(kp[i]), float(ki[i]), seed=0),
                      obs0[i:i + 1])
-        torch.testing.assert_close(batched["next", "observation"][i],
-                                   single["next", "observation"][0])
+        torch.testing.assert_close(batched["next", "outer_state"][i],
+                                   single["next", "outer_state"][0])
     err = batched["next", "tracking_error"].mean((-2, -1))
     assert err[2] < err[1] < err[0]  # higher gains track better
 
@@ -281,11 +285,11 @@ def test_closed_loop_inside_parallel_env_matches_single():
     refs = (torch.rand(2, 1, 12, 1, generator=g) - 0.5) * 4
 
     def run(e, obs, ref):
-        td = e.reset(TensorDict({"observation": obs}, e.batch_size))
+        td = e.reset(TensorDict({"outer_state": obs}, e.batch_size))
         out = []
         for t in range(ref.shape[-2]):
             td = e.step(td.set("action", ref[..., t, :]))["next"]
-            out.append(torch.cat([td["observation"], td["inner_state"],
+            out.append(torch.cat([td["outer_state"], td["inner_state"],
                                   td["controller_state"]], -1))
         return torch.stack(out, -2)
 

@@ -9,38 +9,47 @@ from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
-from policy_helpers import EVAL_CONF, compose_eval
+from policy_helpers import compose_eval
 from tensordict import TensorDict
 
-from cascade_rl import report
-from cascade_rl.training.checkpoint import load_policy, save_policy
-from cascade_rl.config import (
-    ConfigError,
-    EnvConfig,
-    InnerLoopConfig,
-    SweepConfig,
-    TrainConfig,
-    to_settings,
+from cascade_rl.config import ConfigError, SweepConfig
+from cascade_rl.config.settings import compose_settings, to_settings
+from cascade_rl.evaluation.gain_grid import (
+    DIVERGED_REASON,
+    evaluate_gain_grid,
+    grid_keys,
+    pair_keys,
 )
-from cascade_rl.plants import get_plant
 from cascade_rl.evaluation.rollout import evaluation_initial_states
-from cascade_rl.evaluation.gain_grid import DIVERGED_REASON, evaluate_gain_grid, grid_keys, pair_keys
-from cascade_rl.training.models import make_actor
+from cascade_rl.plants import get_plant
+from cascade_rl.plants.motor_cart import MotorCartEnvConfig, MotorCartInnerLoopConfig
+from cascade_rl.reporting import report
 from cascade_rl.safety import lipschitz_tv
 from cascade_rl.sweep import run_from_config as sweep_main
-from cascade_rl.train import run as train_run
+from cascade_rl.training.checkpoint import DeterministicPolicy, load_policy, save_policy
+from cascade_rl.training.models import make_actor
+from cascade_rl.training.run import run as train_run
+from cascade_rl.training.trainer import actor_spec
 from cascade_rl.transfer import run_from_config as transfer_main
 
 CART = get_plant("motor_cart")
 SMALL = ["env=motor_cart", "env.max_steps=30", "eval.num_initial_states=16"]
-ENV = EnvConfig(name="motor_cart", max_steps=30)
+ENV = MotorCartEnvConfig(max_steps=30)
+
+
+def cart_actor_spec() -> dict:
+    """The cart's :func:`~cascade_rl.training.models.make_actor` arguments (default config)."""
+    return actor_spec(compose_settings("train", ["env=motor_cart"]))
+
+
+def cart_gains(k_p, k_i) -> dict:
+    return {"k_p": list(k_p), "k_i": list(k_i)}
 
 
 @pytest.fixture(scope="module")
 def policy_file(tmp_path_factory) -> Path:
     """An untrained cart actor with seeded, perturbed weights (it does move the cart)."""
-    spec = CART.actor_spec(EnvConfig(name="motor_cart"), None)
+    spec = cart_actor_spec()
     with torch.random.fork_rng():
         torch.manual_seed(0)
         actor = make_actor(**spec)
@@ -53,35 +62,27 @@ def policy_file(tmp_path_factory) -> Path:
     return path
 
 
-def _compose_train(overrides: list[str]):
-    import cascade_rl.train  # noqa: F401  (registers the schemas)
-
-    with initialize_config_dir(str(EVAL_CONF), version_base=None):
-        return compose("train", overrides=overrides)
-
-
 def test_train_one_iteration_on_the_cart(tmp_path):
-    cfg = to_settings(_compose_train([
+    cfg = compose_settings("train", [
         "env=motor_cart", "env.num_envs=4", "env.max_steps=20", "algo.iterations=1",
         "algo.epochs=1", "algo.minibatch_size=40", "eval.num_initial_states=4", "eval.every=1",
-        "logger=none", "progress=false"]), TrainConfig)
-    assert cfg.env.name == "motor_cart" and cfg.curriculum.anchor is None
+        "logger=none", "progress=false"])
+    assert cfg.env.plant == "motor_cart" and cfg.curriculum.anchor is None
     summary = train_run(cfg, tmp_path)
     assert summary["iterations"] == 1 and summary["frames"] == 4 * 20
     assert math.isfinite(summary["eval/return"]) and 0.0 <= summary["eval/p_fail"] <= 1.0
     policy = load_policy(tmp_path / "policy.pt")
-    data = torch.load(tmp_path / "policy.pt", weights_only=False)
+    data = torch.load(tmp_path / "policy.pt", weights_only=True)
     assert data["spec"]["obs_dim"] == 2
     assert data["spec"]["action_low"] == [-2.0] and data["spec"]["action_high"] == [2.0]
-    obs = evaluation_initial_states(5, plant="motor_cart")
+    obs = evaluation_initial_states(CART, 5)
     action = policy(TensorDict({"observation": obs}, [5]))["action"]
     assert action.shape == (5, 1) and bool((action.abs() <= 2.0).all())
 
 
 def test_curriculum_anchor_of_the_wrong_plant_is_a_config_error(tmp_path):
-    cfg = TrainConfig()
-    cfg.env.name, cfg.logger.backend = "motor_cart", "none"
-    cfg.curriculum.anchor = [8.925, 0.0, 9.0, 0.0]
+    cfg = compose_settings("train", ["env=motor_cart", "logger=none",
+                                     "curriculum.anchor=[8.925,0.0,9.0,0.0]"])
     from cascade_rl.training.trainer import PPOLagrangianTrainer
 
     with pytest.raises(ConfigError, match=r"curriculum\.anchor=.*2 finite numbers"):
@@ -93,7 +94,7 @@ def test_transfer_at_the_default_cart_gains(tmp_path, policy_file, capsys):
                          tmp_path) == 0
     doc = json.loads((tmp_path / "transfer.json").read_text())
     result, settings = doc["result"], doc["settings"]
-    assert list(result) == list(pair_keys("motor_cart"))
+    assert list(result) == list(pair_keys(CART))
     assert (result["k_p"], result["k_i"]) == (1.0, 8.0)
     assert settings["plant"] == "motor_cart" and settings["gain_names"] == ["k_p", "k_i"]
     assert settings["force_max"] == 2.0 and settings["command_max"] == 10.0
@@ -104,29 +105,29 @@ def test_transfer_at_the_default_cart_gains(tmp_path, policy_file, capsys):
 
 
 def test_sweep_and_report_with_the_cart_gain_names(tmp_path, policy_file, capsys):
-    cfg = compose_eval("sweep", SMALL + [f"policy={policy_file}", "k_p=[0,2]", "k_i=[1,8]",
-                                         "report=true"])
+    cfg = compose_eval("sweep", SMALL + [f"policy={policy_file}", "grid.k_p=[0,2]",
+                                         "grid.k_i=[1,8]", "report=true"])
     assert sweep_main(cfg, tmp_path) == 0
     doc = json.loads((tmp_path / "sweep.json").read_text())
     assert doc["settings"]["k_p"] == [0.0, 2.0] and doc["settings"]["k_i"] == [1.0, 8.0]
-    assert [list(r) for r in doc["grid"]] == [list(grid_keys("motor_cart"))] * 4
+    assert [list(r) for r in doc["grid"]] == [list(grid_keys(CART))] * 4
     assert [(r["k_p"], r["k_i"]) for r in doc["grid"]] == [(0, 1), (0, 8), (2, 1), (2, 8)]
     with open(tmp_path / "table.csv") as f:
         rows = list(csv.DictReader(f))
-    assert list(rows[0])[:2] == ["k_p", "k_i"] and "command_saturated" in rows[0]
+    assert list(rows[0])[:2] == ["k_p", "k_i"] and "control_saturated" in rows[0]
     for name in ("failure_heatmap.png", "tracking_error_heatmap.png", "bound_heatmap.png"):
         assert (tmp_path / name).read_bytes()[:4] == b"\x89PNG"
     assert "failure probability (rows k_i, columns k_p):" in capsys.readouterr().out
     # the library call gives the same rows, and batched equals pair by pair
-    ics = evaluation_initial_states(16, plant="motor_cart")
-    lib = evaluate_gain_grid(load_policy(policy_file), [0.0, 2.0], [8.0, 1.0], ics, env=ENV,
-                             inner_loop=InnerLoopConfig())
+    ics = evaluation_initial_states(CART, 16)
+    lib = evaluate_gain_grid(load_policy(policy_file), cart_gains([0.0, 2.0], [8.0, 1.0]), ics,
+                             env=ENV, inner_loop=MotorCartInnerLoopConfig())
     for row, (kp, ki) in zip(lib, [(0.0, 8.0), (2.0, 1.0)]):
-        (single,) = evaluate_gain_grid(load_policy(policy_file), [kp], [ki], ics, env=ENV,
-                                       inner_loop=InnerLoopConfig())
+        (single,) = evaluate_gain_grid(load_policy(policy_file), cart_gains([kp], [ki]), ics,
+                                       env=ENV, inner_loop=MotorCartInnerLoopConfig())
         assert row == single
         (swept,) = [r for r in doc["grid"] if (r["k_p"], r["k_i"]) == (kp, ki)]
-        assert swept == {k: row[k] for k in grid_keys("motor_cart")}
+        assert swept == {k: row[k] for k in grid_keys(CART)}
 
 
 def test_report_of_a_cart_multirun_matches_the_sweep(tmp_path, policy_file):
@@ -135,10 +136,12 @@ def test_report_of_a_cart_multirun_matches_the_sweep(tmp_path, policy_file):
         job = compose_eval("transfer", SMALL + [f"policy={policy_file}", f"inner_loop.k_p={kp}",
                                                 f"inner_loop.k_i={ki}"])
         assert transfer_main(job, tmp_path / "runs" / f"{i}_k_p={kp}_k_i={ki}") == 0
-    sweep = compose_eval("sweep", SMALL + [f"policy={policy_file}", "k_p=[0,2]", "k_i=[1]"])
+    sweep = compose_eval("sweep", SMALL + [f"policy={policy_file}", "grid.k_p=[0,2]",
+                                           "grid.k_i=[1]"])
     assert sweep_main(sweep, tmp_path / "sweep") == 0
     table = report.collect(tmp_path / "runs")
-    assert table.source == "multirun" and table.plant == "motor_cart" and not table.warnings
+    assert table.source == "multirun" and not table.warnings
+    assert table.settings["plant"] == "motor_cart"
     assert table.gains == ("k_p", "k_i") and table.missing == []
     swept = json.loads((tmp_path / "sweep" / "sweep.json").read_text())
     for got, want in zip(table.rows, swept["grid"]):
@@ -151,40 +154,40 @@ def test_report_of_a_cart_multirun_matches_the_sweep(tmp_path, policy_file):
 
 
 def test_saturated_and_diverging_cart_pairs():
-    ics = evaluation_initial_states(16, plant="motor_cart")
+    ics = evaluation_initial_states(CART, 16)
     pol = load_policy_from_actor()
-    rows = evaluate_gain_grid(pol, [1.0, 200.0], [8.0, 0.0], ics, env=ENV,
-                              inner_loop=InnerLoopConfig(command_max=1e38))
+    rows = evaluate_gain_grid(pol, cart_gains([1.0, 200.0], [8.0, 0.0]), ics, env=ENV,
+                              inner_loop=MotorCartInnerLoopConfig(command_max=1e38))
     assert not rows[0]["diverged"] and rows[0]["alpha"] < 1
     bad = rows[1]
     assert bad["diverged"] and bad["failure_probability"] == 1.0
     assert bad["bound_reason"] == DIVERGED_REASON and bad["alpha"] is None
-    assert bad["command_saturated"] is False
+    assert bad["control_saturated"] is False
     # with the default 10 N limit the same loop saturates instead of diverging
-    (sat,) = evaluate_gain_grid(pol, [200.0], [0.0], ics, env=ENV, inner_loop=InnerLoopConfig())
-    assert not sat["diverged"] and sat["command_saturated"] and sat["alpha"] is None
+    (sat,) = evaluate_gain_grid(pol, cart_gains([200.0], [0.0]), ics, env=ENV,
+                                inner_loop=MotorCartInnerLoopConfig())
+    assert not sat["diverged"] and sat["control_saturated"] and sat["alpha"] is None
     assert sat["bound_reason"].startswith("no contraction")
 
 
 def load_policy_from_actor():
-    from cascade_rl.training.checkpoint import DeterministicPolicy
-
-    return DeterministicPolicy(make_actor(**CART.actor_spec(EnvConfig(name="motor_cart"), None)))
+    return DeterministicPolicy(make_actor(**cart_actor_spec()))
 
 
 def test_noise_gives_the_cart_a_finite_lipschitz_constant():
-    env = EnvConfig(name="motor_cart", max_steps=30, noise_std=0.2)
-    (row,) = evaluate_gain_grid(load_policy_from_actor(), [2.0], [16.0],
-                                evaluation_initial_states(16, plant="motor_cart"), env=env,
-                                inner_loop=InnerLoopConfig())
+    env = MotorCartEnvConfig(max_steps=30, noise_std=0.2)
+    (row,) = evaluate_gain_grid(load_policy_from_actor(), cart_gains([2.0], [16.0]),
+                                evaluation_initial_states(CART, 16), env=env,
+                                inner_loop=MotorCartInnerLoopConfig())
     assert row["L"] == pytest.approx(float(lipschitz_tv(0.2, 1.0, 0.05, 1.0)), rel=1e-6)
     assert row["L_P"] == pytest.approx(row["L"] * row["c_e"])
     assert row["bound_reason"] != "no transition noise (L = inf)"
 
 
 def test_sweep_config_validates_the_cart_grid():
-    for override, key in (("k_p=[-1]", "k_p"), ("k_i=[]", "k_i"), ("k_i=[2,2]", "k_i")):
+    for override, key in (("grid.k_p=[-1]", "grid.k_p"), ("grid.k_i=[]", "grid.k_i"),
+                          ("grid.k_i=[2,2]", "grid.k_i")):
         with pytest.raises(ConfigError, match=f"invalid config value {key}="):
             to_settings(compose_eval("sweep", ["env=motor_cart", override]), SweepConfig)
-    with pytest.raises(ConfigError, match=r"invalid config value env\.name='boat'"):
-        to_settings(compose_eval("sweep", ["env.name=boat"]), SweepConfig)
+    with pytest.raises(ConfigError, match=r"invalid config value env\.plant='boat'"):
+        to_settings(compose_eval("sweep", ["env.plant=boat"]), SweepConfig)

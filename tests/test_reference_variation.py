@@ -6,15 +6,18 @@ import math
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
-from policy_helpers import EVAL_CONF, small_train_cfg
+from policy_helpers import small_train_cfg
 from tensordict import TensorDict
 
-import cascade_rl.train  # noqa: F401  (registers the schemas)
-from cascade_rl.config import ConfigError, TrainConfig, to_settings
-from cascade_rl.training.models import make_actor, make_critic
+from cascade_rl.config import ConfigError, TrainConfig
+from cascade_rl.config.settings import compose, compose_settings, to_settings
 from cascade_rl.objectives import LagrangeMultiplier, PPOLagrangianLoss
-from cascade_rl.training.trainer import PPOLagrangianTrainer, multiplier_kwargs, reference_increments
+from cascade_rl.training.models import make_actor, make_critic
+from cascade_rl.training.trainer import (
+    PPOLagrangianTrainer,
+    multiplier_kwargs,
+    reference_increments,
+)
 
 
 def small_cfg(**over) -> TrainConfig:
@@ -53,8 +56,10 @@ def test_trainer_multiplier_has_two_constraints_and_moves_them_separately(tmp_pa
     assert m["train/lambda_reference"] == pytest.approx(0.3)
 
 
-def test_multiplier_kwargs_default_is_the_plain_single_constraint():
-    cfg = TrainConfig()
+@pytest.mark.parametrize("settings", [TrainConfig, lambda: compose_settings("train", ["logger=none"])],
+                         ids=["schema", "conf/train.yaml"])
+def test_multiplier_kwargs_default_is_the_plain_single_constraint(settings):
+    cfg = settings()
     kw = multiplier_kwargs(cfg)
     assert kw["delta"] == 0.025 and kw["lambda_max"] is None
     assert LagrangeMultiplier(**kw).n == 1
@@ -153,8 +158,7 @@ def test_the_default_training_path_has_no_reference_terms(tmp_path):
 
 
 def _compose(overrides):
-    with initialize_config_dir(str(EVAL_CONF), version_base=None):
-        return compose("train", overrides=["logger=none"] + overrides)
+    return compose("train", ["logger=none"] + overrides)
 
 
 @pytest.mark.parametrize("name, kind", [("reference_variation", "lagrangian"),

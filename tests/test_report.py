@@ -13,9 +13,11 @@ from pathlib import Path
 import pytest
 from policy_helpers import SMALL, compose_eval, save_test_policy
 
-from cascade_rl import report
-from cascade_rl.config import EnvConfig, InnerLoopConfig, LoggerConfig
+from cascade_rl import report as report_cmd
+from cascade_rl.config import LoggerConfig
 from cascade_rl.evaluation.gain_grid import GRID_KEYS, _diverged_dict
+from cascade_rl.plants.quadrotor import QuadrotorEnvConfig, QuadrotorInnerLoopConfig
+from cascade_rl.reporting import report
 from cascade_rl.sweep import run_from_config as sweep_main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -31,7 +33,8 @@ def policy_file(tmp_path_factory) -> Path:
 @pytest.fixture(scope="module")
 def sweep_dir(tmp_path_factory, policy_file) -> Path:
     out = tmp_path_factory.mktemp("sweep")
-    cfg = compose_eval("sweep", SMALL + [f"policy={policy_file}", "omega_n=[2,6]", "zeta=[0.5]"])
+    cfg = compose_eval("sweep", SMALL + [f"policy={policy_file}", "grid.omega_n=[2,6]",
+                                         "grid.zeta=[0.5]"])
     assert sweep_main(cfg, out) == 0
     return out
 
@@ -56,7 +59,7 @@ def _grid(path: Path) -> list[dict]:
 
 
 def test_report_on_a_sweep_writes_table_and_heatmaps(sweep_dir, tmp_path):
-    assert report.main([str(sweep_dir), "--output", str(tmp_path)]) == 0
+    assert report_cmd.main([str(sweep_dir), "--output", str(tmp_path)]) == 0
     for name in (*PNGS, "table.csv", "table.json"):
         assert (tmp_path / name).stat().st_size > 0, name
     for name in PNGS:
@@ -72,7 +75,7 @@ def test_report_on_a_sweep_writes_table_and_heatmaps(sweep_dir, tmp_path):
 
 
 def test_multirun_aggregates_the_same_numbers_as_the_sweep(multirun_dir, sweep_dir, tmp_path):
-    assert report.main([str(multirun_dir), "-o", str(tmp_path)]) == 0
+    assert report_cmd.main([str(multirun_dir), "-o", str(tmp_path)]) == 0
     table = json.loads((tmp_path / "table.json").read_text())
     swept = json.loads((sweep_dir / "sweep.json").read_text())
     assert table["source"] == "multirun" and table["missing"] == [] and table["warnings"] == []
@@ -98,7 +101,7 @@ def test_multirun_missing_pair_is_named(multirun_dir, tmp_path, capsys, how):
     else:  # the job started (its .hydra config is there) but wrote nothing
         (job / "transfer.json").unlink()
         (runs / "multirun.yaml").unlink()
-    assert report.main([str(runs)]) == 0
+    assert report_cmd.main([str(runs)]) == 0
     out = capsys.readouterr().out
     assert "missing gain pairs (1): (omega_n=6, zeta=0.5)" in out
     table = json.loads((runs / "table.json").read_text())
@@ -108,19 +111,21 @@ def test_multirun_missing_pair_is_named(multirun_dir, tmp_path, capsys, how):
 
 
 def test_empty_or_absent_dir_is_a_clear_error(tmp_path, capsys):
-    assert report.main([str(tmp_path)]) == 2
+    assert report_cmd.main([str(tmp_path)]) == 2
     assert "nothing to report" in capsys.readouterr().err
-    assert report.main([str(tmp_path / "absent")]) == 2
+    assert report_cmd.main([str(tmp_path / "absent")]) == 2
     assert "no such file or directory" in capsys.readouterr().err
     assert not list(tmp_path.iterdir())
 
 
 def test_heatmaps_with_diverged_missing_and_vacuous_cells(tmp_path):
-    kw = {"env": EnvConfig(), "inner_loop": InnerLoopConfig(), "delta": 0.025, "margin": 0.2}
-    ok = {**_diverged_dict(2.0, 0.2, **kw), "diverged": False, "failure_probability": 0.1,
-          "safe_probability": 0.9, "tracking_error": 0.01, "bound": 0.5,
+    kw = {"env": QuadrotorEnvConfig(), "inner_loop": QuadrotorInnerLoopConfig(), "delta": 0.025,
+          "margin": 0.2}
+    ok = {**_diverged_dict({"omega_n": 2.0, "zeta": 0.2}, **kw), "diverged": False,
+          "failure_probability": 0.1, "safe_probability": 0.9, "tracking_error": 0.01, "bound": 0.5,
           "bound_vacuous": False, "bound_fit": 0.95, "bound_fit_vacuous": False}
-    rows = [ok, _diverged_dict(6.0, 0.2, **kw), {**ok, "zeta": 0.5, "tracking_error": 1e-4}]
+    rows = [ok, _diverged_dict({"omega_n": 6.0, "zeta": 0.2}, **kw),
+            {**ok, "zeta": 0.5, "tracking_error": 1e-4}]
     table = report.Table(rows, missing=[{"omega_n": 6.0, "zeta": 0.5}])
     report.plot_heatmap(table, "failure_probability", tmp_path / "f.png", title="t", label="p")
     report.plot_heatmap(table, "tracking_error", tmp_path / "e.png", title="t", label="rad",
@@ -174,8 +179,8 @@ def test_csv_logger_backend(sweep_dir, tmp_path):
 
 
 def test_sweep_with_report_true(policy_file, tmp_path):
-    cfg = compose_eval("sweep", SMALL + [f"policy={policy_file}", "omega_n=[3]", "zeta=[0.4]",
-                                         "report=true", "logger.backend=csv"])
+    cfg = compose_eval("sweep", SMALL + [f"policy={policy_file}", "grid.omega_n=[3]",
+                                         "grid.zeta=[0.4]", "report=true", "logger.backend=csv"])
     assert sweep_main(cfg, tmp_path) == 0
     assert all((tmp_path / name).exists() for name in (*PNGS, "table.csv", "sweep.json"))
     assert (tmp_path / "csv" / "report" / "scalars" / "report" / "num_pairs.csv").exists()
@@ -193,5 +198,5 @@ def test_a_failing_job_does_not_stop_the_multirun(policy_file, tmp_path, capsys)
     assert proc.returncode != 0
     assert "invalid config value inner_loop.omega_n=0.0" in proc.stderr
     assert len(list(tmp_path.rglob("transfer.json"))) == 1
-    assert report.main([str(tmp_path)]) == 0
+    assert report_cmd.main([str(tmp_path)]) == 0
     assert "missing gain pairs (1): (omega_n=0, zeta=0.4)" in capsys.readouterr().out

@@ -1,4 +1,5 @@
-"""``cascade_rl.gain_grid`` and ``cascade_rl.sweep``: the batched grid, its JSON and its bounds.
+"""``cascade_rl.evaluation.gain_grid`` and ``cascade_rl.sweep``: the batched grid, its JSON and
+its bounds.
 
 The Theorem-1 algebra itself (step responses, ISS recursion, fits) is tested in
 ``test_safety.py``; here only what the sweep adds: batching, divergence handling, units of the
@@ -15,21 +16,38 @@ import torch
 from policy_helpers import SMALL, compose_eval, save_test_policy
 from tensordict.nn import TensorDictModule
 
-from cascade_rl.config import ConfigError, EnvConfig, InnerLoopConfig, SweepConfig, to_settings
-from cascade_rl.envs import make_closed_loop_env
-from cascade_rl.evaluation.rollout import evaluation_initial_states, rollout_from
+from cascade_rl.config import ConfigError, SweepConfig
+from cascade_rl.config.settings import to_settings
 from cascade_rl.evaluation.gain_grid import (
     DIVERGED_REASON,
     GRID_KEYS,
     PAIR_KEYS,
     evaluate_gain_grid,
-    load_eval_policy,
+)
+from cascade_rl.evaluation.rollout import evaluation_initial_states as _initial_states
+from cascade_rl.evaluation.rollout import rollout_records
+from cascade_rl.plants import get_plant
+from cascade_rl.plants.quadrotor import (
+    QuadrotorEnvConfig,
+    QuadrotorInnerLoopConfig,
+    make_closed_loop_env,
 )
 from cascade_rl.safety import analytic_alpha_beta
 from cascade_rl.sweep import run_from_config
+from cascade_rl.training.checkpoint import load_eval_policy
 
+QUAD = get_plant("quadrotor")
 WN, ZETA = [2.0, 2.0, 6.0, 6.0], [0.2, 0.5, 0.2, 0.5]
-ENV = EnvConfig(max_steps=30)
+ENV = QuadrotorEnvConfig(max_steps=30)
+
+
+def evaluation_initial_states(n: int) -> torch.Tensor:
+    """The quadrotor's N evaluation initial conditions."""
+    return _initial_states(QUAD, n)
+
+
+def gains(omega_n, zeta) -> dict:
+    return {"omega_n": list(omega_n), "zeta": list(zeta)}
 
 
 @pytest.fixture(scope="module")
@@ -64,12 +82,12 @@ def _same(a: dict, b: dict, tol: float = 1e-6) -> None:
 
 def test_batched_grid_equals_per_pair_runs(policy):
     ics = evaluation_initial_states(16)
-    kw = {"env": ENV, "inner_loop": InnerLoopConfig()}
-    batched = evaluate_gain_grid(policy, WN, ZETA, ics, **kw)
+    kw = {"env": ENV, "inner_loop": QuadrotorInnerLoopConfig()}
+    batched = evaluate_gain_grid(policy, gains(WN, ZETA), ics, **kw)
     assert [list(r) for r in batched] == [list(PAIR_KEYS)] * 4
     assert [(r["omega_n"], r["zeta"]) for r in batched] == list(zip(WN, ZETA))
     for row, w, z in zip(batched, WN, ZETA):
-        (single,) = evaluate_gain_grid(policy, [w], [z], ics, **kw)
+        (single,) = evaluate_gain_grid(policy, gains([w], [z]), ics, **kw)
         _same(row, single)
     # and the figures are not all alike: the grid does resolve the gains
     assert len({r["tracking_error"] for r in batched}) == 4
@@ -78,12 +96,12 @@ def test_batched_grid_equals_per_pair_runs(policy):
 def test_diverging_pair_is_reported_not_raised(policy):
     ics = evaluation_initial_states(16)
     # a moment limit far above anything physical, so the unstable loop reaches inf/NaN
-    inner = InnerLoopConfig(moment_max=1e38)
-    env = EnvConfig(max_steps=40)
+    inner = QuadrotorInnerLoopConfig(moment_max=1e38)
+    env = QuadrotorEnvConfig(max_steps=40)
     unstable = make_closed_loop_env(16, 100.0, 0.0, max_steps=40, moment_max=1e38, seed=0)
     with pytest.raises(ValueError, match="non-finite"):  # it really diverges within T
-        rollout_from(unstable, policy, ics)
-    rows = evaluate_gain_grid(policy, [2.0, 100.0, 6.0], [0.5, 0.0, 0.5], ics, env=env,
+        rollout_records(unstable, policy, ics, plant=QUAD)
+    rows = evaluate_gain_grid(policy, gains([2.0, 100.0, 6.0], [0.5, 0.0, 0.5]), ics, env=env,
                               inner_loop=inner)
     bad = rows[1]
     assert bad["diverged"] and bad["failure_probability"] == 1.0
@@ -92,13 +110,13 @@ def test_diverging_pair_is_reported_not_raised(policy):
     assert not any(isinstance(v, float) and math.isnan(v) for v in bad.values())
     # the other pairs come out as if run without the diverging one
     for row, ref in zip((rows[0], rows[2]), evaluate_gain_grid(
-            policy, [2.0, 6.0], [0.5, 0.5], ics, env=env, inner_loop=inner)):
+            policy, gains([2.0, 6.0], [0.5, 0.5]), ics, env=env, inner_loop=inner)):
         assert not row["diverged"]
         _same(row, ref)
     # with the default 10 N·m limit the same gains saturate instead: finite, flagged otherwise
-    (sat,) = evaluate_gain_grid(policy, [100.0], [0.0], ics, env=env,
-                                inner_loop=InnerLoopConfig())
-    assert not sat["diverged"] and sat["moment_saturated"] and sat["alpha"] is None
+    (sat,) = evaluate_gain_grid(policy, gains([100.0], [0.0]), ics, env=env,
+                                inner_loop=QuadrotorInnerLoopConfig())
+    assert not sat["diverged"] and sat["control_saturated"] and sat["alpha"] is None
     assert sat["max_tracking_error"] > 1.0
 
 
@@ -107,9 +125,9 @@ def test_constant_reference_terms_and_bound_units():
     c_e alpha^t e0_P, and the reported bound is 1 - delta - L_P/(1-alpha) (e0_P + beta D)."""
     step = 0.02
     ics = evaluation_initial_states(16)
-    rows = evaluate_gain_grid(_constant_policy(step), [2.0, 6.0, 12.0], [0.2, 0.7, 1.0], ics,
-                              env=EnvConfig(max_steps=30, noise_std=0.3),
-                              inner_loop=InnerLoopConfig())
+    rows = evaluate_gain_grid(_constant_policy(step), gains([2.0, 6.0, 12.0], [0.2, 0.7, 1.0]), ics,
+                              env=QuadrotorEnvConfig(max_steps=30, noise_std=0.3),
+                              inner_loop=QuadrotorInnerLoopConfig())
     T = 30
     for r in rows:
         assert r["e0"] == pytest.approx(step, rel=1e-6) and r["D"] == 0.0
@@ -136,9 +154,9 @@ def test_noisy_bound_never_above_measured_safety(policy, which):
     vacuous it lies below the measured 1 - p_fail. (The measured figure is an N-episode estimate;
     N = 64 keeps its sampling error well under the gaps seen here.)"""
     pol = policy if which == "perturbed" else _constant_policy(0.02)
-    rows = evaluate_gain_grid(pol, WN, ZETA, evaluation_initial_states(64),
-                              env=EnvConfig(max_steps=30, noise_std=0.3),
-                              inner_loop=InnerLoopConfig())
+    rows = evaluate_gain_grid(pol, gains(WN, ZETA), evaluation_initial_states(64),
+                              env=QuadrotorEnvConfig(max_steps=30, noise_std=0.3),
+                              inner_loop=QuadrotorInnerLoopConfig())
     for r in rows:
         assert r["L"] is not None and math.isfinite(r["L"])
         assert r["bound_reason"] != "no transition noise (L = inf)"
@@ -151,8 +169,8 @@ def test_noisy_bound_never_above_measured_safety(policy, which):
 def test_sweep_cli_writes_documented_schema(tmp_path, policy, capsys):
     path = save_test_policy(tmp_path / "p.pt")
     out = tmp_path / "elsewhere" / "grid.json"
-    cfg = compose_eval("sweep", SMALL + [f"policy={path}", "omega_n=[2,6]", "zeta=[0.2,0.5]",
-                                         f"output={out}"])
+    cfg = compose_eval("sweep", SMALL + [f"policy={path}", "grid.omega_n=[2,6]",
+                                         "grid.zeta=[0.2,0.5]", f"output={out}"])
     assert run_from_config(cfg, tmp_path / "run") == 0
     doc = json.loads(out.read_text())
     assert set(doc) == {"settings", "reduced", "grid"}
@@ -167,15 +185,15 @@ def test_sweep_cli_writes_documented_schema(tmp_path, policy, capsys):
     assert [(r["omega_n"], r["zeta"]) for r in doc["grid"]] == list(zip(WN, ZETA))
     assert "failure probability" in capsys.readouterr().out
     # the same numbers as the library call
-    lib = evaluate_gain_grid(policy, WN, ZETA, evaluation_initial_states(16), env=ENV,
-                             inner_loop=InnerLoopConfig())
+    lib = evaluate_gain_grid(policy, gains(WN, ZETA), evaluation_initial_states(16), env=ENV,
+                             inner_loop=QuadrotorInnerLoopConfig())
     for row, ref in zip(doc["grid"], lib):
         _same(row, {k: ref[k] for k in GRID_KEYS})
 
 
 @pytest.mark.parametrize("override, key", [
-    ("omega_n=[0,2]", "omega_n"), ("zeta=[-1]", "zeta"), ("omega_n=[2,2]", "omega_n"),
-    ("omega_n=[]", "omega_n"),
+    ("grid.omega_n=[0,2]", "grid.omega_n"), ("grid.zeta=[-1]", "grid.zeta"),
+    ("grid.omega_n=[2,2]", "grid.omega_n"), ("grid.omega_n=[]", "grid.omega_n"),
 ])
 def test_sweep_grid_validation(override, key):
     with pytest.raises(ConfigError, match=f"invalid config value {key}="):
@@ -196,12 +214,12 @@ def test_eval_policy_acts_like_the_saved_policy(tmp_path):
 
 def test_same_seed_same_grid_different_seed_differs(policy):
     """Determinism on CPU: with velocity noise on, the seed alone decides the grid."""
-    env = EnvConfig(max_steps=30, noise_std=0.3)
+    env = QuadrotorEnvConfig(max_steps=30, noise_std=0.3)
     ics = evaluation_initial_states(16)
 
     def grid(seed):
-        return evaluate_gain_grid(policy, WN, ZETA, ics, env=env, inner_loop=InnerLoopConfig(),
-                                  seed=seed)
+        return evaluate_gain_grid(policy, gains(WN, ZETA), ics, env=env,
+                                  inner_loop=QuadrotorInnerLoopConfig(), seed=seed)
 
     a, b, c = grid(1), grid(1), grid(2)
     assert a == b

@@ -9,7 +9,7 @@ from tensordict import TensorDict
 
 from cascade_rl.training.checkpoint import load_policy
 from cascade_rl.config import TrainConfig
-from cascade_rl.train import run
+from cascade_rl.training.run import run
 from cascade_rl.training.trainer import PPOLagrangianTrainer, discounted_cost_estimate
 
 
@@ -39,14 +39,15 @@ def test_two_iterations_finite_losses_and_checkpoint(tmp_path):
 def test_lambda_moves_with_violations(anchor, direction, tmp_path):
     """Episodes forced to start outside the safe set raise lambda; safe ones lower it."""
     cfg = small_cfg(**{"curriculum.anchor": anchor, "curriculum.start_weight": 1.0,
-                       "curriculum.decay_iterations": 100})
+                       "curriculum.decay_iterations": 100, "lagrangian": "dual_ascent"})
     trainer = PPOLagrangianTrainer(cfg, tmp_path)
     lam0 = trainer.multiplier.lambda_.item()
     m = trainer.step()
     lam1 = trainer.multiplier.lambda_.item()
     c = m["train/discounted_cost"]
     assert (c > cfg.lagrangian.delta) == (direction > 0)
-    eta = 0.02  # the schema's default dual ascent (symmetric, lr_up unset)
+    eta = 0.02  # the paper's dual ascent (conf/lagrangian/dual_ascent.yaml: symmetric, no lr_up)
+    assert cfg.lagrangian.lr == eta and cfg.lagrangian.lr_up is None
     assert math.isclose(lam1, max(0.0, lam0 + eta * (c - 0.025)), rel_tol=1e-5)
     assert (lam1 - lam0) * direction > 0
     trainer.shutdown()
@@ -107,7 +108,7 @@ def test_cli_rejects_invalid_value_before_work(tmp_path):
         [sys.executable, "-m", "cascade_rl.train", "algo.lr=-1", f"hydra.run.dir={tmp_path}"],
         capture_output=True, text=True, timeout=120,
     )
-    assert out.returncode != 0
+    assert out.returncode == 2
     assert "algo.lr=-1" in out.stderr and "allowed" in out.stderr
     assert not (tmp_path / "checkpoint.pt").exists()
 

@@ -6,10 +6,25 @@ from tensordict import TensorDict
 from torchrl.envs import Compose, ParallelEnv, SerialEnv, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
-from cascade_rl.plants.quadrotor import FullQuadrotorEnv, ReducedQuadrotorEnv, make_closed_loop_env
+from cascade_rl.plants.quadrotor import (
+    FullQuadrotorEnv,
+    ReducedQuadrotorEnv,
+    make_closed_loop_env,
+    reduced_action_spec,
+)
 from cascade_rl.transforms import InnerLoop, PDController, PDInnerLoop, ReferenceRateFilter
 
 DT, TF, J, G = 0.05, 0.1, 0.02, 9.81
+
+
+def quad_pd_loop(omega_n, zeta, spec):
+    """The quadrotor's PD pitch loop (the layout make_closed_loop_env supplies)."""
+    return PDInnerLoop(omega_n, zeta, spec, inertia=J, feedthrough_offset=G, reference_index=[1],
+                       control_index=[1], tracked_index=[0], rate_index=[1])
+
+
+def quad_filter(**kw):
+    return ReferenceRateFilter([1], dt=DT, time_constant=TF, **kw)
 
 
 def scalar_closed_loop(obs0, refs, dFs, wn, zeta, reset_mode="hold"):
@@ -38,13 +53,13 @@ def scalar_closed_loop(obs0, refs, dFs, wn, zeta, reset_mode="hold"):
 
 
 def run_closed_loop(env, obs0, actions):
-    td = env.reset(TensorDict({"observation": obs0}, env.batch_size))
+    td = env.reset(TensorDict({"outer_state": obs0}, env.batch_size))
     rows = []
     for t in range(actions.shape[-2]):
         td["action"] = actions[..., t, :]
         td = env.step(td)
         nxt = td["next"]
-        rows.append(torch.cat([nxt["observation"], nxt["inner_state"], nxt["tracking_error"],
+        rows.append(torch.cat([nxt["outer_state"], nxt["inner_state"], nxt["tracking_error"],
                                nxt["reference_rate"], nxt["plant_action"][..., 1:]], -1))
         td = td["next"]
     return torch.stack(rows, -2)
@@ -79,15 +94,21 @@ def test_per_env_gains_equal_separate_runs():
 
 def test_gains_changeable_after_construction():
     env = make_closed_loop_env(3, omega_n=6.0, zeta=0.7)
-    loop = env.transform[0]
-    loop.omega_n = torch.tensor([2.0, 3.0, 4.0])
-    loop.zeta = torch.tensor([0.2, 0.2, 0.2])
-    kp, kd = loop.controller.gains()
-    torch.testing.assert_close(kp[:, 0], J * torch.tensor([4.0, 9.0, 16.0]))
+    loop = env.inner_loop
+    loop.set_gains(omega_n=torch.tensor([2.0, 3.0, 4.0]), zeta=torch.tensor([0.2, 0.2, 0.2]))
+    assert torch.equal(loop.gains["omega_n"], torch.tensor([2.0, 3.0, 4.0]))
+    assert torch.equal(env.gains["zeta"], torch.tensor([0.2, 0.2, 0.2]))
+    # at theta = theta_dot = 0 and a zero reference rate the PD law is u = K_p r, K_p = J w_n^2
+    ref = torch.full((3, 1), 0.1)
+    u = loop.controller(ref, torch.zeros(3, 2), torch.zeros(3, 1))
+    torch.testing.assert_close(u[:, 0], 0.1 * J * torch.tensor([4.0, 9.0, 16.0]))
     with pytest.raises(ValueError, match="omega_n"):
-        loop.omega_n = torch.tensor([1.0, -1.0, 2.0])
+        loop.set_gains(omega_n=torch.tensor([1.0, -1.0, 2.0]))
     with pytest.raises(ValueError, match="zeta"):
-        loop.zeta = float("nan")
+        loop.set_gains(zeta=float("nan"))
+    with pytest.raises(ValueError, match="unknown gain"):
+        loop.set_gains(k_p=1.0)
+    assert torch.equal(loop.gains["omega_n"], torch.tensor([2.0, 3.0, 4.0]))  # all or nothing
 
 
 def test_policy_sees_reduced_action_spec():
@@ -113,8 +134,8 @@ def test_transform_clone_and_over_batched_env():
     loop = make_closed_loop_env(2).transform
     cloned = loop.clone()
     base = FullQuadrotorEnv(batch_size=[2, 3])
-    spec = ReducedQuadrotorEnv.reduced_action_spec(base.batch_size)
-    env = TransformedEnv(base, Compose(PDInnerLoop(6.0, 0.7, spec), ReferenceRateFilter()))
+    spec = reduced_action_spec(base.batch_size)
+    env = TransformedEnv(base, Compose(quad_pd_loop(6.0, 0.7, spec), quad_filter()))
     check_env_specs(env)
     env2 = TransformedEnv(FullQuadrotorEnv(batch_size=[2]), cloned)
     check_env_specs(env2)
@@ -122,9 +143,9 @@ def test_transform_clone_and_over_batched_env():
 
 def test_transform_outside_serial_env():
     base = SerialEnv(2, lambda: FullQuadrotorEnv(batch_size=[3], seed=0))
-    spec = ReducedQuadrotorEnv.reduced_action_spec(base.batch_size)
-    env = TransformedEnv(base, Compose(PDInnerLoop(torch.full((2, 3), 4.0), 0.5, spec),
-                                       ReferenceRateFilter()))
+    spec = reduced_action_spec(base.batch_size)
+    env = TransformedEnv(base, Compose(quad_pd_loop(torch.full((2, 3), 4.0), 0.5, spec),
+                                       quad_filter()))
     check_env_specs(env)
     td = env.rollout(5)
     assert td["next", "tracking_error"].shape == (2, 3, 5, 1)
@@ -158,8 +179,8 @@ def test_partial_reset_resets_filter_state_only_for_masked_rows():
 
 def test_filter_must_sit_outside_inner_loop():
     base = FullQuadrotorEnv(batch_size=[1])
-    spec = ReducedQuadrotorEnv.reduced_action_spec(base.batch_size)
-    env = TransformedEnv(base, Compose(ReferenceRateFilter(), PDInnerLoop(6.0, 0.7, spec)))
+    spec = reduced_action_spec(base.batch_size)
+    env = TransformedEnv(base, Compose(quad_filter(), quad_pd_loop(6.0, 0.7, spec)))
     td = env.reset()
     td["action"] = torch.zeros(1, 2)
     with pytest.raises(KeyError, match="after the inner loop"):
@@ -186,7 +207,7 @@ def test_generic_inner_loop_custom_controller():
         def forward(self, ref, x):
             return 2.0 * (ref - x[..., :1])
 
-    spec = ReducedQuadrotorEnv.reduced_action_spec((1,))
+    spec = reduced_action_spec((1,))
     loop = InnerLoop(P(), spec, reference_index=[1], control_index=[1], tracked_index=[0],
                      feedthrough_offset=G)
     env = TransformedEnv(FullQuadrotorEnv(batch_size=[1]), loop)
@@ -198,13 +219,19 @@ def test_generic_inner_loop_custom_controller():
 
 
 def test_bad_transform_arguments():
-    spec = ReducedQuadrotorEnv.reduced_action_spec((1,))
+    spec = reduced_action_spec((1,))
+    pd = PDController(1.0, 1.0, inertia=J, position_index=[0], rate_index=[1])
     with pytest.raises(ValueError, match="reset_mode"):
-        ReferenceRateFilter(reset_mode="previous")
+        quad_filter(reset_mode="previous")
     with pytest.raises(ValueError, match="time_constant"):
-        ReferenceRateFilter(time_constant=-1.0)
+        ReferenceRateFilter([1], dt=DT, time_constant=-1.0)
+    with pytest.raises(ValueError, match="dt"):
+        ReferenceRateFilter([1], dt=0.0, time_constant=TF)
+    with pytest.raises(ValueError, match="index"):
+        ReferenceRateFilter([], dt=DT, time_constant=TF)
     with pytest.raises(ValueError, match="reference_index"):
-        InnerLoop(PDController(1.0, 1.0), spec, reference_index=[5], control_index=[1],
-                  tracked_index=[0])
+        InnerLoop(pd, spec, reference_index=[5], control_index=[1], tracked_index=[0])
     with pytest.raises(ValueError, match="inertia"):
-        PDController(1.0, 1.0, inertia=0.0)
+        PDController(1.0, 1.0, inertia=0.0, position_index=[0], rate_index=[1])
+    with pytest.raises(ValueError, match="omega_n"):
+        PDController(0.0, 1.0, inertia=J, position_index=[0], rate_index=[1])

@@ -19,7 +19,8 @@ from cascade_rl.config.checks import fail as _fail
 __all__ = [
     "PolicyConfig", "AlgoConfig", "LagrangianConfig", "CurriculumConfig", "LoggerConfig",
     "EvalConfig", "TrainConfig", "TransferConfig", "SweepConfig", "ConstraintConfig",
-    "SafetyConfig", "CertifyConfig", "CONSTRAINT_KINDS", "NO_NOISE_CERTIFICATE",
+    "SafetyConfig", "CertifyConfig", "EvaluationCommandConfig", "CONSTRAINT_KINDS",
+    "NO_NOISE_CERTIFICATE",
 ]
 
 _range, _choice = check_range, check_choice
@@ -154,7 +155,7 @@ class LoggerConfig:
 
 @dataclass
 class EvalConfig:
-    """The fixed evaluation set (SPEC §6) and the "trained" criterion (SPEC §4)."""
+    """The fixed evaluation set (docs/spec.md §6) and the "trained" criterion (docs/spec.md §4)."""
 
     num_initial_states: int = 100
     seed: int = 2024
@@ -247,12 +248,6 @@ class SafetyConfig:
         _range(f"{p}.lyapunov_margin", self.lyapunov_margin, 0, 1, lo_open=True)
 
 
-def _check_common(delta: float, lyapunov_margin: float, threads: int) -> None:
-    _range("delta", delta, 0, 1, lo_open=True, hi_open=True)
-    _range("lyapunov_margin", lyapunov_margin, 0, 1, lo_open=True)
-    _range("threads", threads, 1, 1024)
-
-
 def _check_device(device: str) -> None:
     _choice("device", str(device).split(":")[0], ("cpu", "cuda", "mps"))
 
@@ -297,8 +292,10 @@ class TrainConfig:
 
 
 @dataclass
-class TransferConfig:
-    """``python -m cascade_rl.transfer``: one gain pair (``inner_loop``'s) on the closed loop."""
+class EvaluationCommandConfig:
+    """What ``transfer``, ``sweep`` and ``certify`` share: the policy file, the plant's nodes
+    (``env``, ``inner_loop``, ``grid``), the evaluation set, tracking, the theorem's ``delta``
+    and Lyapunov ``margin`` (see ``safety.analytic_alpha_beta``), the output and the device."""
 
     policy: str = "results/policy.pt"
     env: Any = None
@@ -307,65 +304,47 @@ class TransferConfig:
     eval: EvalConfig = field(default_factory=EvalConfig)
     logger: LoggerConfig = field(default_factory=lambda: LoggerConfig(backend="none"))
     delta: float = 0.025
-    #: ``margin`` of the analytic (Lyapunov) certificate, see ``safety.analytic_alpha_beta``.
     lyapunov_margin: float = 0.2
-    output: str = "transfer.json"
+    output: str = "result.json"
     device: str = "cpu"
     threads: int = 1
 
     def check(self, p: str = "") -> None:
-        _check_common(self.delta, self.lyapunov_margin, self.threads)
+        _range("delta", self.delta, 0, 1, lo_open=True, hi_open=True)
+        _range("lyapunov_margin", self.lyapunov_margin, 0, 1, lo_open=True)
+        _range("threads", self.threads, 1, 1024)
         _check_device(self.device)
 
 
 @dataclass
-class SweepConfig:
+class TransferConfig(EvaluationCommandConfig):
+    """``python -m cascade_rl.transfer``: one gain pair (``inner_loop``'s) on the closed loop."""
+
+    output: str = "transfer.json"
+
+
+@dataclass
+class SweepConfig(EvaluationCommandConfig):
     """``python -m cascade_rl.sweep``: the gain grid ``grid`` (gain name -> values, the plant's
     default from ``conf/env/<plant>.yaml``, e.g. ``grid.omega_n=[2,3,4]``) as one batch."""
 
-    policy: str = "results/policy.pt"
-    env: Any = None
-    inner_loop: Any = None
-    grid: Any = None
-    eval: EvalConfig = field(default_factory=EvalConfig)
-    logger: LoggerConfig = field(default_factory=lambda: LoggerConfig(backend="none"))
-    delta: float = 0.025
-    #: ``margin`` of the analytic (Lyapunov) certificate, see ``safety.analytic_alpha_beta``.
-    lyapunov_margin: float = 0.2
     output: str = "sweep.json"
     #: also write the report (table + heatmaps) next to ``output`` and log it with ``logger``.
     report: bool = False
-    device: str = "cpu"
-    threads: int = 1
-
-    def check(self, p: str = "") -> None:
-        _check_common(self.delta, self.lyapunov_margin, self.threads)
-        _check_device(self.device)
 
 
 @dataclass
-class CertifyConfig:
+class CertifyConfig(EvaluationCommandConfig):
     """``python -m cascade_rl.certify``: the Theorem-1 terms of a policy at one gain pair (or
     the grid ``gains``: gain name -> values, their product; null: ``inner_loop``'s pair), its
     bound, and the reduced-order ``delta_R`` that certifies ``target_delta``
     (``docs/certify.md``)."""
 
-    policy: str = "results/policy.pt"
-    env: Any = None
-    inner_loop: Any = None
-    grid: Any = None
-    eval: EvalConfig = field(default_factory=EvalConfig)
-    logger: LoggerConfig = field(default_factory=lambda: LoggerConfig(backend="none"))
     gains: Any = None
     target_delta: float = 0.05
-    delta: float = 0.025
-    lyapunov_margin: float = 0.2
     output: str = "certify.json"
     table: str = "certify.csv"
-    device: str = "cpu"
-    threads: int = 1
 
     def check(self, p: str = "") -> None:
         _range("target_delta", self.target_delta, 0, 1, lo_open=True, hi_open=True)
-        _check_common(self.delta, self.lyapunov_margin, self.threads)
-        _check_device(self.device)
+        super().check(p)

@@ -166,7 +166,8 @@ class CascadeEnvBase(EnvBase):
         For transforms that change the state at reset (e.g.
         :class:`~cascade_rl.transforms.InitialStateCurriculum`).
         """
-        tensordict.set("observation", self._observe({k: tensordict.get(k) for k in self.state_dims}))
+        state = {k: tensordict.get(k) for k in self.state_dims}
+        tensordict.set("observation", self._observe(state))
         return tensordict
 
     # ----------------------------------------------------------------------------- specs

@@ -1,4 +1,4 @@
-"""Batched transfer evaluation of one policy over a grid of inner-loop gains (SPEC §5-§6).
+"""Batched transfer evaluation of one policy over a grid of inner-loop gains (docs/spec.md §5-§6).
 
 :func:`evaluate_gain_grid` is the one code path behind ``cascade_rl.transfer`` (one gain pair)
 and ``cascade_rl.sweep`` (a whole grid): it runs the deterministic policy on the plant's

@@ -22,7 +22,18 @@ from cascade_rl.config.checks import check_range
 from cascade_rl.envs.closed_loop import ClosedLoopEnv
 from cascade_rl.safety.bound import ContractionCertificate
 
-__all__ = ["CascadePlant", "EnvConfig", "InnerLoopConfig", "GainAxis", "PlantLabels"]
+__all__ = ["CascadePlant", "EnvConfig", "InnerLoopConfig", "GainAxis", "PlantLabels", "as_float64",
+           "as_decimal"]
+
+
+def as_float64(x) -> torch.Tensor:
+    """Gains as float64, exactly (a Python float is not rounded through float32 first)."""
+    return torch.as_tensor(x, dtype=torch.float64)
+
+
+def as_decimal(x) -> float:
+    """A float32 parameter as the decimal it was written as (``0.05``, not ``0.0500000007``)."""
+    return float(f"{float(x):.7g}")
 
 
 @dataclass

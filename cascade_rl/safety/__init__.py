@@ -1,47 +1,6 @@
-"""Safety certificates for zero-shot transfer in cascade systems (Theorem 1)."""
+"""Safety certificates for zero-shot transfer in cascade systems (Theorem 1): the terms and
+bounds of :mod:`.bound` (re-exported here) and the certificate of a target safety,
+:mod:`.certify`."""
 
-from cascade_rl.safety.bound import (
-    NO_CONTRACTION,
-    NO_NOISE,
-    NON_POSITIVE,
-    OK,
-    REASONS,
-    CertifiedDelta,
-    ContractionCertificate,
-    RolloutTerms,
-    TransferBound,
-    analytic_alpha_beta,
-    certified_delta_r,
-    dlyap,
-    error_dynamics,
-    fit_alpha_beta,
-    lipschitz_tv,
-    lyapunov_certificate,
-    p_norm,
-    reason_strings,
-    rollout_terms,
-    transfer_bound,
-)
-
-__all__ = [
-    "OK",
-    "NO_CONTRACTION",
-    "NO_NOISE",
-    "NON_POSITIVE",
-    "REASONS",
-    "ContractionCertificate",
-    "RolloutTerms",
-    "TransferBound",
-    "CertifiedDelta",
-    "error_dynamics",
-    "dlyap",
-    "p_norm",
-    "analytic_alpha_beta",
-    "lyapunov_certificate",
-    "fit_alpha_beta",
-    "lipschitz_tv",
-    "transfer_bound",
-    "certified_delta_r",
-    "reason_strings",
-    "rollout_terms",
-]
+from cascade_rl.safety.bound import *  # noqa: F403  (the names of bound.__all__)
+from cascade_rl.safety.bound import __all__  # noqa: F401

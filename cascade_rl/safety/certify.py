@@ -9,13 +9,13 @@ the full-order closed loop with probability at most ``target_delta`` whenever
 and its reduced-model failure is at most ``delta_R``. For one gain pair (the ``inner_loop``'s)
 or a grid (``gains``), :func:`cascade_rl.evaluation.jobs.certify` measures the terms from
 rollouts of the policy (:func:`cascade_rl.evaluation.gain_grid.evaluate_gain_grid`, the sweep's
-code path, with ``env.noise_std``) and :func:`certify_rows` splits the *transfer term* ``L/(1-alpha) (e0 + beta D)`` into its
-initial-error part ``L/(1-alpha) e0`` and its reference-variation part ``L/(1-alpha) beta D``,
-and reports ``delta_R`` for both routes of the bound (``analytic``: the Lyapunov certificate in
-the P-norm; ``fitted``: the empirical fit, valid on the data only). Where no positive
-``delta_R`` exists it says why (no noise: ``L`` infinite; no contraction; saturation; or the
-transfer term alone exceeds the target) and which term dominates. :func:`format_table` is
-``certify.csv`` (columns :data:`TABLE_COLUMNS`).
+code path, with ``env.noise_std``) and :func:`certify_rows` splits the *transfer term*
+``L/(1-alpha) (e0 + beta D)`` into its initial-error part ``L/(1-alpha) e0`` and its reference-
+variation part ``L/(1-alpha) beta D``, and reports ``delta_R`` for both routes of the bound
+(``analytic``: the Lyapunov certificate in the P-norm; ``fitted``: the empirical fit, valid on
+the data only). Where no positive ``delta_R`` exists it says why (no noise: ``L`` infinite; no
+contraction; saturation; or the transfer term alone exceeds the target) and which term
+dominates. :func:`format_table` is ``certify.csv`` (columns :data:`TABLE_COLUMNS`).
 """
 
 from __future__ import annotations
@@ -192,7 +192,8 @@ def pair_message(pair: dict, target_delta: float, route: str,
         ...        "analytic_reason": "bound is non-positive", "analytic_dominant": "D",
         ...        "analytic_transfer_term": 2.1, "analytic_e0_term": 0.4,
         ...        "analytic_D_term": 1.7, "analytic_noise_std_for_target": 210.0}
-        >>> print(pair_message(row, 0.05, "analytic", ("omega_n", "zeta")))  # doctest: +NORMALIZE_WHITESPACE
+        >>> names = ("omega_n", "zeta")
+        >>> print(pair_message(row, 0.05, "analytic", names))  # doctest: +NORMALIZE_WHITESPACE
         omega_n=6 zeta=0.7 (analytic): no positive delta_R: the transfer term L/(1-alpha)(e0 +
         beta D) = 2.1 >= target_delta 0.05; dominated by the reference-variation term L beta
         D/(1-alpha) = 1.7 (81 %; initial-error term 0.4); with these e0, D the target would

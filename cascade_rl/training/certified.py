@@ -4,7 +4,8 @@
 inner_loop.zeta=0.7`` runs :func:`run_certified` instead of plain training. Each round:
 
 1. train (PPO-Lagrangian on the reduced model with ``env.noise_std``, early stopping at the
-   first iterate that meets the ``docs/spec.md`` §4 criterion with the round's ``lagrangian.delta``);
+   first iterate that meets the ``docs/spec.md`` §4 criterion with the round's
+   ``lagrangian.delta``);
 2. measure ``e0``, ``D`` (and the closed-loop failure) of the deterministic policy on the
    full-order closed loop at the gains (``safety.gains``, default the ``inner_loop`` pair)
    with :func:`cascade_rl.evaluation.gain_grid.evaluate_gain_grid`, and the certified
@@ -148,7 +149,8 @@ def run_certified(cfg: TrainConfig, run_dir: str | Path) -> dict:
             path = run_dir / f"round_{k}" / "policy.pt"
             trainer.save_policy(path)
             rows = evaluate_gain_grid(
-                load_eval_policy(path, cfg.device), gains, ics, env=cfg.env, inner_loop=cfg.inner_loop, delta=delta,
+                load_eval_policy(path, cfg.device), gains, ics, env=cfg.env,
+                inner_loop=cfg.inner_loop, delta=delta,
                 lyapunov_margin=s.lyapunov_margin, seed=cfg.eval.seed, device=cfg.device,
             )
             res = certify_rows(rows, s.target_delta, l_unit=unit, gain_names=names)

@@ -6,7 +6,6 @@ from __future__ import annotations
 import os
 import pickle
 from pathlib import Path
-from typing import Any
 
 import torch
 from tensordict.nn import TensorDictModule
@@ -34,11 +33,16 @@ def load_checkpoint(path: str | os.PathLike) -> dict:
     try:
         return torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as err:
-        first = str(err).strip().splitlines()[-1] if str(err).strip() else type(err).__name__
+        found = [ln.strip() for ln in str(err).splitlines() if "Unsupported global" in ln]
+        if not found:  # not a pickled object: corrupt or not a torch file
+            raise ValueError(f"cannot read checkpoint {path}: corrupt or not a torch file "
+                             f"({type(err).__name__})") from err
         raise ValueError(f"refusing to load {path}: it holds more than tensors and plain data "
-                         f"(a file made by cascade_rl never does; {first})") from None
+                         f"(a file made by cascade_rl never does; {found[0]})") from None
     except Exception as err:  # corrupt or not a torch file
-        raise ValueError(f"cannot read checkpoint {path}: {err}") from err
+        lines = str(err).strip().splitlines()
+        raise ValueError(f"cannot read checkpoint {path}: corrupt or not a torch file "
+                         f"({lines[0] if lines else type(err).__name__})") from err
 
 
 def save_policy(actor, path: str | os.PathLike, *, spec: dict, meta: dict | None = None) -> None:

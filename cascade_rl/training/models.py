@@ -73,7 +73,7 @@ def make_actor(
     """A tanh-squashed Gaussian policy ``"observation" -> "action"`` inside ``[low, high]``.
 
     The policy's own bounds may be tighter than the env's (e.g. ``theta* ∈ [-0.1, 0.1]`` rad for
-    a gentle outer loop, SPEC §7); the env keeps its physical bounds.
+    a gentle outer loop, docs/spec.md §7); the env keeps its physical bounds.
 
     Args:
         action_low (sequence of float): lower bound per action entry (e.g. ``[-5, -0.1]``).

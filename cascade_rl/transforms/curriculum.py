@@ -16,12 +16,12 @@ class InitialStateCurriculum(Transform):
     """Pulls freshly reset states toward an anchor: ``s0 <- w·anchor + (1 - w)·s0``.
 
     With ``weight = 1`` every episode starts at the anchor, with ``weight = 0`` the env's own
-    distribution is untouched. The training loop lowers ``weight`` over iterations (SPEC §7: start
-    near a point strictly inside the safe part of the goal ball, then release to the standard
-    distribution). Only rows being reset are changed (``"_reset"`` mask). The pull acts on the
-    env's state entry ``key`` (the outer state), and the observation is derived from it again
-    with the env's :meth:`~cascade_rl.envs.CascadeEnvBase.observe`: put this transform first,
-    directly on a :class:`~cascade_rl.envs.CascadeEnvBase`.
+    distribution is untouched. The training loop lowers ``weight`` over iterations (docs/spec.md
+    §7: start near a point strictly inside the safe part of the goal ball, then release to the
+    standard distribution). Only rows being reset are changed (``"_reset"`` mask). The pull acts
+    on the env's state entry ``key`` (the outer state), and the observation is derived from it
+    again with the env's :meth:`~cascade_rl.envs.CascadeEnvBase.observe`: put this transform
+    first, directly on a :class:`~cascade_rl.envs.CascadeEnvBase`.
 
     Args:
         anchor (sequence of float): the state to pull toward, e.g. ``[8.925, 0, 9, 0]``.

@@ -1,4 +1,4 @@
-"""The motor cart's config schemas: the ``env`` and ``inner_loop`` nodes of ``conf/env/motor_cart.yaml``."""
+"""The motor cart's config schemas: ``env`` and ``inner_loop`` of ``conf/env/motor_cart.yaml``."""
 
 from __future__ import annotations
 

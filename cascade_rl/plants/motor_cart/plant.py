@@ -5,20 +5,14 @@ from __future__ import annotations
 import torch
 
 from cascade_rl.plants.base import CascadePlant, GainAxis, PlantLabels
+from cascade_rl.plants.base import as_decimal as _f32
+from cascade_rl.plants.base import as_float64 as _f64
 from cascade_rl.plants.motor_cart import physics as cart
 from cascade_rl.plants.motor_cart.config import MotorCartEnvConfig, MotorCartInnerLoopConfig
 from cascade_rl.plants.motor_cart.envs import ReducedMotorCartEnv, make_closed_loop_env
 from cascade_rl.safety import lipschitz_tv, lyapunov_certificate
 
 __all__ = ["MotorCartPlant"]
-
-
-def _f64(x) -> torch.Tensor:
-    return torch.as_tensor(x, dtype=torch.float64)
-
-
-def _f32(x) -> float:
-    return float(f"{float(x):.7g}")
 
 
 class MotorCartPlant(CascadePlant):

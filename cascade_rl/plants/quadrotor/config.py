@@ -1,4 +1,4 @@
-"""The quadrotor's config schemas: the ``env`` and ``inner_loop`` nodes of ``conf/env/quadrotor*.yaml``."""
+"""The quadrotor's config schemas: ``env`` and ``inner_loop`` of ``conf/env/quadrotor*.yaml``."""
 
 from __future__ import annotations
 

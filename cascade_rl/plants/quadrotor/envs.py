@@ -195,7 +195,7 @@ def make_closed_loop_env(
     cost_margin: float = 0.0,
     seed: int | None = None,
 ) -> ClosedLoopEnv:
-    """The closed-loop full-order quadrotor, whose action spec is the reduced env's ``[dF, theta*]``.
+    """The closed-loop full-order quadrotor; its action spec is the reduced env's ``[dF, theta*]``.
 
     :class:`FullQuadrotorEnv` behind the PD pitch loop and the reference-rate filter: on each
     step the filter estimates ``theta*``'s rate, the PD loop computes ``M`` and

@@ -43,7 +43,7 @@ class QuadrotorParams:
         inertia (float or Tensor): pitch moment of inertia J in kg·m². Defaults to 0.02.
         dt (float or Tensor): sampling time in s. Defaults to 0.05.
         noise_std (float or Tensor): std of Gaussian noise added to the velocity updates, m/s
-            per step (SPEC §1, default 0: deterministic).
+            per step (docs/spec.md §1, default 0: deterministic).
 
     Examples:
         >>> p = QuadrotorParams()
@@ -77,7 +77,7 @@ class QuadrotorParams:
 
 @dataclass
 class QuadrotorTask:
-    """Goal-reaching task with a one-sided safe set (SPEC §2).
+    """Goal-reaching task with a one-sided safe set (docs/spec.md §2).
 
     Args:
         goal_x (float): goal p_x in m. Defaults to 9.
@@ -197,7 +197,7 @@ def sample_initial_state(
     generator: torch.Generator | None = None,
     device: torch.device | str | None = None,
 ) -> torch.Tensor:
-    """Sample outer initial states (SPEC §2): integer ``p_x0 ∈ {1..8}``, ``p_z0 ∈ {1..9}``,
+    """Sample outer initial states (docs/spec.md §2): integer ``p_x0 ∈ {1..8}``, ``p_z0 ∈ {1..9}``,
     ``v_x0, v_z0 ~ U(-1, 1)``.
 
     Args:

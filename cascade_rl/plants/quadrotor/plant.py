@@ -5,22 +5,14 @@ from __future__ import annotations
 import torch
 
 from cascade_rl.plants.base import CascadePlant, GainAxis, PlantLabels
+from cascade_rl.plants.base import as_decimal as _f32
+from cascade_rl.plants.base import as_float64 as _f64
 from cascade_rl.plants.quadrotor import physics as quad
 from cascade_rl.plants.quadrotor.config import QuadrotorEnvConfig, QuadrotorInnerLoopConfig
 from cascade_rl.plants.quadrotor.envs import ReducedQuadrotorEnv, make_closed_loop_env
 from cascade_rl.safety import analytic_alpha_beta, lipschitz_tv
 
 __all__ = ["QuadrotorPlant"]
-
-
-def _f64(x) -> torch.Tensor:
-    """Gains as float64, exactly (a Python float is not rounded through float32 first)."""
-    return torch.as_tensor(x, dtype=torch.float64)
-
-
-def _f32(x) -> float:
-    """A float32 parameter as the decimal it was written as."""
-    return float(f"{float(x):.7g}")
 
 
 class QuadrotorPlant(CascadePlant):
