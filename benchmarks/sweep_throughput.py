@@ -2,11 +2,11 @@
 
 The paper's grid (11 omega_n × 9 zeta = 99 pairs) × N = 100 initial conditions × T = 200 steps:
 
-- ``batched``: :func:`cascade_rl.gain_grid.evaluate_gain_grid` on all 99 pairs at once (one
+- ``batched``: :func:`cascade_rl.evaluation.gain_grid.evaluate_gain_grid` on all 99 pairs (one
   ``[99, 100]`` batch of closed-loop envs + the reduced model once), first call in the process
   (``cold``), again (``warm``) and with 2 torch threads (``threads=2`` of the sweep command);
-  ``sweep.run`` adds the JSON (what ``python -m cascade_rl.sweep`` does after start-up);
-- ``sequential, in process``: ``cascade_rl.transfer.run`` (the code path of one multirun job:
+  ``jobs.sweep`` adds the JSON (what ``python -m cascade_rl.sweep`` does after start-up);
+- ``sequential, in process``: ``cascade_rl.evaluation.jobs.transfer`` (one multirun job:
   load the policy, closed loop + reduced model for one pair, write ``transfer.json``) for each
   of the 99 pairs in a loop, in this process;
 - ``Hydra multirun`` (estimate): real ``python -m cascade_rl.transfer -m ...`` runs of 1 and 3
@@ -39,10 +39,12 @@ from pathlib import Path
 
 import torch
 
-from cascade_rl.training.checkpoint import save_policy
-from cascade_rl.config import EnvConfig, InnerLoopConfig, SweepConfig, TransferConfig
+from cascade_rl.config.settings import compose_settings
+from cascade_rl.evaluation import jobs
+from cascade_rl.evaluation.gain_grid import evaluate_gain_grid
 from cascade_rl.evaluation.rollout import evaluation_initial_states
-from cascade_rl.evaluation.gain_grid import evaluate_gain_grid, load_eval_policy
+from cascade_rl.plants import get_plant
+from cascade_rl.training.checkpoint import load_eval_policy, save_policy
 from cascade_rl.training.models import make_actor
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -102,17 +104,20 @@ def main(argv: list[str] | None = None) -> dict:
     tmp = Path(tempfile.mkdtemp(prefix="sweep_bench_"))
     policy_path = args.policy or make_policy_file(tmp / "policy.pt")
     pairs = list(itertools.product(OMEGA_N, ZETA))
-    env, inner = EnvConfig(max_steps=args.steps), InnerLoopConfig()
+    common = [f"policy={policy_path}", f"env.max_steps={args.steps}",
+              f"eval.num_initial_states={args.n}"]
+    scfg = compose_settings("sweep", common)
+    env, inner = scfg.env, scfg.inner_loop
     print(f"torch {torch.__version__}, threads {torch.get_num_threads()}, {len(pairs)} pairs x "
           f"{args.n} initial conditions x {args.steps} steps, policy {policy_path}")
     res: dict[str, float] = {}
 
     policy = load_eval_policy(policy_path)
-    ics = evaluation_initial_states(args.n)
+    ics = evaluation_initial_states(get_plant("quadrotor"), args.n)
+    gains = {"omega_n": [w for w, _ in pairs], "zeta": [z for _, z in pairs]}
 
     def batched():
-        return evaluate_gain_grid(policy, [w for w, _ in pairs], [z for _, z in pairs], ics,
-                                  env=env, inner_loop=inner)
+        return evaluate_gain_grid(policy, gains, ics, env=env, inner_loop=inner)
 
     res["batched (cold)"], rows = timed(batched)
     res["batched (warm)"], _ = timed(batched)
@@ -120,13 +125,9 @@ def main(argv: list[str] | None = None) -> dict:
         torch.set_num_threads(2)
         res["batched (warm, 2 threads)"], _ = timed(batched)
         torch.set_num_threads(1)
-    from cascade_rl import sweep, transfer
-
-    scfg = SweepConfig(policy=str(policy_path), env=env, inner_loop=inner)
-    scfg.eval.num_initial_states = args.n
     with contextlib.redirect_stdout(io.StringIO()):
-        res["batched sweep.run (+ JSON)"], _ = timed(lambda: sweep.run(scfg, tmp / "sweep",
-                                                                        policy))
+        res["batched sweep job (+ JSON)"], _ = timed(lambda: jobs.sweep(scfg, tmp / "sweep",
+                                                                          policy))
     if args.profile:
         prof = cProfile.Profile()
         prof.runcall(batched)
@@ -135,13 +136,12 @@ def main(argv: list[str] | None = None) -> dict:
     if not args.no_sequential:
         def sequential():
             for i, (w, z) in enumerate(pairs):
-                tcfg = TransferConfig(policy=str(policy_path), env=env,
-                                      inner_loop=InnerLoopConfig(omega_n=w, zeta=z))
-                tcfg.eval.num_initial_states = args.n
-                transfer.run(tcfg, tmp / "seq" / str(i))
+                tcfg = compose_settings("transfer", [*common, f"inner_loop.omega_n={w}",
+                                                     f"inner_loop.zeta={z}"])
+                jobs.transfer(tcfg, tmp / "seq" / str(i), policy)
 
         with contextlib.redirect_stdout(io.StringIO()):
-            res["sequential transfer.run x 99, in process"], _ = timed(sequential)
+            res["sequential transfer job x 99, in process"], _ = timed(sequential)
 
     if args.subprocess_jobs > 0:
         singles = [hydra_transfer(policy_path, [p], tmp / f"single{i}", args.n, args.steps)
@@ -163,7 +163,7 @@ def main(argv: list[str] | None = None) -> dict:
     verdict = "meets" if base <= 5.0 else "misses"
     print(f"batched sweep {base:.2f} s ({verdict} the <= 5 s target)")
     for name in ("Hydra multirun of 99 jobs (estimate)",
-                 "sequential transfer.run x 99, in process"):
+                 "sequential transfer job x 99, in process"):
         if name in res:
             ratio = res[name] / base
             print(f"{name}: {ratio:.0f}x the batched sweep "

@@ -18,8 +18,9 @@ import torch
 from torch import nn
 
 from cascade_rl.config import TrainConfig
+from cascade_rl.config.settings import compose_settings
 from cascade_rl.plants.quadrotor import physics as quad
-from cascade_rl.training.trainer import PPOLagrangianTrainer
+from cascade_rl.training.trainer import PPOLagrangianTrainer, actor_spec
 
 
 def torchrl_fps(cfg: TrainConfig, iterations: int) -> float:
@@ -43,7 +44,7 @@ def pure_torch_fps(cfg: TrainConfig, iterations: int) -> float:
     e, a = cfg.env, cfg.algo
     n, t_max = e.num_envs, e.max_steps
     params, task = quad.QuadrotorParams(), quad.QuadrotorTask()
-    high = torch.tensor([cfg.actor.dF_bound, cfg.actor.theta_bound])
+    high = torch.tensor(actor_spec(cfg)["action_high"])
     actor, critic = mlp(4, 2, cfg.actor.hidden), mlp(4, 1, cfg.actor.hidden)
     log_std = nn.Parameter(torch.full((2,), cfg.actor.init_log_std))
     opt_a = torch.optim.Adam([*actor.parameters(), log_std], lr=a.lr)
@@ -116,8 +117,7 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
-    cfg = TrainConfig()
-    cfg.logger.backend, cfg.progress = "none", False
+    cfg = compose_settings("train", ["logger=none", "progress=false"])
     cfg.eval.every = 10**9  # time training only
     cfg.curriculum.enabled = False
     cfg.algo.iterations = 10**9

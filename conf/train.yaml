@@ -3,6 +3,7 @@ defaults:
   - train_schema
   - env: quadrotor
   - actor: gentle
+  - optional actor_plant: ${actor}_${env}  # a plant's own take on the actor (actor_plant/)
   - algo: default
   - lagrangian: asymmetric
   - curriculum: goal_anchor

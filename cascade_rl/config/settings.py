@@ -97,7 +97,8 @@ def to_settings(cfg: DictConfig, schema: type):
 
     ``env`` and ``inner_loop`` become instances of the plant's ``env_config`` and
     ``inner_loop_config``; ``grid`` (and ``gains`` / ``safety.gains``, where the schema has
-    them) become checked gain grids.
+    them) become checked gain grids; ``actor.output_bound`` must have one entry per entry of
+    the plant's action.
 
     Raises:
         ConfigError: naming the key, the value and the allowed range.
@@ -130,6 +131,12 @@ def to_settings(cfg: DictConfig, schema: type):
         value = getattr(obj, f.name)
         if is_dataclass(value) and f.name != "inner_loop":
             value.check(f.name)
+    actor = getattr(obj, "actor", None)
+    if actor is not None and actor.output_bound is not None:
+        n = len(plant.action_bounds(obj.env)[1])
+        if len(actor.output_bound) != n:
+            fail("actor.output_bound", list(actor.output_bound),
+                 f"null or {n} bound(s), one per action entry of {plant.name}")
     obj.check()
     return obj
 

@@ -9,6 +9,8 @@ from tensordict import TensorDictBase
 from tensordict.utils import NestedKey, expand_as_right
 from torchrl.envs.transforms import Transform
 
+from cascade_rl.transforms.inner_loop import _deep_clone
+
 __all__ = ["InitialStateCurriculum"]
 
 
@@ -46,6 +48,10 @@ class InitialStateCurriculum(Transform):
         self.register_buffer("anchor", torch.as_tensor(anchor, dtype=torch.float32))
         self.key = key
         self.weight = weight
+
+    def clone(self) -> InitialStateCurriculum:
+        """An independent copy (the anchor is copied, not shared)."""
+        return _deep_clone(self)
 
     @property
     def weight(self) -> float:

@@ -11,6 +11,7 @@ from tensordict.utils import NestedKey, expand_as_right
 from torchrl.data import Binary, Composite, Unbounded
 from torchrl.envs.transforms import Transform
 
+from cascade_rl.transforms.inner_loop import _deep_clone
 from cascade_rl.validation import check_positive
 
 __all__ = ["ReferenceRateFilter"]
@@ -97,6 +98,12 @@ class ReferenceRateFilter(Transform):
 
     def _state_keys(self):
         return (self.rate_key, self.prev_key, self.init_key)
+
+    def clone(self) -> ReferenceRateFilter:
+        """An independent copy that reads the bounds of the env it is put in (not this one's)."""
+        copy = _deep_clone(self)
+        copy._bounds = None
+        return copy
 
     def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
         ref = tensordict.get(self.action_key).index_select(-1, self._index)

@@ -27,15 +27,20 @@ ROOT = HERE.parents[2]
 
 def reduced_d(policy: str) -> float:
     """Mean ``sum_t |theta*_t - theta*_{t-1}|`` of the deterministic policy on the reduced model."""
-    from cascade_rl.config import EnvConfig
+    from cascade_rl.evaluation.rollout import (
+        episode_figures,
+        evaluation_initial_states,
+        rollout_records,
+    )
     from cascade_rl.plants import get_plant
-    from cascade_rl.evaluation.rollout import episode_metrics, evaluation_initial_states, rollout_from
-    from cascade_rl.evaluation.gain_grid import load_eval_policy
+    from cascade_rl.plants.quadrotor import QuadrotorEnvConfig
+    from cascade_rl.training.checkpoint import load_eval_policy
 
     plant = get_plant("quadrotor")
-    env = plant.make_reduced_env(EnvConfig(), 100, cost_margin=0.0, seed=2024)
-    ro = rollout_from(env, load_eval_policy(policy), evaluation_initial_states(100, 2024))
-    return float(episode_metrics(ro)["reference_variation"].mean())
+    env = plant.make_reduced_env(QuadrotorEnvConfig(), 100, cost_margin=0.0, seed=2024)
+    ro = rollout_records(env, load_eval_policy(policy), evaluation_initial_states(plant, 100),
+                         plant=plant)
+    return float(episode_figures(ro, plant)["reference_variation"].mean())
 
 
 def transfer_term(row: dict, route: str) -> float:
@@ -45,7 +50,7 @@ def transfer_term(row: dict, route: str) -> float:
     L, a, b, e0 = (row.get(k) for k in keys)
     if None in (L, a, b, e0, row.get("D")) or a >= 1:
         return math.inf
-    if route == "analytic" and row.get("moment_saturated"):
+    if route == "analytic" and row.get("control_saturated"):
         return math.inf
     return L / (1 - a) * (e0 + b * row["D"])
 

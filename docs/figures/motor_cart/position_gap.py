@@ -13,14 +13,25 @@ from __future__ import annotations
 
 import argparse
 import csv
-import itertools
 
 import torch
+from tensordict import TensorDict
+from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from cascade_rl.training.checkpoint import load_policy
-from cascade_rl.config import EnvConfig, InnerLoopConfig, SweepConfig
+from cascade_rl.config.settings import compose_settings
+from cascade_rl.evaluation.jobs import grid_pairs
+from cascade_rl.evaluation.rollout import evaluation_initial_states
 from cascade_rl.plants import get_plant
-from cascade_rl.evaluation.rollout import evaluation_initial_states, rollout_from
+from cascade_rl.training.checkpoint import load_policy
+
+
+@torch.inference_mode()
+def rollout_from(env, policy, outer_states):
+    """The whole deterministic rollout from given outer states (every key kept)."""
+    td = env.reset(TensorDict({"outer_state": outer_states}, env.batch_size))
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        return env.rollout(env.base_env.max_steps if hasattr(env, "base_env") else env.max_steps,
+                           policy, tensordict=td, auto_reset=False, break_when_any_done=False)
 
 
 def main() -> None:
@@ -30,20 +41,19 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(1)
     plant = get_plant("motor_cart")
-    env, inner = EnvConfig(name="motor_cart", max_steps=100), InnerLoopConfig()
+    cfg = compose_settings("sweep", ["env=motor_cart", "env.max_steps=100"])
+    env, inner = cfg.env, cfg.inner_loop
     policy = load_policy(args.policy)
-    ics = evaluation_initial_states(100, 2024, plant="motor_cart")
+    ics = evaluation_initial_states(plant, 100, 2024)
     reduced = rollout_from(plant.make_reduced_env(env, 100, cost_margin=0.0, seed=2024), policy,
                            ics)
-    x_red = reduced["next", "observation"][..., 0]
-    grid = SweepConfig()
-    pairs = list(itertools.product(grid.k_p, grid.k_i))
-    kp = torch.tensor([p[0] for p in pairs])[:, None].expand(len(pairs), 100)
-    ki = torch.tensor([p[1] for p in pairs])[:, None].expand(len(pairs), 100)
-    closed = plant.make_closed_loop_env((len(pairs), 100), kp, ki, env=env, inner_loop=inner,
-                                        seed=2024)
+    x_red = reduced["next", "outer_state"][..., 0]
+    paired = grid_pairs(cfg.grid)
+    pairs = list(zip(paired["k_p"], paired["k_i"]))
+    gains = {k: torch.tensor(v)[:, None].expand(len(pairs), 100) for k, v in paired.items()}
+    closed = plant.make_closed_loop_env(env, inner, (len(pairs), 100), gains, seed=2024)
     ro = rollout_from(closed, policy, ics.expand(len(pairs), 100, 2))
-    x = ro["next", "observation"][..., 0]
+    x = ro["next", "outer_state"][..., 0]
     err = ro["inner_state"][..., 0] - ro["action"][..., 0].clamp(-env.force_max, env.force_max)
     with open(args.out, "w", newline="") as f:
         w = csv.writer(f)
