@@ -19,7 +19,7 @@ from pathlib import Path
 from omegaconf import DictConfig, OmegaConf
 
 from cascade_rl.config.checks import ConfigError
-from cascade_rl.config.settings import COMMANDS, CONF_DIR, register_configs, to_settings
+from cascade_rl.config.settings import COMMANDS, CONF_DIR, compose, register_configs, to_settings
 from cascade_rl.plants import get_plant
 
 __all__ = ["BadInput", "JobFailed", "Command", "error_boundary", "gains_dirname",
@@ -50,6 +50,39 @@ def error_boundary() -> Iterator[None]:
     except (ConfigError, FileNotFoundError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         raise BadInput(str(err)) from None
+
+
+def jobs_to_check(argv: list[str]) -> list[list[str]]:
+    """Override lists that cover every value of a multirun: the first job (each sweep, ``a=1,2``
+    or ``range(...)``, at its first value), then each further value of each sweep with the
+    others at their first (values are checked one key at a time). Flags are dropped.
+
+    Examples:
+        >>> jobs_to_check(["-m", "inner_loop.omega_n=2,6", "+x.y=3", "seed=range(3,5)"])
+        [['inner_loop.omega_n=2', '+x.y=3', 'seed=3'], ['inner_loop.omega_n=6', '+x.y=3', \
+'seed=3'], ['inner_loop.omega_n=2', '+x.y=3', 'seed=4']]
+    """
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from hydra.core.override_parser.types import OverrideType
+
+    prefix = {OverrideType.ADD: "+", OverrideType.FORCE_ADD: "++", OverrideType.DEL: "~"}
+    lines = [a for a in argv if not a.startswith("-")]
+    try:
+        overrides = OverridesParser.create().parse_overrides(lines)
+    except Exception:  # malformed: compose reports it
+        return [lines]
+    options = []
+    for line, o in zip(lines, overrides):
+        if o.is_sweep_override():
+            head = f"{prefix.get(o.type, '')}{o.key_or_group}="
+            options.append([head + v for v in o.sweep_string_iterator()])
+        else:
+            options.append([line])
+    first = [opts[0] for opts in options]
+    jobs = [first]
+    for i, opts in enumerate(options):
+        jobs += [first[:i] + [v] + first[i + 1:] for v in opts[1:]]
+    return jobs
 
 
 def gains_dirname(plant: str, inner_loop) -> str:
@@ -92,11 +125,30 @@ class Command:
             return EXIT_BAD_INPUT
         return 0
 
+    def precheck(self, argv: list[str]) -> None:
+        """Composes and validates the command line's configs before Hydra starts (every value
+        of a multirun, :func:`jobs_to_check`), so a bad override is one line and exit 2 before
+        any work. Command lines with Hydra flags other than ``-m`` are left to Hydra.
+
+        Raises:
+            BadInput: after printing ``error: ...``.
+        """
+        if any(a.startswith("-") and a not in ("-m", "--multirun") for a in argv):
+            return
+        with error_boundary():
+            for overrides in jobs_to_check(argv):
+                to_settings(compose(self.name, overrides), self.schema)
+
     def main(self) -> None:
         """``python -m cascade_rl.<name> [overrides]`` through Hydra (also ``-m`` multiruns)."""
         import hydra
         from hydra.core.hydra_config import HydraConfig
         from hydra.types import RunMode
+
+        try:
+            self.precheck(sys.argv[1:])
+        except BadInput:
+            sys.exit(EXIT_BAD_INPUT)
 
         def task(cfg: DictConfig) -> None:
             code = self.run_from_config(cfg, HydraConfig.get().runtime.output_dir)

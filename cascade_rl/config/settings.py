@@ -9,6 +9,8 @@ schemas in Hydra's ConfigStore; the entry points call it (nothing registers at i
 
 from __future__ import annotations
 
+import difflib
+import re
 from collections.abc import Sequence
 from dataclasses import fields, is_dataclass
 from pathlib import Path
@@ -54,10 +56,27 @@ def typed_node(key: str, schema: type, value: Any):
         bad = getattr(err, "full_key", None) or getattr(err, "key", None)
         allowed = sorted(f.name for f in fields(schema))
         if bad is not None and str(bad).split(".")[-1] not in allowed:
-            raise ConfigError(f"unknown config key {key}.{str(bad).split('.')[-1]}: allowed "
-                              f"{allowed}") from None
+            name = str(bad).split(".")[-1]
+            raise ConfigError(f"unknown config key {key}.{name}{_did_you_mean(name, allowed, key)}"
+                              f": allowed {allowed}") from None
         msg = str(err).splitlines()[0]
         raise ConfigError(f"invalid config value under {key}: {msg}") from None
+
+
+def _did_you_mean(name: str, allowed, prefix: str = "") -> str:
+    close = difflib.get_close_matches(name, list(allowed), n=1, cutoff=0.6)
+    return f" (did you mean {prefix + '.' if prefix else ''}{close[0]}?)" if close else ""
+
+
+def _leaf_keys(node, prefix: str = "") -> list[str]:
+    """Dotted keys of a composed config (for suggestions)."""
+    out = []
+    for k, v in node.items():
+        key = f"{prefix}{k}"
+        out.append(key)
+        if isinstance(v, DictConfig):
+            out += _leaf_keys(v, key + ".")
+    return out
 
 
 def plant_of(settings) -> CascadePlant:
@@ -159,11 +178,24 @@ def compose(name: str, overrides: Sequence[str] = ()) -> DictConfig:
     from hydra.errors import HydraException
 
     register_configs()
-    try:
-        with initialize_config_dir(str(CONF_DIR), version_base=None):
-            return hydra_compose(name, overrides=list(overrides))
-    except (HydraException, OmegaConfBaseException) as err:
-        raise ConfigError(f"invalid override for {name}: {str(err).splitlines()[0]}") from None
+    overrides = list(overrides)
+    with initialize_config_dir(str(CONF_DIR), version_base=None):
+        try:
+            return hydra_compose(name, overrides=overrides)
+        except (HydraException, OmegaConfBaseException) as err:
+            causes = [str(err)] + ([str(err.__cause__)] if err.__cause__ is not None else [])
+            text = " ".join(" ".join(causes).split())
+            unknown = re.search(r"Could not override '([^']+)'.*Key '([^']+)' is not in struct",
+                                text)
+            if unknown:  # suggest the nearest valid key of the composed config
+                full = unknown.group(1)
+                known = _leaf_keys(hydra_compose(name, overrides=[
+                    o for o in overrides if not o.lstrip("+~").startswith(full + "=")]))
+                hint = _did_you_mean(full, known)
+                raise ConfigError(f"unknown config key {full}{hint}; keys are not added with "
+                                  "'+' either (see docs/configuration.md)") from None
+            why = "; ".join(c.strip().splitlines()[0] for c in causes if c.strip())
+            raise ConfigError(f"invalid override for {name}: {why}") from None
 
 
 def compose_settings(name: str, overrides: Sequence[str] = ()):
