@@ -26,7 +26,7 @@ from cascade_rl.training.checkpoint import load_eval_policy
 
 def _certify(settings: CertifyConfig, run_dir: Path) -> None:
     with cli.error_boundary():
-        policy = load_eval_policy(settings.policy, settings.device)
+        policy = load_eval_policy(settings.policy, settings.device, env=settings.env)
     doc = jobs.certify(settings, run_dir, policy)
     logger = make_logger(settings.logger, run_dir, "certify",
                          {**asdict(settings), "settings": doc["settings"]})

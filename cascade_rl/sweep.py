@@ -27,7 +27,7 @@ from cascade_rl.training.checkpoint import load_eval_policy
 
 def _sweep(settings: SweepConfig, run_dir: Path) -> None:
     with cli.error_boundary():
-        policy = load_eval_policy(settings.policy, settings.device)
+        policy = load_eval_policy(settings.policy, settings.device, env=settings.env)
     run(settings, run_dir, policy)
 
 

@@ -27,7 +27,7 @@ from cascade_rl.training.checkpoint import load_eval_policy
 
 def _transfer(settings: TransferConfig, run_dir: Path) -> None:
     with cli.error_boundary():
-        policy = load_eval_policy(settings.policy, settings.device)
+        policy = load_eval_policy(settings.policy, settings.device, env=settings.env)
     plant = get_plant(settings.env.plant)
     if settings.env.cost_margin:
         print(f"note: env.cost_margin={settings.env.cost_margin} ignored: the transfer evaluates "

@@ -98,7 +98,8 @@ def test_auto_reset_inside_a_rollout_restarts_the_sum():
     want = episode_sums(td["next", "cost"], done)
     assert torch.equal(td["next", "episode_cost"], want)
     assert not td["episode_cost"][:, 4].any() and not td["episode_cost"][:, 8].any()
-    assert want[:, 5].sum() < want[:, 3].sum() or not want[:, 3].any()
+    # row 0 hovers beyond the wall (cost 1 per step) until the auto-reset samples a safe start
+    assert td["next", "episode_cost"][0, :, 0].tolist() == [1, 2, 3, 4] + [0] * 6
 
 
 @pytest.mark.parametrize("inside", [True, False], ids=["in_workers", "around_serial"])

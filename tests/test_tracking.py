@@ -15,8 +15,8 @@ import yaml
 from policy_helpers import SMALL, compose_eval, save_test_policy
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from cascade_rl import report
 from cascade_rl.config import LoggerConfig, TrainConfig
+from cascade_rl.config.settings import compose_settings
 from cascade_rl.evaluation.gain_grid import GRID_KEYS
 from cascade_rl.sweep import run_from_config as sweep_main
 from cascade_rl.tracking import (
@@ -25,7 +25,8 @@ from cascade_rl.tracking import (
     wandb_mode,
     wandb_offline_runs,
 )
-from cascade_rl.train import run as train_run
+from cascade_rl.reporting import report
+from cascade_rl.training.run import run as train_run
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY_TRAIN = ["env.max_steps=20", "env.num_envs=4", "algo.iterations=2", "algo.epochs=1",
@@ -44,12 +45,7 @@ def _offline_env() -> dict:
 
 
 def _tiny_train_cfg(backend: str) -> TrainConfig:
-    cfg = TrainConfig()
-    cfg.env.num_envs, cfg.env.max_steps = 4, 20
-    cfg.algo.iterations, cfg.algo.epochs, cfg.algo.minibatch_size = 2, 1, 40
-    cfg.eval.num_initial_states, cfg.eval.every = 16, 1
-    cfg.logger.backend, cfg.progress = backend, False
-    return cfg
+    return compose_settings("train", TINY_TRAIN + [f"logger={backend}"])
 
 
 @pytest.fixture(scope="module")
@@ -60,7 +56,8 @@ def policy_file(tmp_path_factory) -> Path:
 @pytest.fixture(scope="module")
 def sweep_dir(tmp_path_factory, policy_file) -> Path:
     out = tmp_path_factory.mktemp("sweep")
-    cfg = compose_eval("sweep", SMALL + [f"policy={policy_file}", "omega_n=[2,6]", "zeta=[0.5]"])
+    cfg = compose_eval("sweep", SMALL + [f"policy={policy_file}", "grid.omega_n=[2,6]",
+                                         "grid.zeta=[0.5]"])
     assert sweep_main(cfg, out) == 0
     return out
 
@@ -157,11 +154,12 @@ def test_wandb_report_run_holds_heatmap_images_and_grid_table(sweep_dir, tmp_pat
 
 def test_sweep_report_logs_its_full_config(policy_file, tmp_path, monkeypatch):
     monkeypatch.setenv("WANDB_MODE", "offline")
-    cfg = compose_eval("sweep", SMALL + [f"policy={policy_file}", "omega_n=[3]", "zeta=[0.4]",
-                                         "report=true", "logger=wandb"])
+    cfg = compose_eval("sweep", SMALL + [f"policy={policy_file}", "grid.omega_n=[3]",
+                                         "grid.zeta=[0.4]", "report=true", "logger=wandb"])
     assert sweep_main(cfg, tmp_path) == 0
     (run,) = wandb_offline_runs(tmp_path)
-    assert run.config["omega_n"] == [3.0] and run.config["env"]["max_steps"] == 30
+    assert run.config["grid"] == {"omega_n": [3.0], "zeta": [0.4]}
+    assert run.config["env"]["max_steps"] == 30 and run.config["env"]["plant"] == "quadrotor"
     assert run.config["logger"]["backend"] == "wandb" and run.config["report"] is True
     assert all(any(k in r for r in run.history) for k in IMAGES)
 

@@ -79,6 +79,9 @@ GRID_KEYS = (
     "bound", "bound_vacuous", "bound_reason", "bound_fit", "bound_fit_vacuous",
     "bound_fit_reason",
 )
+#: Memory per env and step of :func:`evaluate_gain_grid` (records, float64 copies, bound
+#: terms), a generous estimate in bytes.
+BYTES_PER_ENV_STEP = 160
 #: Every key of a per-pair dict of :func:`evaluate_gain_grid`.
 PAIR_KEYS = GRID_KEYS + REDUCED_KEYS
 
@@ -222,8 +225,10 @@ def evaluate_gain_grid(
     lyapunov_margin: float = 0.2,
     seed: int = 2024,
     device: str | torch.device = "cpu",
+    max_envs: int = 2**15,
+    max_bytes: int = 8 * 2**30,
 ) -> list[dict]:
-    """Transfer figures and Theorem-1 terms of ``G`` gain pairs, run as one batch ``[G, N]``.
+    """Transfer figures and Theorem-1 terms of ``G`` gain pairs, run as batches ``[g, N]``.
 
     The closed loop evaluates the plant's *true* cost (``env.cost_margin`` is ignored); ``env``
     supplies the plant (``env.plant``), horizon, bounds and noise; ``inner_loop`` the loop's
@@ -243,6 +248,11 @@ def evaluate_gain_grid(
             Defaults to 0.2.
         seed (int): seed of the envs' generators (process noise). Defaults to 2024.
         device: where the envs and the policy run. Defaults to ``"cpu"``.
+        max_envs (int): envs per batch: the pairs run in chunks of ``max(1, max_envs // N)``
+            so that memory stays bounded (the paper's 99 × 100 grid is one batch). Chunk ``c``
+            seeds its envs with ``seed + c`` (only the process noise depends on it).
+        max_bytes (int): refuse up front (``ValueError`` with the estimate) when one pair's
+            ``N`` envs alone would need more memory than this. Defaults to 8 GiB.
 
     Returns:
         ``G`` dicts (keys :func:`pair_keys`), in the order of the gains. A pair whose closed
@@ -274,13 +284,18 @@ def evaluate_gain_grid(
     d = plant.obs_dim
     if initial_states.ndim != 2 or initial_states.shape[-1] != d:
         raise ValueError(f"initial_states must be [N, {d}], got {tuple(initial_states.shape)}")
+    n = initial_states.shape[0]
+    need = n * env.max_steps * BYTES_PER_ENV_STEP
+    if need > max_bytes:
+        raise ValueError(f"{n} initial conditions x {env.max_steps} steps need about "
+                         f"{need / 2**30:.1f} GiB per gain pair (allowed {max_bytes / 2**30:.1f} "
+                         "GiB): lower eval.num_initial_states or env.max_steps")
     reduced = evaluate_reduced(policy, initial_states, env=env, seed=seed, device=device)
     delta_bound = max(float(delta), reduced["reduced_failure_probability"])
     kw = {"env": env, "inner_loop": inner_loop, "delta": delta_bound, "margin": lyapunov_margin,
           "plant": plant}
-    n = initial_states.shape[0]
 
-    def run(idx: list[int]) -> list[dict]:
+    def run(idx: list[int], seed: int) -> list[dict]:
         g = len(idx)
         sub = {k: v[idx] for k, v in values.items()}
         cl = plant.make_closed_loop_env(env, inner_loop, (g, n),
@@ -293,11 +308,14 @@ def evaluate_gain_grid(
             if "non-finite" not in str(err):
                 raise
             if g > 1:  # find the offending pairs: halves, down to single pairs
-                return run(idx[: g // 2]) + run(idx[g // 2:])
+                return run(idx[: g // 2], seed) + run(idx[g // 2:], seed)
             return [_diverged_dict({k: float(v[0]) for k, v in sub.items()}, **kw)]
         return _pair_dicts(sub, records, **kw)
 
-    rows = run(list(range(len(labels)))) if labels else []
+    per_chunk = max(1, int(max_envs) // n)
+    rows = []
+    for c, start in enumerate(range(0, len(labels), per_chunk)):
+        rows += run(list(range(start, min(start + per_chunk, len(labels)))), seed + c)
     return [{**row, **label, **reduced} for row, label in zip(rows, labels)]
 
 

@@ -13,7 +13,7 @@ from tensordict.nn import TensorDictModule
 from cascade_rl.io import atomic_save
 
 __all__ = ["load_checkpoint", "save_policy", "load_policy", "load_eval_policy",
-           "DeterministicPolicy"]
+           "check_policy_fits", "DeterministicPolicy"]
 
 POLICY_FORMAT = "cascade_rl.policy/1"
 
@@ -79,16 +79,60 @@ def load_policy(path: str | os.PathLike, device: str | torch.device = "cpu") -> 
     data = load_checkpoint(path)
     if not isinstance(data, dict) or data.get("format") != POLICY_FORMAT:
         raise ValueError(f"{path} is not a cascade_rl policy file (format {POLICY_FORMAT})")
+    if not isinstance(data.get("spec"), dict) or not isinstance(data.get("state_dict"), dict):
+        raise ValueError(f"{path} is not a cascade_rl policy file: no 'spec'/'state_dict'")
+    for name, value in data["state_dict"].items():
+        if isinstance(value, torch.Tensor) and value.is_floating_point() and not bool(
+                torch.isfinite(value).all()):
+            raise ValueError(f"policy file {path} has non-finite weights (NaN or inf) in "
+                             f"{name!r}: refusing to load it")
     actor = make_actor(**data["spec"])
     actor.load_state_dict(data["state_dict"])
     actor.eval()
     module = DeterministicPolicy(actor).to(device)
     module.meta = data.get("meta", {})
+    module.spec = dict(data["spec"])
     return module
 
 
-def load_eval_policy(path: str | Path, device: str | torch.device = "cpu"):
-    """:func:`load_policy`, with every failure naming the file.
+def check_policy_fits(policy, path, env) -> None:
+    """Refuses a policy made for another plant or another observation/action size.
+
+    Args:
+        policy: from :func:`load_policy` (its ``meta`` and the actor's spec are read).
+        path: the file, for the message.
+        env (EnvConfig): the plant's env config it is about to run on.
+
+    Raises:
+        ValueError: naming the file, what it was made for and what the env needs.
+    """
+    from cascade_rl.plants import get_plant
+
+    plant = get_plant(env.plant)
+    spec = getattr(policy, "spec", {}) or {}
+    trained_on = ((policy.meta or {}).get("config") or {}).get("env") or {}
+    made_for = trained_on.get("plant", trained_on.get("name"))
+    if made_for is not None and made_for != env.plant:
+        try:
+            made_for_name = get_plant(made_for).name
+        except ValueError:  # a plant that does not import here is another plant
+            made_for_name = made_for
+    else:
+        made_for_name = plant.name
+    if made_for_name != plant.name:
+        raise ValueError(f"policy file {path} was trained on the plant {made_for!r}, not on "
+                         f"env.plant={env.plant!r}")
+    obs_dim = int(spec.get("obs_dim", 4))
+    n_action = len(spec.get("action_high", []))
+    want_obs, want_action = plant.obs_dim, len(plant.action_bounds(env)[1])
+    if (obs_dim, n_action) != (want_obs, want_action):
+        raise ValueError(f"policy file {path} maps {obs_dim} observation entries to {n_action} "
+                         f"action entries; {plant.name} needs {want_obs} -> {want_action}")
+
+
+def load_eval_policy(path: str | Path, device: str | torch.device = "cpu", env=None):
+    """:func:`load_policy`, with every failure naming the file; with ``env`` (the plant's env
+    config) also :func:`check_policy_fits`.
 
     The returned policy writes only the deterministic ``"action"``, so the actor's log-prob
     (``return_log_prob``), which it would compute and drop at every step, is switched off: the
@@ -104,6 +148,8 @@ def load_eval_policy(path: str | Path, device: str | torch.device = "cpu"):
         raise
     except Exception as err:  # a policy file whose spec/weights do not build an actor
         raise ValueError(f"cannot build a policy from {path}: {err}") from err
+    if env is not None:
+        check_policy_fits(policy, path, env)
     for module in policy.modules():
         if hasattr(module, "return_log_prob"):
             module.return_log_prob = False

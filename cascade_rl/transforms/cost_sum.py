@@ -39,13 +39,18 @@ class CostSum(RewardSum):
                  out_keys: Sequence[NestedKey] = ("episode_cost",)):
         super().__init__(in_keys=list(in_keys), out_keys=list(out_keys))
 
+    def _in_spec(self, in_key):
+        """The parent's observation spec of ``in_key`` (a named error when there is none)."""
+        obs = self.parent.full_observation_spec
+        if in_key not in obs.keys(True, True):
+            raise ValueError(f"CostSum: {in_key!r} is not an observation entry of the env")
+        return obs[in_key]
+
     def _generate_episode_reward_spec(self) -> Composite:
         obs = self.parent.full_observation_spec
         out = Composite(shape=obs.shape, device=obs.device)
         for in_key, out_key in zip(self.in_keys, self.out_keys, strict=True):
-            if in_key not in obs.keys(True, True):
-                raise ValueError(f"CostSum: {in_key!r} is not an observation entry of the env")
-            out[out_key] = obs[in_key].clone()
+            out[out_key] = self._in_spec(in_key).clone()
         return out
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase):
@@ -54,7 +59,7 @@ class CostSum(RewardSum):
         ):
             value = tensordict.get(out_key, default=None)
             if value is None:
-                value = self.parent.full_observation_spec[in_key].zero()
+                value = self._in_spec(in_key).zero()
             else:
                 reset = _get_reset(reset_key, tensordict)
                 value = value.masked_fill(expand_as_right(reset, value), 0.0)
