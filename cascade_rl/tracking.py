@@ -35,9 +35,11 @@ from typing import Any
 from torchrl.record.loggers import Logger
 
 from cascade_rl.config import LoggerConfig
+from cascade_rl.io import atomic_write_text
 
 __all__ = [
     "make_logger", "log_metrics", "log_summary", "finish", "wandb_mode", "hydra_context",
+    "truncate_csv_log",
     "sweep_group", "OfflineRun", "read_wandb_offline_run", "wandb_offline_runs",
 ]
 
@@ -191,6 +193,18 @@ def _tensorboard_config(writer, config: dict) -> None:
     writer.add_text("config", "```yaml\n" + text + "```", global_step=0)
     for summary in hparams(_flatten(config), {}):  # add_hparams would open another run dir
         writer.file_writer.add_summary(summary)
+
+
+def truncate_csv_log(run_dir: str | os.PathLike, exp_name: str, from_step: int) -> None:
+    """Drops the rows with ``step >= from_step`` of a CSV logger's scalar files under
+    ``run_dir/csv/<exp_name>/scalars/`` (a resumed run logs those steps again)."""
+    folder = Path(run_dir) / "csv" / exp_name / "scalars"
+    for path in sorted(folder.glob("*.csv")) if folder.is_dir() else []:
+        lines = path.read_text().splitlines(keepends=True)
+        keep = [ln for ln in lines if not ln.split(",", 1)[0].strip().lstrip("-").isdigit()
+                or int(ln.split(",", 1)[0]) < from_step]
+        if len(keep) != len(lines):
+            atomic_write_text("".join(keep), path)
 
 
 def log_metrics(logger: Logger | None, metrics: dict, step: int) -> None:

@@ -92,7 +92,8 @@ def test_partial_reset_leaves_others_untouched():
     before = td.clone()
     td["_reset"] = torch.tensor([[True], [False], [True], [False]])
     out = env.reset(td)
-    for key in ["outer_state", "observation", "inner_state", "reference_prev", "reference_rate", "step_count"]:
+    for key in ["outer_state", "observation", "inner_state", "reference_prev", "reference_rate",
+                "step_count"]:
         assert torch.equal(out[key][[1, 3]], before[key][[1, 3]]), key
     assert torch.equal(out["step_count"][[0, 2]], torch.zeros(2, 1, dtype=torch.int64))
     assert torch.equal(out["inner_state"][[0, 2]], torch.zeros(2, 2))

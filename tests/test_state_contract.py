@@ -238,7 +238,7 @@ def test_reference_filter_clone_is_independent():
     filt = env.reference_filter
     clone = filt.clone()
     assert isinstance(clone, ReferenceRateFilter) and clone.parent is None
-    clone._index.add_(0)  # buffers exist on the clone
+    assert clone._index is not filt._index  # buffers copied, not shared
     # the clone in a new env with a tighter pitch bound clips to the new env's bound
     spec = reduced_action_spec((2,), theta_max=0.2)
     loop = PDInnerLoop(6.0, 0.7, spec, inertia=0.02, feedthrough_offset=9.81,

@@ -269,6 +269,8 @@ class TrainConfig:
     threads: int = 1
     checkpoint_every: int = 10
     resume: bool = False
+    #: let ``resume=true`` continue a checkpoint made with another config (seed, env, ...)
+    resume_allow_changes: bool = False
     checkpoint: str | None = None
     output: str = "policy.pt"
     progress: bool = True

@@ -10,7 +10,8 @@ from tqdm import tqdm
 
 from cascade_rl.config.schema import TrainConfig
 from cascade_rl.io import atomic_write_json
-from cascade_rl.tracking import finish, log_metrics, log_summary, make_logger
+from cascade_rl.tracking import finish, log_metrics, log_summary, make_logger, truncate_csv_log
+from cascade_rl.training.run_lock import RunLock
 from cascade_rl.training.trainer import PPOLagrangianTrainer
 
 __all__ = ["run", "start"]
@@ -25,10 +26,11 @@ def start(cfg: TrainConfig, run_dir: str | Path) -> PPOLagrangianTrainer:
     """
     run_dir = Path(run_dir)
     torch.set_num_threads(cfg.threads)
+    RunLock(run_dir).acquire()  # refuse a run dir another live run owns, before any work
     trainer = PPOLagrangianTrainer(cfg, run_dir)
     ckpt = Path(cfg.checkpoint) if cfg.checkpoint else run_dir / "checkpoint.pt"
     if cfg.resume or cfg.checkpoint:
-        trainer.resume(ckpt)
+        trainer.resume(ckpt, allow_changes=cfg.resume_allow_changes)
         print(f"resumed from {ckpt} at iteration {trainer.iteration}")
     return trainer
 
@@ -47,7 +49,13 @@ def run(cfg: TrainConfig, run_dir: str | Path,
 
         return run_certified(cfg, run_dir)
     run_dir = Path(run_dir)
-    trainer = trainer if trainer is not None else start(cfg, run_dir)
+    with RunLock(run_dir):
+        return _run(cfg, run_dir, trainer if trainer is not None else start(cfg, run_dir))
+
+
+def _run(cfg: TrainConfig, run_dir: Path, trainer: PPOLagrangianTrainer) -> dict:
+    if trainer.iteration:  # a resumed run logs each iteration once
+        truncate_csv_log(run_dir, "train", trainer.iteration)
     logger = trainer.logger = make_logger(cfg.logger, run_dir, "train", asdict(cfg))
     bar = tqdm(total=cfg.algo.iterations, initial=trainer.iteration, disable=not cfg.progress,
                dynamic_ncols=True)

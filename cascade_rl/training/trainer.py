@@ -30,7 +30,37 @@ from cascade_rl.training.models import GaussianHead, make_actor, make_critic
 from cascade_rl.transforms import CostSum, InitialStateCurriculum
 
 __all__ = ["PPOLagrangianTrainer", "discounted_cost_estimate", "make_reduced_env",
-           "multiplier_kwargs", "reference_increments", "actor_spec"]
+           "multiplier_kwargs", "reference_increments", "actor_spec", "config_changes"]
+
+#: Config keys a resumed run may change (they do not change what is trained).
+RESUMABLE_KEYS = ("resume", "resume_allow_changes", "checkpoint", "progress", "checkpoint_every",
+                  "output", "threads", "device", "algo.iterations", "eval.every", "logger.")
+
+
+def _flat(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def config_changes(stored: dict, current: dict) -> dict:
+    """Keys (dotted) whose value differs between a checkpoint's config and this run's, less
+    :data:`RESUMABLE_KEYS`: ``{key: (stored, current)}``.
+
+    Examples:
+        >>> config_changes({"seed": 0, "algo": {"iterations": 5}},
+        ...                {"seed": 1, "algo": {"iterations": 9}})
+        {'seed': (0, 1)}
+    """
+    a, b = _flat(stored), _flat(current)
+    keys = sorted(set(a) | set(b))
+    return {k: (a.get(k), b.get(k)) for k in keys
+            if a.get(k) != b.get(k) and not any(k == r or (r.endswith(".") and k.startswith(r))
+                                                 for r in RESUMABLE_KEYS)}
 
 
 def make_reduced_env(cfg: TrainConfig, num_envs: int, *, cost_margin: float,
@@ -219,8 +249,30 @@ class PPOLagrangianTrainer:
         atomic_save(self.state_dict(), path)
         return path
 
-    def resume(self, path: str | Path) -> None:
-        self.load_state_dict(load_checkpoint(path))
+    def resume(self, path: str | Path, *, allow_changes: bool = False) -> None:
+        """Loads a checkpoint of this run.
+
+        Raises:
+            ValueError: ``path`` is not a training checkpoint (e.g. a policy file).
+            ConfigError: its stored config differs from this run's in a key that changes the
+                run (seed, plant, env, networks, algorithm...), listing the keys, unless
+                ``allow_changes``.
+        """
+        state = load_checkpoint(path)
+        missing = [k for k in ("iteration", "actor", "actor_opt", "multiplier", "history")
+                   if not isinstance(state, dict) or k not in state]
+        if missing:
+            what = ("a policy file" if isinstance(state, dict) and "spec" in state
+                    else "not a training checkpoint")
+            raise ValueError(f"checkpoint {path} is {what} (no {missing}): give the run's "
+                             "checkpoint.pt")
+        diff = config_changes(state.get("config") or {}, asdict(self.cfg))
+        if diff and not allow_changes:
+            shown = "; ".join(f"{k}: {a!r} -> {b!r}" for k, (a, b) in list(diff.items())[:8])
+            raise ConfigError(f"invalid config value resume=true: the checkpoint {path} was made "
+                              f"with another config ({shown}); resume with the same config, or "
+                              "set resume_allow_changes=true if that is intended")
+        self.load_state_dict(state)
 
     def save_policy(self, path: Path) -> None:
         save_policy(self.actor, path, spec=self.actor_spec, meta={
