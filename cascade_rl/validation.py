@@ -4,11 +4,19 @@ from __future__ import annotations
 
 import torch
 
-__all__ = ["check_positive", "check_finite"]
+__all__ = ["check_positive", "check_finite", "as_float_tensor"]
 
 
-def _as_tensor(value, device=None) -> torch.Tensor:
-    return torch.as_tensor(value, dtype=torch.get_default_dtype(), device=device)
+def as_float_tensor(value, device=None, name: str = "value") -> torch.Tensor:
+    """``value`` as a float tensor; ``ValueError`` naming ``name`` and the type otherwise."""
+    if isinstance(value, (str, bytes, bool)) or value is None:
+        raise ValueError(f"{name} must be a number or a tensor, got {type(value).__name__} "
+                         f"{value!r}")
+    try:
+        return torch.as_tensor(value, dtype=torch.get_default_dtype(), device=device)
+    except (TypeError, ValueError, RuntimeError) as err:
+        raise ValueError(f"{name} must be a number or a tensor, got {type(value).__name__} "
+                         f"({err})") from None
 
 
 def check_positive(name: str, value, *, allow_zero: bool = False) -> torch.Tensor:
@@ -29,7 +37,7 @@ def check_positive(name: str, value, *, allow_zero: bool = False) -> torch.Tenso
         ...
         ValueError: mass must be finite and > 0, got -1.0
     """
-    t = _as_tensor(value)
+    t = as_float_tensor(value, name=name)
     ok = torch.isfinite(t) & ((t >= 0) if allow_zero else (t > 0))
     if not bool(ok.all()):
         bad = t[~ok].flatten()[0].item() if t.ndim else t.item()

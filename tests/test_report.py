@@ -187,16 +187,26 @@ def test_sweep_with_report_true(policy_file, tmp_path):
 
 
 def test_a_failing_job_does_not_stop_the_multirun(policy_file, tmp_path, capsys):
-    """A job with a bad gain fails (the multirun exits non-zero) but the others still run, and
-    the report names the failed pair."""
-    proc = subprocess.run(
-        [sys.executable, "-m", "cascade_rl.transfer", "-m", f"policy={policy_file}",
-         "inner_loop.omega_n=0,3", "inner_loop.zeta=0.4", *SMALL, f"hydra.sweep.dir={tmp_path}"],
-        cwd=ROOT, capture_output=True, text=True, timeout=300,
-        env={**os.environ, "WANDB_MODE": "offline"},
-    )
+    """A bad gain in a multirun is refused before any job runs (exit 2, nothing written). A job
+    that fails anyway (here: the command line has a Hydra flag besides ``-m``, so the values are
+    left to Hydra and checked per job) fails alone: the multirun exits non-zero, the other jobs
+    still run, and the report names the failed pair."""
+    def multirun(out: Path, *flags: str) -> subprocess.CompletedProcess:
+        return subprocess.run(
+            [sys.executable, "-m", "cascade_rl.transfer", "-m", *flags, f"policy={policy_file}",
+             "inner_loop.omega_n=0,3", "inner_loop.zeta=0.4", *SMALL, f"hydra.sweep.dir={out}"],
+            cwd=ROOT, capture_output=True, text=True, timeout=300,
+            env={**os.environ, "WANDB_MODE": "offline"},
+        )
+
+    refused = multirun(tmp_path / "checked")
+    assert refused.returncode == 2
+    assert "invalid config value inner_loop.omega_n=0.0" in refused.stderr
+    assert not (tmp_path / "checked").exists()
+    out = tmp_path / "per_job"
+    proc = multirun(out, "--config-name=transfer")
     assert proc.returncode != 0
     assert "invalid config value inner_loop.omega_n=0.0" in proc.stderr
-    assert len(list(tmp_path.rglob("transfer.json"))) == 1
-    assert report_cmd.main([str(tmp_path)]) == 0
+    assert len(list(out.rglob("transfer.json"))) == 1
+    assert report_cmd.main([str(out)]) == 0
     assert "missing gain pairs (1): (omega_n=0, zeta=0.4)" in capsys.readouterr().out

@@ -33,9 +33,13 @@ INNER_STATE = "inner_state"
 
 
 def _batch(batch_size) -> torch.Size:
-    if isinstance(batch_size, int):
+    if isinstance(batch_size, int) and not isinstance(batch_size, bool):
         batch_size = (batch_size,)
-    return torch.Size(batch_size)
+    try:
+        return torch.Size(batch_size)
+    except (TypeError, ValueError):
+        raise ValueError(f"batch_size must be an int or a sequence of ints, got "
+                         f"{type(batch_size).__name__} {batch_size!r}") from None
 
 
 class CascadeEnvBase(EnvBase):
@@ -91,7 +95,7 @@ class CascadeEnvBase(EnvBase):
         seed: int | None = None,
     ):
         batch_size = _batch(batch_size)
-        if any(b < 1 for b in batch_size):
+        if any(not isinstance(b, int) for b in batch_size) or any(b < 1 for b in batch_size):
             raise ValueError(
                 f"batch_size must be non-empty in every dim, got {tuple(batch_size)} (TorchRL "
                 "cannot build bounded specs for an empty batch)"
@@ -190,6 +194,18 @@ class CascadeEnvBase(EnvBase):
                                    shape=b, device=dev)
         self._action_low, self._action_high = low, high
 
+    def _checked_action(self, action: torch.Tensor) -> torch.Tensor:
+        """The action as the spec's dtype (a float64 action is cast), after shape and finite
+        checks (``ValueError`` naming the shape or the env rows)."""
+        want = self.action_spec.shape
+        if action.shape != want:
+            raise ValueError(f"action must have shape {tuple(want)} (the action spec's), got "
+                             f"{tuple(action.shape)}")
+        if action.dtype != self._action_low.dtype:
+            action = action.to(self._action_low.dtype)
+        check_finite("action", action)
+        return action
+
     # ----------------------------------------------------------------------------- seeding
     def _set_seed(self, seed: int | None) -> None:
         if seed is None:
@@ -240,8 +256,7 @@ class CascadeEnvBase(EnvBase):
         )
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action = tensordict.get("action")
-        check_finite("action", action)
+        action = self._checked_action(tensordict.get("action"))
         action = torch.clamp(action, self._action_low, self._action_high)
         state = {k: tensordict.get(k) for k in self.state_dims}
         next_state = self._transition(state, action)

@@ -36,11 +36,17 @@ class InnerLoopController(nn.Module):
         if set(gains) != set(self.gain_names):
             raise ValueError(f"{type(self).__name__} takes the gains {list(self.gain_names)}, "
                              f"got {sorted(gains)}")
+        checked = {name: self._check(name, gains[name]) for name in self.gain_names}
+        self._check_together(checked)
         for name in self.gain_names:
-            self.register_buffer(name, self._check(name, gains[name]))
+            self.register_buffer(name, checked[name])
 
     def _check(self, name: str, value) -> torch.Tensor:
         return check_positive(name, value, allow_zero=name in self.nonnegative_gains)
+
+    def _check_together(self, gains: dict[str, torch.Tensor]) -> None:
+        """Checks of the gains as a set (e.g. derived gains that must stay finite); raises
+        ``ValueError``. Nothing by default."""
 
     @property
     def gains(self) -> dict[str, torch.Tensor]:
@@ -59,6 +65,7 @@ class InnerLoopController(nn.Module):
             raise ValueError(f"unknown gain(s) {unknown} for {type(self).__name__}: allowed "
                              f"{list(self.gain_names)}")
         checked = {k: self._check(k, v) for k, v in gains.items()}  # all or nothing
+        self._check_together({**self.gains, **checked})
         for name, value in checked.items():
             setattr(self, name, value.to(getattr(self, name).device))
 

@@ -149,6 +149,11 @@ class InnerLoop(Transform):
 
     def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get(self.action_key)
+        if action.shape[-1:] != self._low.shape:
+            raise ValueError(f"action must have {self._low.shape[0]} entries (the reduced action "
+                             f"spec's), got shape {tuple(action.shape)}")
+        if action.dtype != self._low.dtype:  # a float64 action is cast, as the envs do
+            action = action.to(self._low.dtype)
         check_finite("action", action)
         low, high = self._low.to(action.device), self._high.to(action.device)
         action = torch.clamp(action, low, high)

@@ -62,6 +62,15 @@ class PDController(InnerLoopController):
             )
         self.position_index, self.rate_index = list(position_index), list(rate_index)
 
+    def _check_together(self, gains: dict[str, torch.Tensor]) -> None:
+        inertia = getattr(self, "inertia", None)
+        j = torch.as_tensor(1.0) if inertia is None else inertia
+        wn, zeta = gains["omega_n"], gains["zeta"]
+        for name, k in (("K_p", j * wn**2), ("K_d", 2 * j * zeta * wn)):
+            if not bool(torch.isfinite(k).all()):
+                raise ValueError(f"omega_n={float(wn.max()):g}, zeta={float(zeta.max()):g} give "
+                                 f"a non-finite gain {name} = J omega_n^2 (float32): lower them")
+
     def forward(
         self, reference: torch.Tensor, inner_state: torch.Tensor, reference_rate: torch.Tensor
     ) -> torch.Tensor:
