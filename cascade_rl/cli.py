@@ -5,36 +5,38 @@
 config with Hydra, validates it into typed settings (:func:`~cascade_rl.config.settings.
 to_settings`) and runs the body. Every bad input — a config value, a policy or checkpoint
 file — is reported by :func:`error_boundary` as one line ``error: ...`` naming it, with exit
-code 2, before any work; in a Hydra multirun the failed job raises :class:`JobFailed` so that
-Hydra runs the other jobs and exits non-zero.
+code 2, before any work (the whole command line, every value of a multirun, is checked before
+Hydra starts); a multirun job that still fails records why in its job dir and
+:class:`FailedJobs` lists every failed job at the end (exit code 2).
 """
 
 from __future__ import annotations
 
 import contextlib
+import json
 import sys
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
+from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
 
 from cascade_rl.config.checks import ConfigError
+from cascade_rl.io import atomic_write_json
 from cascade_rl.config.settings import COMMANDS, CONF_DIR, compose, register_configs, to_settings
 from cascade_rl.plants import get_plant
 
-__all__ = ["BadInput", "JobFailed", "Command", "error_boundary", "gains_dirname",
-           "EXIT_BAD_INPUT"]
+__all__ = ["BadInput", "Command", "FailedJobs", "error_boundary", "gains_dirname",
+           "EXIT_BAD_INPUT", "FAILED_JOB_FILE"]
 
 #: Exit code of a bad input.
 EXIT_BAD_INPUT = 2
+#: What a failed multirun job leaves in its job dir (read by :class:`FailedJobs` and the report).
+FAILED_JOB_FILE = "job_failed.json"
 
 
 class BadInput(Exception):
     """Raised by :func:`error_boundary` (then turned into exit code 2 by the command)."""
-
-
-class JobFailed(RuntimeError):
-    """A multirun job with a bad input: Hydra runs the other jobs, then exits non-zero."""
 
 
 @contextlib.contextmanager
@@ -85,6 +87,23 @@ def jobs_to_check(argv: list[str]) -> list[list[str]]:
     return jobs
 
 
+class FailedJobs(Callback):
+    """Hydra callback (``hydra.callbacks`` of the ``conf/*.yaml``): at the end of a multirun,
+    one ``error:`` line per failed job (its number, overrides and error) and exit code 2."""
+
+    def on_multirun_end(self, config: DictConfig, **kwargs) -> None:
+        root = Path(config.hydra.sweep.dir)
+        failed = [json.loads(p.read_text()) for p in sorted(root.rglob(FAILED_JOB_FILE))]
+        if not failed:
+            return
+        jobs = len(list(root.rglob(".hydra/config.yaml"))) or len(failed)
+        print(f"error: {len(failed)} of {jobs} jobs failed:", file=sys.stderr)
+        for f in sorted(failed, key=lambda f: f["job"]):
+            print(f"error: job {f['job']} ({' '.join(f['overrides'])}): {f['error']}",
+                  file=sys.stderr)
+        sys.exit(EXIT_BAD_INPUT)
+
+
 def gains_dirname(plant: str, inner_loop) -> str:
     """``omega_n=6.0_zeta=0.5``: a multirun job-dir name, the resolver
     ``${cascade_gains:${env.plant},${inner_loop}}`` of ``conf/transfer.yaml``.
@@ -117,11 +136,13 @@ class Command:
     def run_from_config(self, cfg: DictConfig, run_dir: str | Path) -> int:
         """Runs on an already composed config; returns the exit code (2 on a bad input, after
         one ``error: ...`` line, nothing written)."""
+        self.last_error = None
         try:
             with error_boundary():
                 settings = to_settings(cfg, self.schema)
             self.body(settings, Path(run_dir))
-        except BadInput:
+        except BadInput as err:
+            self.last_error = str(err)
             return EXIT_BAD_INPUT
         return 0
 
@@ -151,10 +172,13 @@ class Command:
             sys.exit(EXIT_BAD_INPUT)
 
         def task(cfg: DictConfig) -> None:
-            code = self.run_from_config(cfg, HydraConfig.get().runtime.output_dir)
-            if code and HydraConfig.get().mode == RunMode.MULTIRUN:
-                raise JobFailed(f"{self.name} job failed (exit code {code}): see the error above")
-            if code:
+            hc = HydraConfig.get()
+            code = self.run_from_config(cfg, hc.runtime.output_dir)
+            if code and hc.mode == RunMode.MULTIRUN:  # FailedJobs lists every failed job
+                atomic_write_json({"job": hc.job.num, "overrides": list(hc.overrides.task),
+                                   "error": self.last_error},
+                                  Path(hc.runtime.output_dir) / FAILED_JOB_FILE)
+            elif code:
                 sys.exit(code)
 
         task.__name__ = task.__qualname__ = f"{self.name}_main"

@@ -25,6 +25,9 @@ eval:
   seed: 2024
 
 hydra:
+  callbacks:
+    failed_jobs:
+      _target_: cascade_rl.cli.FailedJobs
   run:
     dir: outputs/certify/${now:%Y-%m-%d_%H-%M-%S}
   job:

@@ -23,6 +23,9 @@ eval:
   seed: 2024
 
 hydra:
+  callbacks:
+    failed_jobs:
+      _target_: cascade_rl.cli.FailedJobs
   run:
     dir: outputs/sweep/${now:%Y-%m-%d_%H-%M-%S}
   job:

@@ -21,6 +21,9 @@ checkpoint: null
 output: policy.pt
 
 hydra:
+  callbacks:
+    failed_jobs:
+      _target_: cascade_rl.cli.FailedJobs
   run:
     dir: outputs/train/${now:%Y-%m-%d_%H-%M-%S}
   sweep:

@@ -20,6 +20,9 @@ eval:
   seed: 2024
 
 hydra:
+  callbacks:
+    failed_jobs:
+      _target_: cascade_rl.cli.FailedJobs
   run:
     dir: outputs/transfer/${now:%Y-%m-%d_%H-%M-%S}
   sweep:

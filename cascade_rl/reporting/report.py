@@ -196,6 +196,10 @@ def _from_multirun(root: Path, files: list[Path]) -> Table:
                 warnings.append(f"{path} has other settings than the first job: {diff}")
             if red != reduced:
                 warnings.append(f"{path} has other reduced-model figures than the first job")
+    for path in sorted(root.rglob("job_failed.json")):  # written by cascade_rl.cli
+        failed = _read_json(path) or {}
+        warnings.append(f"job {failed.get('job', path.parent.name)} failed "
+                        f"({' '.join(failed.get('overrides', []))}): {failed.get('error')}")
     if not found:
         raise ReportError(f"no readable transfer.json under {root}")
     expected = _expected_pairs(root, found, warnings, g)
