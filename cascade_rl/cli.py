@@ -22,8 +22,8 @@ from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
 
 from cascade_rl.config.checks import ConfigError
-from cascade_rl.io import atomic_write_json
 from cascade_rl.config.settings import COMMANDS, CONF_DIR, compose, register_configs, to_settings
+from cascade_rl.io import atomic_write_json
 from cascade_rl.plants import get_plant
 
 __all__ = ["BadInput", "Command", "FailedJobs", "error_boundary", "gains_dirname",
