@@ -1,11 +1,13 @@
 """``make run``: the main job end to end — train (default config), sweep the gain grid, report.
 
-    python -m cascade_rl.main [--results DIR] [train overrides ...]
+    python -m cascade_rl.main [--results DIR] [--sweep OVERRIDE ...] [train overrides ...]
 
 Leaves ``DIR/policy.pt``, ``DIR/sweep.json``, ``DIR/table.{csv,json}``, the three heatmaps
 (``failure_heatmap.png``, ``tracking_error_heatmap.png``, ``bound_heatmap.png``) and the
-training run under ``DIR/train/``; prints a one-screen summary. Extra arguments are Hydra
-overrides of the training config (e.g. ``actor=full_range``).
+training run under ``DIR/train/``, its TensorBoard run under ``DIR/dashboard/<name>/``
+(:mod:`cascade_rl.reporting.dashboard`); prints a one-screen summary. Extra arguments are Hydra
+overrides of the training config (e.g. ``actor=full_range``); ``--sweep`` (repeatable) overrides
+the sweep config (e.g. ``--sweep grid.omega_n=[2,6] --sweep eval.num_initial_states=16``).
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from pathlib import Path
 from cascade_rl import cli
 from cascade_rl import sweep as sweep_cmd
 from cascade_rl.config.settings import compose_settings
+from cascade_rl.reporting import dashboard
 from cascade_rl.reporting.report import build_report, format_grid
 from cascade_rl.training.checkpoint import load_eval_policy
 from cascade_rl.training.run import run as train
@@ -29,14 +32,17 @@ def main(argv: list[str] | None = None) -> dict:
     """Runs the main job; exits 2 after one ``error: ...`` line on a bad override."""
     ap = argparse.ArgumentParser(description="train, sweep and report in one go")
     ap.add_argument("--results", default="results", help="output folder (default: results)")
+    ap.add_argument("--sweep", action="append", default=[], metavar="OVERRIDE",
+                    help="Hydra override of the sweep config (repeatable), e.g. grid.omega_n=[2,6]")
     ap.add_argument("overrides", nargs="*", help="Hydra overrides of the training config")
-    args = ap.parse_args(argv)
+    args = ap.parse_intermixed_args(argv)
     results = Path(args.results)
     try:
         with cli.error_boundary():  # every input before any work
             train_cfg = compose_settings("train", args.overrides)
             train_cfg.progress = False
-            sweep_cfg = compose_settings("sweep", [f"policy={results / 'policy.pt'}"])
+            sweep_cfg = compose_settings("sweep", [f"policy={results / 'policy.pt'}",
+                                                   *args.sweep])
             trainer = start(train_cfg, results / "train")
     except cli.BadInput:
         sys.exit(cli.EXIT_BAD_INPUT)
@@ -50,6 +56,9 @@ def main(argv: list[str] | None = None) -> dict:
     policy = load_eval_policy(results / "policy.pt", sweep_cfg.device)
     doc = sweep_cmd.run(sweep_cfg, results, policy)
     report = build_report(results / sweep_cfg.output, results)
+    board = dashboard.log_main_job(results, args.overrides, args.sweep, report=report,
+                                   configs={"train": train_cfg, "sweep": sweep_cfg},
+                                   metrics=results / "train" / "metrics.json", summary=summary)
     wall = time.perf_counter() - t0
 
     rows, red = doc["grid"], doc["reduced"]
@@ -58,7 +67,8 @@ def main(argv: list[str] | None = None) -> dict:
     print(f"cascade_rl main job: done in {wall / 60:.1f} min (training {t_train / 60:.1f} min)")
     print(f"  training: {summary['iterations']} iterations, {summary['frames'] / 1e6:.2f} M "
           f"env-steps, trained at iteration {summary['trained_at']}")
-    print(f"  reduced model (100 ICs): failure probability {red['failure_probability']:.3f}, "
+    print(f"  reduced model ({sweep_cfg.eval.num_initial_states} ICs): failure probability "
+          f"{red['failure_probability']:.3f}, "
           f"mean final distance {summary.get('eval/final_distance', float('nan')):.3f} m")
     print(f"  full-order closed loop: {len(failing)} of {len(rows)} gain pairs with failures"
           + (f", max {max(r['failure_probability'] for r in rows):.2f}" if failing else ""))
@@ -69,8 +79,9 @@ def main(argv: list[str] | None = None) -> dict:
     print(format_grid(rows, "tracking_error", "tracking error (rad)"))
     print(f"  results in {results.resolve()}: "
           + ", ".join(sorted(["policy.pt", *(p.name for p in report['files'].values())])))
+    print(dashboard.how_to_look(board, results / "train"))
     print("=" * 78)
-    return {"train": summary, "sweep": doc}
+    return {"train": summary, "sweep": doc, "dashboard": board}
 
 
 if __name__ == "__main__":

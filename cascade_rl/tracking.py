@@ -135,7 +135,7 @@ def make_logger(cfg: LoggerConfig, run_dir: str | os.PathLike, exp_name: str,
 
         logger = TensorboardLogger(exp_name, log_dir=str(run_dir / "tensorboard"))
         if config:
-            _tensorboard_config(logger.experiment, config)
+            tensorboard_config(logger.experiment, config)
         return logger
     from torchrl.record.loggers import WandbLogger
 
@@ -184,7 +184,7 @@ def _flatten(d: Mapping, prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def _tensorboard_config(writer, config: dict) -> None:
+def tensorboard_config(writer, config: dict) -> None:
     """The config as a YAML text (``config``) and as hparams, in the run's own event file."""
     from omegaconf import OmegaConf
     from torch.utils.tensorboard.summary import hparams
