@@ -8,7 +8,8 @@ export WANDB_MODE ?= offline
 export OMP_NUM_THREADS ?= 1
 
 # `make dashboard [PORT=6006] [LOGDIRS="outputs multirun results"]`: TensorBoard on 127.0.0.1
-# over the TensorBoard event files found under LOGDIRS (runs with logger=tensorboard).
+# over the TensorBoard event files found under LOGDIRS (`make run`'s results/dashboard/, and
+# runs with logger=tensorboard).
 PORT    ?= 6006
 LOGDIRS ?= outputs multirun results
 comma   := ,
