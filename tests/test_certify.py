@@ -109,7 +109,8 @@ def test_grid_delta_r_is_the_smallest_and_needs_every_pair():
 
 def test_certify_on_a_tiny_grid_writes_its_table(tmp_path, policy_file, capsys):
     cfg = compose_eval("certify", [f"policy={policy_file}", "env.max_steps=20",
-                                   "eval.num_initial_states=16", "gains={omega_n: [2, 6], zeta: [0.5]}",
+                                   "eval.num_initial_states=16",
+                                   "gains={omega_n: [2, 6], zeta: [0.5]}",
                                    "env.noise_std=2.0", "target_delta=0.9"])
     assert run_from_config(cfg, tmp_path) == 0
     with open(tmp_path / "certify.csv") as f:

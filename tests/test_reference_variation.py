@@ -56,7 +56,8 @@ def test_trainer_multiplier_has_two_constraints_and_moves_them_separately(tmp_pa
     assert m["train/lambda_reference"] == pytest.approx(0.3)
 
 
-@pytest.mark.parametrize("settings", [TrainConfig, lambda: compose_settings("train", ["logger=none"])],
+@pytest.mark.parametrize("settings", [TrainConfig,
+                                      lambda: compose_settings("train", ["logger=none"])],
                          ids=["schema", "conf/train.yaml"])
 def test_multiplier_kwargs_default_is_the_plain_single_constraint(settings):
     cfg = settings()

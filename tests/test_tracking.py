@@ -18,6 +18,7 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 from cascade_rl.config import LoggerConfig, TrainConfig
 from cascade_rl.config.settings import compose_settings
 from cascade_rl.evaluation.gain_grid import GRID_KEYS
+from cascade_rl.reporting import report
 from cascade_rl.sweep import run_from_config as sweep_main
 from cascade_rl.tracking import (
     make_logger,
@@ -25,7 +26,6 @@ from cascade_rl.tracking import (
     wandb_mode,
     wandb_offline_runs,
 )
-from cascade_rl.reporting import report
 from cascade_rl.training.run import run as train_run
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -33,7 +33,8 @@ def load_checkpoint(path: str | os.PathLike) -> dict:
     try:
         return torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as err:
-        found = [ln.strip() for ln in str(err).splitlines() if "Unsupported global" in ln]
+        found = [ln.strip() for ln in str(err).splitlines()
+                 if "unsupported global" in ln.lower()]  # torch 2.4-2.13 wordings
         if not found:  # not a pickled object: corrupt or not a torch file
             raise ValueError(f"cannot read checkpoint {path}: corrupt or not a torch file "
                              f"({type(err).__name__})") from err
@@ -86,8 +87,13 @@ def load_policy(path: str | os.PathLike, device: str | torch.device = "cpu") -> 
                 torch.isfinite(value).all()):
             raise ValueError(f"policy file {path} has non-finite weights (NaN or inf) in "
                              f"{name!r}: refusing to load it")
-    actor = make_actor(**data["spec"])
-    actor.load_state_dict(data["state_dict"])
+    try:
+        actor = make_actor(**data["spec"])
+        actor.load_state_dict(data["state_dict"])
+    except (TypeError, ValueError, KeyError, RuntimeError) as err:  # a bad spec or weights
+        first = (str(err).strip().splitlines() or [type(err).__name__])[0]
+        raise ValueError(f"cannot build a policy from {path}: its spec {data['spec']!r} or its "
+                         f"weights do not fit make_actor ({first})") from err
     actor.eval()
     module = DeterministicPolicy(actor).to(device)
     module.meta = data.get("meta", {})

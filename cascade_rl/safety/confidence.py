@@ -1,0 +1,86 @@
+"""Exact (Clopper–Pearson) confidence bounds on a failure probability from Monte-Carlo counts.
+
+With ``k`` failures among ``n`` independent episodes, the one-sided upper bound ``u`` at
+confidence ``c`` is the ``p`` with ``P(Bin(n, p) <= k) = 1 - c`` (``u = 1`` when ``k = n``);
+the lower bound ``l`` is the ``p`` with ``P(Bin(n, p) >= k) = 1 - c`` (``l = 0`` when
+``k = 0``). They hold whatever the true ``p``: ``P(p <= u) >= c``. Computed in float64 by
+bisection on the exact binomial tail (no SciPy needed), vectorised over any shape.
+"""
+
+from __future__ import annotations
+
+import torch
+
+__all__ = ["binomial_cdf", "clopper_pearson_upper", "clopper_pearson_lower"]
+
+
+def binomial_cdf(k: torch.Tensor, n: torch.Tensor, p: torch.Tensor) -> torch.Tensor:
+    """``P(Bin(n, p) <= k)`` (float64, broadcast), summed exactly in log space.
+
+    Examples:
+        >>> round(float(binomial_cdf(torch.tensor(1), torch.tensor(2), torch.tensor(0.5))), 6)
+        0.75
+    """
+    k, n, p = (torch.as_tensor(x, dtype=torch.float64) for x in (k, n, p))
+    k, n, p = torch.broadcast_tensors(k, n, p)
+    i_max = int(n.max().item()) if n.numel() else 0
+    i = torch.arange(i_max + 1, dtype=torch.float64).reshape(*([1] * k.ndim), -1)
+    kk, nn, pp = k[..., None], n[..., None], p[..., None]
+    logc = torch.lgamma(nn + 1) - torch.lgamma(i + 1) - torch.lgamma(nn - i + 1)
+    logp = torch.where(i > 0, i * torch.log(pp), torch.zeros_like(i * pp))
+    logq = torch.where(nn - i > 0, (nn - i) * torch.log1p(-pp), torch.zeros_like(i * pp))
+    terms = torch.exp(logc + logp + logq)
+    terms = torch.where((i <= kk) & (i <= nn), terms, torch.zeros_like(terms))
+    return terms.sum(-1).clamp(0.0, 1.0)
+
+
+def _bisect(f, shape, iters: int = 60) -> torch.Tensor:
+    lo = torch.zeros(shape, dtype=torch.float64)
+    hi = torch.ones(shape, dtype=torch.float64)
+    for _ in range(iters):  # f decreasing in p: find f(p) = 0
+        mid = (lo + hi) / 2
+        below = f(mid) > 0
+        lo, hi = torch.where(below, mid, lo), torch.where(below, hi, mid)
+    return (lo + hi) / 2
+
+
+def _check(k, n, confidence):
+    k = torch.as_tensor(k, dtype=torch.float64)
+    n = torch.as_tensor(n, dtype=torch.float64)
+    k, n = torch.broadcast_tensors(k, n)
+    if not 0.0 < float(confidence) < 1.0:
+        raise ValueError(f"confidence must be in (0, 1), got {confidence}")
+    if bool(((k < 0) | (k > n) | (n < 1)).any()):
+        raise ValueError("need 0 <= k <= n and n >= 1 for a binomial bound")
+    return k, n
+
+
+def clopper_pearson_upper(k, n, confidence: float = 0.95) -> torch.Tensor:
+    """One-sided exact upper confidence bound on ``p`` from ``k`` failures in ``n`` trials.
+
+    Examples:
+        >>> round(float(clopper_pearson_upper(0, 100)), 4)  # 1 - 0.05 ** (1 / 100)
+        0.0295
+        >>> float(clopper_pearson_upper(5, 5))
+        1.0
+    """
+    k, n = _check(k, n, confidence)
+    alpha = 1.0 - float(confidence)
+    u = _bisect(lambda p: binomial_cdf(k, n, p) - alpha, k.shape)
+    return torch.where(k >= n, torch.ones_like(u), u)
+
+
+def clopper_pearson_lower(k, n, confidence: float = 0.95) -> torch.Tensor:
+    """One-sided exact lower confidence bound on ``p`` from ``k`` failures in ``n`` trials.
+
+    Examples:
+        >>> float(clopper_pearson_lower(0, 100))
+        0.0
+        >>> round(float(clopper_pearson_lower(100, 100)), 4)  # 0.05 ** (1 / 100)
+        0.9705
+    """
+    k, n = _check(k, n, confidence)
+    alpha = 1.0 - float(confidence)
+    # P(Bin(n, p) >= k) = 1 - P(<= k - 1) increases in p: solve 1 - cdf(k - 1) = alpha
+    lo = _bisect(lambda p: alpha - (1.0 - binomial_cdf(k - 1, n, p)), k.shape)
+    return torch.where(k <= 0, torch.zeros_like(lo), lo)
