@@ -73,7 +73,8 @@ def load_policy(path: str | os.PathLike, device: str | torch.device = "cpu") -> 
 
     Raises:
         FileNotFoundError: the file does not exist.
-        ValueError: the file is not a cascade_rl policy or is corrupt.
+        ValueError: the file is not a cascade_rl policy, is corrupt, has non-finite weights
+            or a spec/weights that do not build an actor (naming the file).
     """
     from cascade_rl.training.models import make_actor
 
