@@ -14,20 +14,22 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
 import sys
+import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
 
-from cascade_rl.config.checks import ConfigError
+from cascade_rl.config.checks import ConfigError, fail
 from cascade_rl.config.settings import COMMANDS, CONF_DIR, compose, register_configs, to_settings
 from cascade_rl.io import atomic_write_json
 from cascade_rl.plants import get_plant
 
 __all__ = ["BadInput", "Command", "FailedJobs", "error_boundary", "gains_dirname",
-           "EXIT_BAD_INPUT", "FAILED_JOB_FILE"]
+           "check_writable", "EXIT_BAD_INPUT", "FAILED_JOB_FILE"]
 
 #: Exit code of a bad input.
 EXIT_BAD_INPUT = 2
@@ -52,6 +54,49 @@ def error_boundary() -> Iterator[None]:
     except (ConfigError, FileNotFoundError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         raise BadInput(str(err)) from None
+
+
+def check_writable(key: str, path: str | os.PathLike, *, is_dir: bool = False) -> None:
+    """Refuses an output path that cannot be written, before any work: the nearest existing
+    folder above ``path`` (``path`` itself with ``is_dir``) must be a folder in which a file can
+    be created (a probe file, removed at once); nothing is created.
+
+    Raises:
+        ConfigError: naming ``key``, the path and why (e.g. a file on the way, a read-only
+            folder).
+
+    Examples:
+        >>> check_writable("output", "/etc/hostname/policy.pt")  # doctest: +ELLIPSIS
+        Traceback (most recent call last):
+        ...
+        cascade_rl.config.checks.ConfigError: invalid config value output='/etc/hostname/...
+    """
+    path = Path(path)
+    allowed = f"a writable {'folder' if is_dir else 'file path'}"
+    if not is_dir and path.is_dir():
+        fail(key, str(path), f"{allowed} ({path} is a folder)")
+    folder = path if is_dir else path.parent
+    existing = folder
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        fail(key, str(path), f"{allowed} ({existing} is a file, not a folder)")
+    try:
+        fd, probe = tempfile.mkstemp(dir=existing, prefix=".write_probe.", suffix=".tmp")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as err:
+        fail(key, str(path), f"{allowed} (cannot create a file in {existing}: "
+                             f"{err.strerror or type(err).__name__})")
+
+
+def _check_outputs(settings, run_dir: Path) -> None:
+    """:func:`check_writable` on the run dir and each output file of ``settings``."""
+    check_writable("run dir", run_dir, is_dir=True)
+    for key in ("output", "table"):
+        value = getattr(settings, key, None)
+        if isinstance(value, str):
+            check_writable(key, run_dir / value)
 
 
 def jobs_to_check(argv: list[str]) -> list[list[str]]:
@@ -140,6 +185,7 @@ class Command:
         try:
             with error_boundary():
                 settings = to_settings(cfg, self.schema)
+                _check_outputs(settings, Path(run_dir))
             self.body(settings, Path(run_dir))
         except BadInput as err:
             self.last_error = str(err)
@@ -148,8 +194,9 @@ class Command:
 
     def precheck(self, argv: list[str]) -> None:
         """Composes and validates the command line's configs before Hydra starts (every value
-        of a multirun, :func:`jobs_to_check`), so a bad override is one line and exit 2 before
-        any work. Command lines with Hydra flags other than ``-m`` are left to Hydra.
+        of a multirun, :func:`jobs_to_check`) and that Hydra's run dir (``hydra.sweep.dir`` of a
+        multirun) can be written, so a bad override is one line and exit 2 before any work.
+        Command lines with Hydra flags other than ``-m`` are left to Hydra.
 
         Raises:
             BadInput: after printing ``error: ...``.
@@ -157,8 +204,12 @@ class Command:
         if any(a.startswith("-") and a not in ("-m", "--multirun") for a in argv):
             return
         with error_boundary():
-            for overrides in jobs_to_check(argv):
+            jobs = jobs_to_check(argv)
+            for overrides in jobs:
                 to_settings(compose(self.name, overrides), self.schema)
+            key = "hydra.sweep.dir" if {"-m", "--multirun"} & set(argv) else "hydra.run.dir"
+            hydra_cfg = compose(self.name, jobs[0], hydra_config=True)
+            check_writable(key, OmegaConf.select(hydra_cfg, key), is_dir=True)
 
     def main(self) -> None:
         """``python -m cascade_rl.<name> [overrides]`` through Hydra (also ``-m`` multiruns)."""

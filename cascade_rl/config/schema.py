@@ -19,7 +19,8 @@ from cascade_rl.config.checks import fail as _fail
 __all__ = [
     "PolicyConfig", "AlgoConfig", "LagrangianConfig", "CurriculumConfig", "LoggerConfig",
     "EvalConfig", "TrainConfig", "TransferConfig", "SweepConfig", "ConstraintConfig",
-    "SafetyConfig", "CertifyConfig", "EvaluationCommandConfig", "CONSTRAINT_KINDS",
+    "SafetyConfig", "CertifyConfig", "EvaluationCommandConfig", "ConfidenceConfig",
+    "CONSTRAINT_KINDS",
     "NO_NOISE_CERTIFICATE",
 ]
 
@@ -294,6 +295,21 @@ class TrainConfig:
 
 
 @dataclass
+class ConfidenceConfig:
+    """The per-pair certificate: an exact (Clopper–Pearson) one-sided upper bound at
+    ``level`` on the failure probability from the N evaluation episodes; a pair is certified
+    when the bound is at most ``target_failure`` (with 0 failures that needs
+    ``N >= ln(1 - level) / ln(1 - target_failure)``: 299 for the defaults)."""
+
+    level: float = 0.95
+    target_failure: float = 0.01
+
+    def check(self, p: str) -> None:
+        _range(f"{p}.level", self.level, 0, 1, lo_open=True, hi_open=True)
+        _range(f"{p}.target_failure", self.target_failure, 0, 1, lo_open=True, hi_open=True)
+
+
+@dataclass
 class EvaluationCommandConfig:
     """What ``transfer``, ``sweep`` and ``certify`` share: the policy file, the plant's nodes
     (``env``, ``inner_loop``, ``grid``), the evaluation set, tracking, the theorem's ``delta``
@@ -307,6 +323,7 @@ class EvaluationCommandConfig:
     logger: LoggerConfig = field(default_factory=lambda: LoggerConfig(backend="none"))
     delta: float = 0.025
     lyapunov_margin: float = 0.2
+    confidence: ConfidenceConfig = field(default_factory=ConfidenceConfig)
     output: str = "result.json"
     device: str = "cpu"
     threads: int = 1

@@ -167,8 +167,9 @@ COMMANDS = {"train": TrainConfig, "transfer": TransferConfig, "sweep": SweepConf
             "certify": CertifyConfig}
 
 
-def compose(name: str, overrides: Sequence[str] = ()) -> DictConfig:
-    """``conf/<name>.yaml`` composed with Hydra ``overrides``, outside a Hydra app.
+def compose(name: str, overrides: Sequence[str] = (), *, hydra_config: bool = False) -> DictConfig:
+    """``conf/<name>.yaml`` composed with Hydra ``overrides``, outside a Hydra app (with
+    ``hydra_config``, also its ``hydra`` node: run dir, sweep dir...).
 
     Raises:
         ConfigError: Hydra refuses an override (unknown key, bad syntax, missing option).
@@ -181,7 +182,7 @@ def compose(name: str, overrides: Sequence[str] = ()) -> DictConfig:
     overrides = list(overrides)
     with initialize_config_dir(str(CONF_DIR), version_base=None):
         try:
-            return hydra_compose(name, overrides=overrides)
+            return hydra_compose(name, overrides=overrides, return_hydra_config=hydra_config)
         except (HydraException, OmegaConfBaseException) as err:
             causes = [str(err)] + ([str(err.__cause__)] if err.__cause__ is not None else [])
             text = " ".join(" ".join(causes).split())

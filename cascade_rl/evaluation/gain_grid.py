@@ -58,6 +58,7 @@ from cascade_rl.safety import (
     rollout_terms,
     transfer_bound,
 )
+from cascade_rl.safety.confidence import clopper_pearson_upper
 
 __all__ = [
     "PAIR_KEYS", "GRID_KEYS", "REDUCED_KEYS", "DIVERGED_REASON",
@@ -73,7 +74,8 @@ REDUCED_KEYS = ("reduced_failure_probability", "reduced_return", "reduced_final_
 #: One row of ``sweep.json``'s ``"grid"`` and of the report's table, in order (the
 #: quadrotor's; another plant's rows start with its own gain names, :func:`grid_keys`).
 GRID_KEYS = (
-    "omega_n", "zeta", "diverged", "failure_probability", "safe_probability", "tracking_error",
+    "omega_n", "zeta", "diverged", "failure_probability", "safe_probability", "failure_count",
+    "failure_upper", "certified", "tracking_error",
     "max_tracking_error", "return", "final_distance", "control_saturated", "e0", "e0_P", "D",
     "rho", "alpha", "beta", "c_e", "alpha_fit", "beta_fit", "L", "L_P", "delta_bound",
     "bound", "bound_vacuous", "bound_reason", "bound_fit", "bound_fit_vacuous",
@@ -227,6 +229,8 @@ def evaluate_gain_grid(
     device: str | torch.device = "cpu",
     max_envs: int = 2**15,
     max_bytes: int = 8 * 2**30,
+    confidence: float = 0.95,
+    target_failure: float = 0.01,
 ) -> list[dict]:
     """Transfer figures and Theorem-1 terms of ``G`` gain pairs, run as batches ``[g, N]``.
 
@@ -253,6 +257,11 @@ def evaluate_gain_grid(
             seeds its envs with ``seed + c`` (only the process noise depends on it).
         max_bytes (int): refuse up front (``ValueError`` with the estimate) when one pair's
             ``N`` envs alone would need more memory than this. Defaults to 8 GiB.
+        confidence (float): level of the exact (Clopper–Pearson) one-sided upper bound
+            ``failure_upper`` on each pair's failure probability from its ``failure_count``
+            of ``N``. Defaults to 0.95.
+        target_failure (float): a pair is ``certified`` when ``failure_upper`` is at most
+            this. Defaults to 0.01.
 
     Returns:
         ``G`` dicts (keys :func:`pair_keys`), in the order of the gains. A pair whose closed
@@ -316,7 +325,24 @@ def evaluate_gain_grid(
     rows = []
     for c, start in enumerate(range(0, len(labels), per_chunk)):
         rows += run(list(range(start, min(start + per_chunk, len(labels)))), seed + c)
+    rows = _with_confidence(rows, n, confidence, target_failure)
     return [{**row, **label, **reduced} for row, label in zip(rows, labels)]
+
+
+def _with_confidence(rows: list[dict], n: int, confidence: float, target: float) -> list[dict]:
+    """Adds ``failure_count``, ``failure_upper`` (Clopper–Pearson, ``confidence``) and
+    ``certified`` (``failure_upper <= target``) to each row, in :data:`GRID_KEYS`' order."""
+    if not rows:
+        return rows
+    counts = [round(r["failure_probability"] * n) for r in rows]
+    upper = clopper_pearson_upper(torch.tensor(counts), torch.full((len(rows),), n),
+                                  confidence).tolist()
+    out = []
+    for row, k, u in zip(rows, counts, upper):
+        row = {**row, "failure_count": int(k), "failure_upper": float(u),
+               "certified": bool(u <= target)}
+        out.append({key: row[key] for key in (*list(row)[:2], *GRID_KEYS[2:])})
+    return out
 
 
 def split_reduced(pairs: list[dict]) -> tuple[list[dict], dict]:

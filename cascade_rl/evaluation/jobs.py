@@ -60,6 +60,7 @@ def _evaluate(cfg, policy, gains: dict[str, list[float]]) -> tuple[list[dict], d
     rows = evaluate_gain_grid(
         policy, gains, ics, env=cfg.env, inner_loop=cfg.inner_loop, delta=cfg.delta,
         lyapunov_margin=cfg.lyapunov_margin, seed=cfg.eval.seed, device=cfg.device,
+        confidence=cfg.confidence.level, target_failure=cfg.confidence.target_failure,
     )
     wall = time.perf_counter() - t0
     settings = run_settings(
@@ -67,6 +68,8 @@ def _evaluate(cfg, policy, gains: dict[str, list[float]]) -> tuple[list[dict], d
         num_initial_states=cfg.eval.num_initial_states, seed=cfg.eval.seed, delta=cfg.delta,
         lyapunov_margin=cfg.lyapunov_margin, device=cfg.device, threads=cfg.threads,
     )
+    settings.update({"confidence_level": float(cfg.confidence.level),
+                     "target_failure": float(cfg.confidence.target_failure)})
     return rows, settings, wall
 
 

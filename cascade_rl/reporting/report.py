@@ -338,8 +338,9 @@ def _grey(ax, i: int, j: int, hatch: str | None = None) -> None:
 
 def plot_heatmap(table: Table, key: str, path: str | Path, *, title: str, label: str,
                  cmap: str = "Reds", vmin: float | None = None, vmax: float | None = None,
-                 log: bool = False) -> Path:
-    """One annotated heatmap of ``key`` (first gain on x, second on y) saved as a PNG."""
+                 log: bool = False, outline: str | None = None) -> Path:
+    """One annotated heatmap of ``key`` (first gain on x, second on y) saved as a PNG; cells
+    whose boolean entry ``outline`` is true get a thick green frame."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -375,6 +376,13 @@ def plot_heatmap(table: Table, key: str, path: str | Path, *, title: str, label:
                 text = f"div.\n{text}"
             ax.text(j, i, text, ha="center", va="center", fontsize=7,
                     color="white" if dark else "black")
+    if outline is not None:
+        from matplotlib.patches import Rectangle
+
+        _, _, flag, _ = _grids(table, outline)
+        for i, j in zip(*np.nonzero(flag == 1.0)):
+            ax.add_patch(Rectangle((j - 0.46, i - 0.46), 0.92, 0.92, fill=False,
+                                   edgecolor="tab:green", linewidth=2.5))
     _frame(ax, ws, zs, title, table.labels["gains"])
     fig.colorbar(image, ax=ax, label=label)
     atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=110))
@@ -529,6 +537,15 @@ def build_report(source: str | Path, out_dir: str | Path | None = None, *,
             cmap="viridis", log=True),
         "bound_heatmap": plot_bound_heatmap(table, out_dir / "bound_heatmap.png"),
     }
+    if any(r.get("failure_upper") is not None for r in table.rows):
+        level = table.settings.get("confidence_level", 0.95)
+        target = table.settings.get("target_failure", 0.01)
+        certified = sum(bool(r.get("certified")) for r in table.rows)
+        images["certified_heatmap"] = plot_heatmap(
+            table, "failure_upper", out_dir / "certified_heatmap.png",
+            title=f"certified (green): {level:.0%} upper bound on failure <= {target:g}; "
+                  f"{certified} of {len(table.rows)} pairs", label="upper confidence bound",
+            cmap="Reds", vmin=0.0, vmax=1.0, outline="certified")
     for w in table.warnings:
         print(f"warning: {w}")
     if table.missing:

@@ -1,0 +1,58 @@
+"""Exact (Clopper-Pearson) bounds and the per-pair certificate of the gain grid."""
+
+import math
+
+import torch
+
+from cascade_rl.config.settings import compose_settings
+from cascade_rl.evaluation.gain_grid import evaluate_gain_grid
+from cascade_rl.evaluation.rollout import evaluation_initial_states
+from cascade_rl.plants import get_plant
+from cascade_rl.safety.confidence import (
+    binomial_cdf,
+    clopper_pearson_lower,
+    clopper_pearson_upper,
+)
+from cascade_rl.training.checkpoint import DeterministicPolicy
+from cascade_rl.training.models import make_actor
+
+
+def test_closed_forms_and_the_defining_tail():
+    n = torch.tensor([10, 100, 1000])
+    torch.testing.assert_close(clopper_pearson_upper(0, n), 1 - 0.05 ** (1 / n.double()))
+    torch.testing.assert_close(clopper_pearson_lower(n, n), 0.05 ** (1 / n.double()))
+    assert clopper_pearson_upper(7, 7).item() == 1.0 and clopper_pearson_lower(0, 9).item() == 0
+    k = torch.arange(0, 30)
+    u = clopper_pearson_upper(k, 200, 0.9)
+    torch.testing.assert_close(binomial_cdf(k, 200, u), torch.full((30,), 0.1, dtype=torch.float64),
+                               atol=1e-9, rtol=0)
+    assert bool((u[1:] > u[:-1]).all())  # more failures, a larger bound
+    lo = clopper_pearson_lower(k, 200, 0.9)
+    assert bool((lo <= k / 200).all() and (k / 200 <= u).all())
+
+
+def test_the_upper_bound_covers_the_true_probability():
+    """Over many seeded binomial draws, p <= u at least as often as the confidence says."""
+    g = torch.Generator().manual_seed(0)
+    for p, n in ((0.05, 50), (0.003, 400)):
+        k = torch.binomial(torch.full((3000,), float(n)), torch.full((3000,), p), generator=g)
+        covered = (clopper_pearson_upper(k, n, 0.95) >= p).double().mean().item()
+        assert covered >= 0.95 - 3 * math.sqrt(0.95 * 0.05 / 3000), (p, n, covered)
+
+
+def test_grid_rows_carry_count_bound_and_certificate():
+    plant = get_plant("quadrotor")
+    cfg = compose_settings("sweep", ["env.max_steps=30"])
+    with torch.random.fork_rng():
+        torch.manual_seed(0)
+        policy = DeterministicPolicy(make_actor([-5.0, -0.5], [5.0, 0.5]))
+    ics = evaluation_initial_states(plant, 40)
+    rows = evaluate_gain_grid(policy, {"omega_n": [2.0, 12.0], "zeta": [0.2, 1.0]}, ics,
+                              env=cfg.env, inner_loop=cfg.inner_loop, confidence=0.9,
+                              target_failure=0.5)
+    for r in rows:
+        assert r["failure_count"] == round(r["failure_probability"] * 40)
+        u = clopper_pearson_upper(r["failure_count"], 40, 0.9).item()
+        assert math.isclose(r["failure_upper"], u) and r["certified"] == (u <= 0.5)
+        assert list(r)[:8] == ["omega_n", "zeta", "diverged", "failure_probability",
+                               "safe_probability", "failure_count", "failure_upper", "certified"]
