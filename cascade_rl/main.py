@@ -75,6 +75,8 @@ def main(argv: list[str] | None = None) -> dict:
             train_cfg.progress = False
             sweep_cfg = compose_settings("sweep", [f"policy={results / 'policy.pt'}",
                                                    *args.sweep])
+            cli.check_writable("--results", results, is_dir=True)
+            cli.check_writable("output", results / "train" / train_cfg.output)
             trainer = start(train_cfg, results / "train")
     except cli.BadInput:
         sys.exit(cli.EXIT_BAD_INPUT)

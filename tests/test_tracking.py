@@ -37,7 +37,9 @@ TINY_TRAIN = ["env.max_steps=20", "env.num_envs=4", "algo.iterations=2", "algo.e
 TRAIN_METRICS = ["train/episode_return", "train/episode_cost", "train/violation_rate",
                  "train/lambda", "train/loss_objective", "train/loss_critic", "train/kl_approx",
                  "train/policy_log_std", "time/fps", "eval/p_fail"]
-IMAGES = ["report/bound_heatmap", "report/failure_heatmap", "report/tracking_error_heatmap"]
+#: a sweep's heatmaps (certified_heatmap: the per-pair confidence bound, in every new sweep)
+IMAGES = ["report/bound_heatmap", "report/certified_heatmap", "report/failure_heatmap",
+          "report/tracking_error_heatmap"]
 
 
 def _offline_env() -> dict:

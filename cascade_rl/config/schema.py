@@ -165,6 +165,7 @@ class EvalConfig:
 
     def check(self, p: str) -> None:
         _range(f"{p}.num_initial_states", self.num_initial_states, 1, 1_000_000)
+        _range(f"{p}.seed", self.seed, 0, MAX_SEED)
         _range(f"{p}.every", self.every, 1, None)
         _range(f"{p}.goal_distance", self.goal_distance, 0, None, lo_open=True)
 
@@ -249,8 +250,33 @@ class SafetyConfig:
         _range(f"{p}.lyapunov_margin", self.lyapunov_margin, 0, 1, lo_open=True)
 
 
+#: Largest ``seed`` / ``eval.seed`` (torch's generators take a 64-bit seed; the envs' need >= 0).
+MAX_SEED = 2**63 - 1
+
+
 def _check_device(device: str) -> None:
-    _choice("device", str(device).split(":")[0], ("cpu", "cuda", "mps"))
+    """``cpu``, ``cuda``, ``cuda:<i>`` or ``mps``, and available on this machine."""
+    kind, sep, index = str(device).partition(":")
+    _choice("device", kind, ("cpu", "cuda", "mps"))
+    if kind == "cpu" and not sep:
+        return
+    import torch
+
+    if kind == "cuda":
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if not count:
+            why = "a CPU-only build of torch" if torch.version.cuda is None else "no GPU found"
+            _fail("device", device, f"'cpu' (CUDA is not available on this machine: {why})")
+        if sep and not (index.isdigit() and int(index) < count):
+            _fail("device", device, f"'cuda' or 'cuda:<i>' with i in [0, {count - 1}]")
+    elif kind == "mps":
+        mps = getattr(torch.backends, "mps", None)
+        if mps is None or not mps.is_available():
+            _fail("device", device, "'cpu' (MPS is not available on this machine)")
+        if sep:
+            _fail("device", device, "'mps'")
+    else:
+        _fail("device", device, "'cpu'")
 
 
 @dataclass
@@ -282,6 +308,7 @@ class TrainConfig:
     grid: Any = None
 
     def check(self, p: str = "") -> None:
+        _range("seed", self.seed, 0, MAX_SEED)
         _range("threads", self.threads, 1, 1024)
         _range("checkpoint_every", self.checkpoint_every, 1, None)
         _check_device(self.device)
@@ -333,6 +360,13 @@ class EvaluationCommandConfig:
         _range("lyapunov_margin", self.lyapunov_margin, 0, 1, lo_open=True)
         _range("threads", self.threads, 1, 1024)
         _check_device(self.device)
+        from cascade_rl.evaluation.gain_grid import check_grid_memory
+
+        try:  # refused before any work, not after the initial states and the reduced rollout
+            check_grid_memory(self.eval.num_initial_states, self.env.max_steps)
+        except ValueError as err:
+            raise ConfigError(f"invalid config value eval.num_initial_states="
+                              f"{self.eval.num_initial_states}: {err}") from None
 
 
 @dataclass

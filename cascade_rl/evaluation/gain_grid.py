@@ -63,7 +63,7 @@ from cascade_rl.safety.confidence import clopper_pearson_upper
 __all__ = [
     "PAIR_KEYS", "GRID_KEYS", "REDUCED_KEYS", "DIVERGED_REASON",
     "evaluate_gain_grid", "evaluate_reduced",
-    "split_reduced", "run_settings", "grid_keys", "pair_keys",
+    "split_reduced", "run_settings", "grid_keys", "pair_keys", "check_grid_memory", "MAX_BYTES",
 ]
 
 #: Reason of a vacuous bound at a pair whose closed loop went non-finite.
@@ -86,6 +86,31 @@ GRID_KEYS = (
 BYTES_PER_ENV_STEP = 160
 #: Every key of a per-pair dict of :func:`evaluate_gain_grid`.
 PAIR_KEYS = GRID_KEYS + REDUCED_KEYS
+
+
+#: :func:`evaluate_gain_grid`'s default ``max_bytes``: the memory one gain pair may take.
+MAX_BYTES = 8 * 2**30
+
+
+def check_grid_memory(n: int, steps: int, max_bytes: int = MAX_BYTES) -> None:
+    """Refuses ``n`` initial conditions x ``steps`` steps when one gain pair's envs alone would
+    need more than ``max_bytes`` (the pairs run in chunks, so only one pair must fit).
+
+    Raises:
+        ValueError: with the estimate in GiB.
+
+    Examples:
+        >>> check_grid_memory(1_000_000, 200)
+        Traceback (most recent call last):
+        ...
+        ValueError: 1000000 initial conditions x 200 steps need about 29.8 GiB per gain pair \
+(allowed 8.0 GiB): lower eval.num_initial_states or env.max_steps
+    """
+    need = int(n) * int(steps) * BYTES_PER_ENV_STEP
+    if need > max_bytes:
+        raise ValueError(f"{n} initial conditions x {steps} steps need about "
+                         f"{need / 2**30:.1f} GiB per gain pair (allowed {max_bytes / 2**30:.1f} "
+                         "GiB): lower eval.num_initial_states or env.max_steps")
 
 
 def grid_keys(plant: CascadePlant) -> tuple[str, ...]:
@@ -228,7 +253,7 @@ def evaluate_gain_grid(
     seed: int = 2024,
     device: str | torch.device = "cpu",
     max_envs: int = 2**15,
-    max_bytes: int = 8 * 2**30,
+    max_bytes: int = MAX_BYTES,
     confidence: float = 0.95,
     target_failure: float = 0.01,
 ) -> list[dict]:
@@ -294,11 +319,7 @@ def evaluate_gain_grid(
     if initial_states.ndim != 2 or initial_states.shape[-1] != d:
         raise ValueError(f"initial_states must be [N, {d}], got {tuple(initial_states.shape)}")
     n = initial_states.shape[0]
-    need = n * env.max_steps * BYTES_PER_ENV_STEP
-    if need > max_bytes:
-        raise ValueError(f"{n} initial conditions x {env.max_steps} steps need about "
-                         f"{need / 2**30:.1f} GiB per gain pair (allowed {max_bytes / 2**30:.1f} "
-                         "GiB): lower eval.num_initial_states or env.max_steps")
+    check_grid_memory(n, env.max_steps, max_bytes)
     reduced = evaluate_reduced(policy, initial_states, env=env, seed=seed, device=device)
     delta_bound = max(float(delta), reduced["reduced_failure_probability"])
     kw = {"env": env, "inner_loop": inner_loop, "delta": delta_bound, "margin": lyapunov_margin,

@@ -257,6 +257,8 @@ class PPOLagrangianTrainer:
             ConfigError: its stored config differs from this run's in a key that changes the
                 run (seed, plant, env, networks, algorithm...), listing the keys, unless
                 ``allow_changes``.
+            ValueError: with ``allow_changes``, a checkpoint whose networks or optimiser state
+                do not fit this run's (e.g. another ``actor.hidden``).
         """
         state = load_checkpoint(path)
         missing = [k for k in ("iteration", "actor", "actor_opt", "multiplier", "history")
@@ -272,7 +274,14 @@ class PPOLagrangianTrainer:
             raise ConfigError(f"invalid config value resume=true: the checkpoint {path} was made "
                               f"with another config ({shown}); resume with the same config, or "
                               "set resume_allow_changes=true if that is intended")
-        self.load_state_dict(state)
+        try:
+            self.load_state_dict(state)
+        except (RuntimeError, KeyError, ValueError, TypeError) as err:  # e.g. another network
+            first = (str(err).strip().splitlines() or [type(err).__name__])[0]
+            changed = f" (changed: {', '.join(diff)})" if diff else ""
+            raise ValueError(f"checkpoint {path} does not fit this run{changed}: {first}; even "
+                             "with resume_allow_changes=true the networks, plant and sizes must "
+                             "match") from err
 
     def save_policy(self, path: Path) -> None:
         save_policy(self.actor, path, spec=self.actor_spec, meta={

@@ -106,12 +106,18 @@ class ReferenceRateFilter(Transform):
         return copy
 
     def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
-        ref = tensordict.get(self.action_key).index_select(-1, self._index)
+        prev = tensordict.get(self.prev_key)
+        action = tensordict.get(self.action_key)
+        if action.shape[-1] <= max(self.index):
+            raise ValueError(f"action must have at least {max(self.index) + 1} entries (the "
+                             f"reference filter reads entries {list(self.index)}), got shape "
+                             f"{tuple(action.shape)}")
+        # a float64 action is cast to the filter's dtype, as the inner loop and the envs do
+        ref = action.index_select(-1, self._index).to(prev.dtype)
         if self._bounds is None and self.parent is not None:
             self._read_bounds(self.parent.full_action_spec[self.action_key])
         if self._bounds is not None:  # the plant sees the clipped reference: so must the filter
             ref = torch.clamp(ref, *self._bounds)
-        prev = tensordict.get(self.prev_key)
         if self.reset_mode == "hold":
             prev = torch.where(tensordict.get(self.init_key), ref, prev)
         raw = (ref - prev) / self.dt
