@@ -92,7 +92,12 @@ def gain_grid(plant: CascadePlant, key: str, grid, *, defaults=None) -> dict[str
     Raises:
         ConfigError: an unknown gain, a missing one, or a value out of its range.
     """
-    grid = dict(OmegaConf.to_container(grid) if isinstance(grid, DictConfig) else grid or {})
+    if isinstance(grid, DictConfig):
+        grid = OmegaConf.to_container(grid)
+    if grid is not None and not isinstance(grid, dict):
+        fail(key, grid, f"a mapping gain name -> list of values, e.g. "
+                        f"'{{{plant.gain_names[0]}: [1, 2]}}'")
+    grid = dict(grid or {})
     unknown = sorted(set(grid) - set(plant.gain_names))
     if unknown:
         fail(f"{key}.{unknown[0]}", grid[unknown[0]], f"the gains of {plant.name}: "
@@ -176,22 +181,26 @@ def compose(name: str, overrides: Sequence[str] = (), *, hydra_config: bool = Fa
     """
     from hydra import compose as hydra_compose
     from hydra import initialize_config_dir
-    from hydra.errors import HydraException
 
     register_configs()
     overrides = list(overrides)
     with initialize_config_dir(str(CONF_DIR), version_base=None):
         try:
             return hydra_compose(name, overrides=overrides, return_hydra_config=hydra_config)
-        except (HydraException, OmegaConfBaseException) as err:
+        except Exception as err:  # every failure here is a bad override
+            # (besides its own errors Hydra raises ValueError or TypeError on some bad group
+            # overrides, e.g. ``env=0``, ``env=[0]``)
             causes = [str(err)] + ([str(err.__cause__)] if err.__cause__ is not None else [])
             text = " ".join(" ".join(causes).split())
             unknown = re.search(r"Could not override '([^']+)'.*Key '([^']+)' is not in struct",
                                 text)
             if unknown:  # suggest the nearest valid key of the composed config
                 full = unknown.group(1)
-                known = _leaf_keys(hydra_compose(name, overrides=[
-                    o for o in overrides if not o.lstrip("+~").startswith(full + "=")]))
+                try:
+                    known = _leaf_keys(hydra_compose(name, overrides=[
+                        o for o in overrides if not o.lstrip("+~").startswith(full + "=")]))
+                except Exception:  # other overrides are bad too
+                    known = _leaf_keys(hydra_compose(name))
                 hint = _did_you_mean(full, known)
                 raise ConfigError(f"unknown config key {full}{hint}; keys are not added with "
                                   "'+' either (see docs/configuration.md)") from None

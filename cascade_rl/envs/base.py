@@ -193,11 +193,12 @@ class CascadeEnvBase(EnvBase):
         self.done_spec = Composite(done=done, terminated=done.clone(), truncated=done.clone(),
                                    shape=b, device=dev)
         self._action_low, self._action_high = low, high
+        self._action_shape = torch.Size((*b, low.shape[-1]))
 
     def _checked_action(self, action: torch.Tensor) -> torch.Tensor:
         """The action as the spec's dtype (a float64 action is cast), after shape and finite
         checks (``ValueError`` naming the shape or the env rows)."""
-        want = self.action_spec.shape
+        want = self._action_shape
         if action.shape != want:
             raise ValueError(f"action must have shape {tuple(want)} (the action spec's), got "
                              f"{tuple(action.shape)}")

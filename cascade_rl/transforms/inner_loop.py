@@ -120,8 +120,16 @@ class InnerLoop(Transform):
         self.inner_state_key, self.controller_keys = inner_state_key, list(controller_keys)
         self.action_key = action_key
         self.plant_action_key, self.tracking_error_key = plant_action_key, tracking_error_key
-        self._low = action_spec.space.low.reshape(-1, n_a)[0]
-        self._high = action_spec.space.high.reshape(-1, n_a)[0]
+        self.register_buffer("_low", action_spec.space.low.reshape(-1, n_a)[0].clone(),
+                             persistent=False)
+        self.register_buffer("_high", action_spec.space.high.reshape(-1, n_a)[0].clone(),
+                             persistent=False)
+        # index tensors of the hot path (index_select, not list indexing)
+        order = self.control_index + self.plant_feed_index
+        for name, idx in (("_ref_idx", self.reference_index), ("_feed_idx", self.feedthrough_index),
+                          ("_tracked_idx", self.tracked_index),
+                          ("_assemble", sorted(range(len(order)), key=order.__getitem__))):
+            self.register_buffer(name, torch.tensor(idx, dtype=torch.long), persistent=False)
         self.state_size = int(getattr(controller, "state_size", 0))
         if self.state_size < 0:
             raise ValueError(f"controller.state_size must be >= 0, got {self.state_size}")
@@ -155,9 +163,8 @@ class InnerLoop(Transform):
         if action.dtype != self._low.dtype:  # a float64 action is cast, as the envs do
             action = action.to(self._low.dtype)
         check_finite("action", action)
-        low, high = self._low.to(action.device), self._high.to(action.device)
-        action = torch.clamp(action, low, high)
-        ref = action[..., self.reference_index]
+        action = torch.clamp(action, self._low, self._high)
+        ref = action.index_select(-1, self._ref_idx)
         x = tensordict.get(self.inner_state_key)
         extras = [tensordict.get(k, None) for k in self.controller_keys]
         for key, value in zip(self.controller_keys, extras):
@@ -172,14 +179,13 @@ class InnerLoop(Transform):
             tensordict.set(self.controller_state_update_key, state)  # _step carries it to "next"
         else:
             u = self.controller(ref, x, *extras)
-        plant = action.new_empty((*action.shape[:-1], self.n_plant))
-        plant[..., self.control_index] = u
-        plant[..., self.plant_feed_index] = action[..., self.feedthrough_index] + (
-            self.feedthrough_offset.to(action.device)
-        )
+        feed = action.index_select(-1, self._feed_idx) + self.feedthrough_offset
+        # [u, feed-through] in the plant action's order
+        plant = torch.cat((u, feed), -1).index_select(-1, self._assemble)
         tensordict.set(self.action_key, plant)
         tensordict.set(self.plant_action_key, plant)
-        tensordict.set(self.tracking_error_key, (x[..., self.tracked_index] - ref).abs())
+        tensordict.set(self.tracking_error_key,
+                       (x.index_select(-1, self._tracked_idx) - ref).abs())
         return tensordict
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase):

@@ -61,6 +61,8 @@ class PDController(InnerLoopController):
                 "must be non-empty and of the same length"
             )
         self.position_index, self.rate_index = list(position_index), list(rate_index)
+        self.register_buffer("_pos_idx", torch.tensor(self.position_index), persistent=False)
+        self.register_buffer("_rate_idx", torch.tensor(self.rate_index), persistent=False)
 
     def _check_together(self, gains: dict[str, torch.Tensor]) -> None:
         inertia = getattr(self, "inertia", None)
@@ -76,8 +78,8 @@ class PDController(InnerLoopController):
     ) -> torch.Tensor:
         wn, zeta, j = self.column("omega_n"), self.column("zeta"), self.inertia
         kp, kd = j * wn**2, 2 * j * zeta * wn
-        x = inner_state[..., self.position_index]
-        x_dot = inner_state[..., self.rate_index]
+        x = inner_state.index_select(-1, self._pos_idx)
+        x_dot = inner_state.index_select(-1, self._rate_idx)
         return -kp * (x - reference) - kd * (x_dot - reference_rate)
 
 
