@@ -165,7 +165,7 @@ def test_any_command_line_is_settings_or_a_config_error(case):
     ("train", ["env.plant=null"], "ConfigError"),
     ("train", ["env.plant=os.system"], "ConfigError"),
     ("train", ["env.plant=[1]"], "ConfigError"),
-    ("train", ["env={}"], "ConfigError"),
+    ("train", ["env={}"], "ok"),  # merges nothing
     ("train", ["~env"], "ConfigError"),
     ("train", ["inner_loop=3"], "ConfigError"),
     ("train", ["grid.omega_n=[]"], "ConfigError"),
@@ -184,7 +184,7 @@ def test_any_command_line_is_settings_or_a_config_error(case):
     ("sweep", ["grid.omega_n=x"], "ConfigError"),
     ("sweep", ["grid.omega_n={a:1}"], "ConfigError"),
     ("sweep", ["eval.num_initial_states=1000000"], "ConfigError"),  # the memory estimate
-    ("sweep", ["env.max_steps=100000"], "ConfigError"),
+    ("sweep", ["env.max_steps=100000", "eval.num_initial_states=1000"], "ConfigError"),
     ("certify", ["gains=3"], "ConfigError"),
     ("certify", ["gains={omega_n:3}"], "ok"),
     ("certify", ["gains={omega_n:[1e9]}"], "ConfigError"),

@@ -116,6 +116,26 @@ def gain_grid(plant: CascadePlant, key: str, grid, *, defaults=None) -> dict[str
     return out
 
 
+def _refuse_unknown_keys(node, default, prefix: str = "") -> None:
+    """Refuses a key of ``node`` (a composed config) that the dataclass instance ``default``
+    has no field for, at any depth (an ``Any`` field, e.g. ``env``, is the plant's: typed by
+    :func:`typed_node`). Hydra's ``+key=...`` adds such keys without a word."""
+    if not isinstance(node, (dict, DictConfig)):
+        return
+    allowed = sorted(f.name for f in fields(default))
+    for k in node.keys():
+        k = str(k)
+        if k not in allowed:
+            raise ConfigError(f"unknown config key {prefix}{k}"
+                              f"{_did_you_mean(k, allowed, prefix.rstrip('.'))}: allowed "
+                              f"{allowed}; keys are not added with '+' either "
+                              "(see docs/configuration.md)")
+        sub = getattr(default, k)
+        if is_dataclass(sub):
+            _refuse_unknown_keys(node[k] if isinstance(node, dict) else node.get(k), sub,
+                                 f"{prefix}{k}.")
+
+
 def to_settings(cfg: DictConfig, schema: type):
     """Composed Hydra config -> validated dataclass instance of ``schema``.
 
@@ -127,6 +147,7 @@ def to_settings(cfg: DictConfig, schema: type):
     Raises:
         ConfigError: naming the key, the value and the allowed range.
     """
+    _refuse_unknown_keys(cfg, schema())
     try:
         merged = OmegaConf.merge(OmegaConf.structured(schema), cfg)
         obj = OmegaConf.to_object(merged)
@@ -205,7 +226,27 @@ def compose(name: str, overrides: Sequence[str] = (), *, hydra_config: bool = Fa
                 raise ConfigError(f"unknown config key {full}{hint}; keys are not added with "
                                   "'+' either (see docs/configuration.md)") from None
             why = "; ".join(c.strip().splitlines()[0] for c in causes if c.strip())
+            if not any(o and o in why for o in overrides):  # name the override Hydra does not
+                culprit = _failing_override(lambda o: hydra_compose(name, overrides=[o]),
+                                            overrides)
+                if culprit is not None:
+                    group = culprit.split("=", 1)[0].lstrip("+~")
+                    options = sorted(p.stem for p in (CONF_DIR / group).glob("*.yaml"))
+                    why = (f"invalid override {culprit} for {name}: {why}"
+                           + (f"; {group} is a config group: allowed one of {options}"
+                              if options and "No match in the defaults" not in why else ""))
+                    raise ConfigError(why) from None
             raise ConfigError(f"invalid override for {name}: {why}") from None
+
+
+def _failing_override(try_one, overrides: list[str]) -> str | None:
+    """The first override that fails alone (``try_one(override)`` raises), or ``None``."""
+    for o in overrides:
+        try:
+            try_one(o)
+        except Exception:  # this one is bad
+            return o
+    return None
 
 
 def compose_settings(name: str, overrides: Sequence[str] = ()):

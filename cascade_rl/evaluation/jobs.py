@@ -18,10 +18,10 @@ from cascade_rl.evaluation.gain_grid import evaluate_gain_grid, run_settings, sp
 from cascade_rl.evaluation.rollout import evaluation_initial_states
 from cascade_rl.io import atomic_write_json, atomic_write_text
 from cascade_rl.plants import get_plant
+from cascade_rl.reporting.console import format_certify_csv
 from cascade_rl.safety.certify import (
     ROUTES,
     certify_rows,
-    format_table,
     l_unit,
     pair_message,
     summary_message,
@@ -126,5 +126,5 @@ def certify(cfg: CertifyConfig, run_dir: str | Path, policy) -> dict:
            "pairs": res["pairs"], "summary": res["summary"], "messages": messages}
     run_dir = Path(run_dir)
     atomic_write_json(doc, run_dir / cfg.output)
-    atomic_write_text(format_table(res["pairs"], names), run_dir / cfg.table)
+    atomic_write_text(format_certify_csv(res["pairs"], names), run_dir / cfg.table)
     return doc

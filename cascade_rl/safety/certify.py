@@ -15,20 +15,19 @@ variation part ``L/(1-alpha) beta D``, and reports ``delta_R`` for both routes o
 (``analytic``: the Lyapunov certificate in the P-norm; ``fitted``: the empirical fit, valid on
 the data only). Where no positive ``delta_R`` exists it says why (no noise: ``L`` infinite; no
 contraction; saturation; or the transfer term alone exceeds the target) and which term
-dominates. :func:`format_table` is ``certify.csv`` (columns :data:`TABLE_COLUMNS`).
+dominates (``certify.csv``, columns :data:`TABLE_COLUMNS`, is
+:func:`cascade_rl.reporting.console.format_certify_csv`).
 """
 
 from __future__ import annotations
 
-import csv
-import io
 import math
 from dataclasses import replace
 
 from cascade_rl.safety.bound import NO_CONTRACTION, NO_NOISE, REASONS, certified_delta_r
 
 __all__ = ["ROUTES", "TABLE_COLUMNS", "route_terms", "certify_pair", "certify_rows",
-           "pair_message", "summary_message", "format_table", "l_unit"]
+           "pair_message", "summary_message", "l_unit"]
 
 #: The two routes of the bound: ``(L, alpha, beta, e0)`` keys of a grid row (``D`` is shared).
 ROUTES = {"analytic": ("L_P", "alpha", "beta", "e0_P"),
@@ -253,27 +252,6 @@ def summary_message(summary: dict, target_delta: float,
                          f" of {s['num_pairs']} pairs (worst {where}{term}: {w.get('reason')}, "
                          f"dominated by {w.get('dominant')})")
     return "\n".join(lines)
-
-
-def _cell(v) -> str:
-    if v is None:
-        return ""
-    if isinstance(v, bool):
-        return str(v).lower()
-    if isinstance(v, float):
-        return f"{v:.6g}"
-    return str(v)
-
-
-def format_table(pairs: list[dict], gain_names: tuple[str, ...]) -> str:
-    """The CSV text of ``certify.csv``: gain names then :data:`TABLE_COLUMNS`, empty = null."""
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    cols = list(gain_names) + list(TABLE_COLUMNS)
-    w.writerow(cols)
-    for p in pairs:
-        w.writerow([_cell(p.get(c)) for c in cols])
-    return buf.getvalue()
 
 
 def l_unit(plant, env) -> float | None:

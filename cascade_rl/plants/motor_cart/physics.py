@@ -21,11 +21,11 @@ depends on ``(f, u)`` only (Assumption 1). See ``docs/motor_cart.md``.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, fields
 
 import torch
 
+from cascade_rl.plants.goal_task import GoalTask, goal_reward, wall_cost
 from cascade_rl.validation import check_positive
 
 __all__ = [
@@ -81,7 +81,7 @@ class MotorCartParams:
 
 
 @dataclass
-class MotorCartTask:
+class MotorCartTask(GoalTask):
     """Reach a goal in front of a wall; the safe set is ``x <= x_max``.
 
     Args:
@@ -99,12 +99,6 @@ class MotorCartTask:
     goal_bonus: float = 10.0
     distance_scale: float = 10.0
 
-    def __post_init__(self):
-        for name in ("goal_radius", "distance_scale"):
-            check_positive(name, getattr(self, name))
-        for name in ("goal_x", "x_max", "goal_bonus"):
-            if not math.isfinite(getattr(self, name)):
-                raise ValueError(f"{name} must be finite, got {getattr(self, name)}")
 
 
 def outer_step(
@@ -168,22 +162,13 @@ def reward(state: torch.Tensor, task: MotorCartTask) -> torch.Tensor:
         Tensor ``[*B, 1]``.
     """
     d2 = (state[..., 0:1] - task.goal_x) ** 2
-    bonus = (d2 < task.goal_radius**2).to(state.dtype) * task.goal_bonus
-    return -d2 / task.distance_scale + bonus
+    return goal_reward(d2, task)
 
 
 def cost(state: torch.Tensor, task: MotorCartTask, margin: float = 0.0) -> torch.Tensor:
-    """Safety cost ``1{x > x_max - margin}`` (margin > 0: a stricter, training-only constraint).
-
-    Args:
-        state (Tensor): ``[*B, 2]`` outer state.
-        task (MotorCartTask): the safe set.
-        margin (float): tightening of the safe set in m. Defaults to 0.
-
-    Returns:
-        Tensor ``[*B, 1]`` of 0.0 / 1.0.
-    """
-    return (state[..., 0:1] > task.x_max - margin).to(state.dtype)
+    """Safety cost ``1{x > x_max - margin}`` ``[*B, 1]`` of outer states ``[*B, 2]``;
+    ``margin`` (m) > 0 is a stricter, training-only safe set."""
+    return wall_cost(state[..., 0:1], task, margin)
 
 
 def sample_initial_state(

@@ -15,11 +15,11 @@ transitions are bit-identical (paper Assumption 2). The inner update depends on
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, fields
 
 import torch
 
+from cascade_rl.plants.goal_task import GoalTask, goal_reward, wall_cost
 from cascade_rl.validation import check_positive
 
 __all__ = [
@@ -76,7 +76,7 @@ class QuadrotorParams:
 
 
 @dataclass
-class QuadrotorTask:
+class QuadrotorTask(GoalTask):
     """Goal-reaching task with a one-sided safe set (docs/spec.md §2).
 
     Args:
@@ -95,12 +95,6 @@ class QuadrotorTask:
     goal_bonus: float = 10.0
     distance_scale: float = 100.0
 
-    def __post_init__(self):
-        for name in ("goal_radius", "distance_scale"):
-            check_positive(name, getattr(self, name))
-        for name in ("goal_x", "goal_z", "x_max", "goal_bonus"):
-            if not math.isfinite(getattr(self, name)):
-                raise ValueError(f"{name} must be finite, got {getattr(self, name)}")
 
 
 def outer_step(
@@ -174,22 +168,13 @@ def reward(state: torch.Tensor, task: QuadrotorTask) -> torch.Tensor:
         Tensor ``[*B, 1]``.
     """
     d2 = (state[..., 0:1] - task.goal_x) ** 2 + (state[..., 2:3] - task.goal_z) ** 2
-    bonus = (d2 < task.goal_radius**2).to(state.dtype) * task.goal_bonus
-    return -d2 / task.distance_scale + bonus
+    return goal_reward(d2, task)
 
 
 def cost(state: torch.Tensor, task: QuadrotorTask, margin: float = 0.0) -> torch.Tensor:
-    """Safety cost ``1{p_x > x_max - margin}`` (margin > 0: a stricter, training-only constraint).
-
-    Args:
-        state (Tensor): ``[*B, 4]`` outer state.
-        task (QuadrotorTask): the safe set.
-        margin (float): tightening of the safe set in m. Defaults to 0.
-
-    Returns:
-        Tensor ``[*B, 1]`` of 0.0 / 1.0.
-    """
-    return (state[..., 0:1] > task.x_max - margin).to(state.dtype)
+    """Safety cost ``1{p_x > x_max - margin}`` ``[*B, 1]`` of outer states ``[*B, 4]``;
+    ``margin`` (m) > 0 is a stricter, training-only safe set."""
+    return wall_cost(state[..., 0:1], task, margin)
 
 
 def sample_initial_state(
