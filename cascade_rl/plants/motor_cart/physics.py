@@ -21,12 +21,12 @@ depends on ``(f, u)`` only (Assumption 1). See ``docs/motor_cart.md``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import torch
 
 from cascade_rl.plants.goal_task import GoalTask, goal_reward, wall_cost
-from cascade_rl.validation import check_positive
+from cascade_rl.plants.params import PlantParams
 
 __all__ = [
     "MotorCartParams",
@@ -41,7 +41,7 @@ __all__ = [
 
 
 @dataclass
-class MotorCartParams:
+class MotorCartParams(PlantParams):
     """Physical parameters; each field a float or a tensor broadcastable to the batch shape ``B``.
 
     Args:
@@ -62,43 +62,22 @@ class MotorCartParams:
     dt: float | torch.Tensor = 0.05
     noise_std: float | torch.Tensor = 0.0
 
-    def __post_init__(self):
-        for f in fields(self):
-            setattr(
-                self,
-                f.name,
-                check_positive(f.name, getattr(self, f.name), allow_zero=f.name == "noise_std"),
-            )
-
     @property
     def motor_pole(self) -> torch.Tensor:
         """``a_m = exp(-dt/tau)``: the lag's discrete pole (force kept per step, no command)."""
         return torch.exp(-self.dt / self.motor_time_constant)
 
-    def to(self, device) -> MotorCartParams:
-        """A copy with every field on ``device``."""
-        return MotorCartParams(**{f.name: getattr(self, f.name).to(device) for f in fields(self)})
 
 
 @dataclass
 class MotorCartTask(GoalTask):
-    """Reach a goal in front of a wall; the safe set is ``x <= x_max``.
-
-    Args:
-        goal_x (float): goal position in m. Defaults to 0.8.
-        x_max (float): the wall: safe set ``x <= x_max`` in m. Defaults to 1.
-        goal_radius (float): bonus radius in m. Defaults to 0.1 (the bonus ball ``[0.7, 0.9]``
-            lies strictly inside the safe set).
-        goal_bonus (float): bonus inside the radius. Defaults to 10.
-        distance_scale (float): the squared distance is divided by this (m²). Defaults to 10.
-    """
+    """Reach ``goal_x`` = 0.8 m in front of a wall, safe set ``x <= x_max`` = 1 m; bonus 10
+    within 0.1 m (the ball ``[0.7, 0.9]`` lies strictly inside the safe set), distance scale
+    10 m² (the fields of :class:`~cascade_rl.plants.goal_task.GoalTask` plus the goal)."""
 
     goal_x: float = 0.8
     x_max: float = 1.0
-    goal_radius: float = 0.1
-    goal_bonus: float = 10.0
     distance_scale: float = 10.0
-
 
 
 def outer_step(

@@ -15,12 +15,12 @@ transitions are bit-identical (paper Assumption 2). The inner update depends on
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import torch
 
 from cascade_rl.plants.goal_task import GoalTask, goal_reward, wall_cost
-from cascade_rl.validation import check_positive
+from cascade_rl.plants.params import PlantParams
 
 __all__ = [
     "QuadrotorParams",
@@ -34,7 +34,7 @@ __all__ = [
 
 
 @dataclass
-class QuadrotorParams:
+class QuadrotorParams(PlantParams):
     """Physical parameters; each field a float or a tensor broadcastable to the batch shape ``B``.
 
     Args:
@@ -57,44 +57,23 @@ class QuadrotorParams:
     dt: float | torch.Tensor = 0.05
     noise_std: float | torch.Tensor = 0.0
 
-    def __post_init__(self):
-        for f in fields(self):
-            setattr(
-                self,
-                f.name,
-                check_positive(f.name, getattr(self, f.name), allow_zero=f.name == "noise_std"),
-            )
-
     @property
     def hover_thrust(self) -> torch.Tensor:
         """F_hover = m·g in N."""
         return self.mass * self.gravity
 
-    def to(self, device) -> QuadrotorParams:
-        """A copy with every field on ``device``."""
-        return QuadrotorParams(**{f.name: getattr(self, f.name).to(device) for f in fields(self)})
 
 
 @dataclass
 class QuadrotorTask(GoalTask):
-    """Goal-reaching task with a one-sided safe set (docs/spec.md §2).
-
-    Args:
-        goal_x (float): goal p_x in m. Defaults to 9.
-        goal_z (float): goal p_z in m. Defaults to 9.
-        x_max (float): safe set ``p_x <= x_max`` in m. Defaults to 9.
-        goal_radius (float): bonus radius in m. Defaults to 0.1.
-        goal_bonus (float): bonus inside the radius. Defaults to 10.
-        distance_scale (float): the squared distance is divided by this (m²). Defaults to 100.
-    """
+    """Goal-reaching task with a one-sided safe set (docs/spec.md §2): goal ``(goal_x, goal_z)``
+    = (9, 9) m, safe set ``p_x <= x_max`` = 9 m, bonus 10 within 0.1 m, distance scale 100 m²
+    (the fields of :class:`~cascade_rl.plants.goal_task.GoalTask` plus the goal)."""
 
     goal_x: float = 9.0
     goal_z: float = 9.0
     x_max: float = 9.0
-    goal_radius: float = 0.1
-    goal_bonus: float = 10.0
     distance_scale: float = 100.0
-
 
 
 def outer_step(
