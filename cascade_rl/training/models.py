@@ -11,7 +11,9 @@ from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 
 __all__ = ["ObservationScaler", "make_actor", "make_critic", "GaussianHead"]
 
-#: Fixed affine scaling of the quadrotor's outer state: centre of the arena, typical spread.
+#: Default affine scaling: the quadrotor's outer state (centre of the arena, typical spread). The
+#: plants pass their own (``CascadePlant.obs_loc``/``obs_scale``, saved in the policy file's spec);
+#: the default only serves policy files written before the spec carried them.
 OBS_LOC = (5.0, 0.0, 5.0, 0.0)
 OBS_SCALE = (4.0, 1.5, 4.0, 1.5)
 

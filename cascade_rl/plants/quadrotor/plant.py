@@ -32,6 +32,9 @@ class QuadrotorPlant(CascadePlant):
     reference_index = 1
     control_index = 1
     curriculum_anchor = (8.925, 0.0, 9.0, 0.0)
+    #: fixed observation scaling of the networks: centre of the arena, typical spread
+    obs_loc = (5.0, 0.0, 5.0, 0.0)
+    obs_scale = (4.0, 1.5, 4.0, 1.5)
 
     def _params(self, env: QuadrotorEnvConfig) -> quad.QuadrotorParams:
         return quad.QuadrotorParams(noise_std=env.noise_std)
