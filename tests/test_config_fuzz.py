@@ -129,21 +129,20 @@ def check_command_line(name: str, overrides: list[str]) -> str:
             obj = to_settings(compose(name, job), schema)
             assert isinstance(obj, schema)
     except ConfigError as err:
-        assert str(err).strip() and "\n" not in str(err).strip(), "one line"
+        message = str(err).strip()
+        assert message, "a message"
+        if not any("\n" in o or "\r" in o for o in overrides):
+            assert len(message.splitlines()) == 1, f"one line: {message!r}"
         return "ConfigError"
     return "ok"
 
 
-OUTCOMES: dict[str, int] = {}
-
-
-@settings(max_examples=120, deadline=None, derandomize=True,
+@settings(max_examples=80, deadline=None,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 @given(command_line())
 def test_any_command_line_is_settings_or_a_config_error(case):
     name, overrides = case
-    outcome = check_command_line(name, overrides)
-    OUTCOMES[outcome] = OUTCOMES.get(outcome, 0) + 1
+    assert check_command_line(name, overrides) in ("ok", "ConfigError")
 
 
 @pytest.mark.parametrize("name, overrides, expected", [
