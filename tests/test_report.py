@@ -167,7 +167,7 @@ def test_wandb_offline_run_gets_table_and_images(sweep_dir, tmp_path, monkeypatc
     media = run / "files" / "media"
     assert len(list((media / "table").rglob("*.table.json"))) == 1
     names = sorted(p.name.split("_")[0] for p in (media / "images").rglob("*.png"))
-    assert names == ["bound", "failure", "tracking"]
+    assert names == ["bound", "certified", "failure", "tracking"]
     table = json.loads(next((media / "table").rglob("*.table.json")).read_text())
     assert table["columns"] == list(GRID_KEYS) and len(table["data"]) == 2
 
