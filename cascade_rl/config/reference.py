@@ -58,7 +58,7 @@ DESCRIPTIONS: dict[str, str] = {
     "algo.max_grad_norm": "gradient-norm clip, actor and critics separately",
     "algo.reward_scale": "rewards and costs are scaled by this before GAE (value-target normalisation)",
     "algo.normalize_advantage": "per-minibatch advantage normalisation",
-    "algo.early_stop": "stop at the first iterate that meets the SPEC §4 'trained' criterion",
+    "algo.early_stop": "stop at the first iterate that meets the docs/spec.md §4 'trained' criterion",
     # lagrangian
     "lagrangian.mode": "`dual_ascent` or `pid`",
     "lagrangian.delta": "failure tolerance delta of the constraint (paper: 0.025)",
@@ -82,7 +82,7 @@ DESCRIPTIONS: dict[str, str] = {
     "logger.mode": "wandb mode: `offline`, `online`, `disabled` (online if this or WANDB_MODE says so; `disabled` wins)",
     "logger.group": "wandb group (null: none)",
     # eval
-    "eval.num_initial_states": "N, the fixed evaluation initial conditions (SPEC §6)",
+    "eval.num_initial_states": "N, the fixed evaluation initial conditions (docs/spec.md §6)",
     "eval.seed": "seed of the N initial conditions (the same set for every gain pair)",
     "eval.every": "evaluate the deterministic policy every this many iterations",
     "eval.goal_distance": "'ends near the goal': mean final distance bound (the plant's outer-state units)",

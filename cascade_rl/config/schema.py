@@ -88,6 +88,16 @@ class AlgoConfig:
         _range(f"{p}.reward_scale", self.reward_scale, 0, None, lo_open=True)
 
 
+def _check_dual_ascent(p: str, cfg) -> None:
+    """The dual-ascent steps of a multiplier: ``lambda_0``, ``lr``, ``lr_up``, ``lambda_max``."""
+    _range(f"{p}.lambda_0", cfg.lambda_0, 0, None)
+    _range(f"{p}.lr", cfg.lr, 0, None, lo_open=True)
+    if cfg.lr_up is not None:
+        _range(f"{p}.lr_up", cfg.lr_up, 0, None, lo_open=True)
+    if cfg.lambda_max is not None:
+        _range(f"{p}.lambda_max", cfg.lambda_max, cfg.lambda_0, None)
+
+
 @dataclass
 class LagrangianConfig:
     """The multiplier (:class:`~cascade_rl.objectives.LagrangeMultiplier`)."""
@@ -107,12 +117,7 @@ class LagrangianConfig:
     def check(self, p: str) -> None:
         _choice(f"{p}.mode", self.mode, ("dual_ascent", "pid"))
         _range(f"{p}.delta", self.delta, 0, 1, lo_open=True, hi_open=True)
-        _range(f"{p}.lambda_0", self.lambda_0, 0, None)
-        _range(f"{p}.lr", self.lr, 0, None, lo_open=True)
-        if self.lr_up is not None:
-            _range(f"{p}.lr_up", self.lr_up, 0, None, lo_open=True)
-        if self.lambda_max is not None:
-            _range(f"{p}.lambda_max", self.lambda_max, self.lambda_0, None)
+        _check_dual_ascent(p, self)
         for k in ("kp", "ki", "kd"):
             _range(f"{p}.{k}", getattr(self, k), 0, None)
         for k in ("ema_alpha_p", "ema_alpha_d"):
@@ -203,12 +208,7 @@ class ConstraintConfig:
     def check(self, p: str) -> None:
         _choice(f"{p}.kind", self.kind, CONSTRAINT_KINDS)
         _range(f"{p}.d_max", self.d_max, 0, None, lo_open=True)
-        _range(f"{p}.lambda_0", self.lambda_0, 0, None)
-        _range(f"{p}.lr", self.lr, 0, None, lo_open=True)
-        if self.lr_up is not None:
-            _range(f"{p}.lr_up", self.lr_up, 0, None, lo_open=True)
-        if self.lambda_max is not None:
-            _range(f"{p}.lambda_max", self.lambda_max, self.lambda_0, None)
+        _check_dual_ascent(p, self)
         _range(f"{p}.coeff", self.coeff, 0, None)
         _choice(f"{p}.measure", self.measure, ("sampled", "deterministic"))
         _choice(f"{p}.penalize", self.penalize, ("policy", "reward"))
