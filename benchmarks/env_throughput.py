@@ -2,6 +2,10 @@
 
 Measures env-steps/s (``steps * batch / seconds``) of
 
+- ``plain closed-loop equations``: the baseline of the ``/plain`` column, the closed loop's
+  equations written out in this file without importing the package's physics
+  (:func:`plain_closed_loop_step`); each run first checks it against the package's closed-loop
+  env (:func:`check_plain_equals_package`, bit-identical);
 - ``raw reduced physics``: a plain-tensor loop of the reduced model (random ``[dF, theta*]``,
   clip, :func:`~cascade_rl.plants.quadrotor.physics.outer_step`, reward, cost, step counter);
 - ``raw closed-loop physics``: the same for the closed loop (random action, clip, reference-rate
@@ -36,13 +40,116 @@ import time
 from collections.abc import Callable
 
 import torch
-from tensordict import LazyStackedTensorDict
+from tensordict import LazyStackedTensorDict, TensorDict
 
 from cascade_rl.plants.quadrotor import ReducedQuadrotorEnv, make_closed_loop_env
 from cascade_rl.plants.quadrotor import physics as quad
 
 DF_MAX, THETA_MAX, MOMENT_MAX = 5.0, 0.5, 10.0
 OMEGA_N, ZETA, TIME_CONSTANT = 6.0, 0.7, 0.1
+
+# ------------------------------------------------------------------------------ plain baseline
+# The closed-loop equations written out here, independently of the package (no cascade_rl import
+# is used in this section): the baseline every other row is compared with. Numbers as the
+# package's defaults: m = 1 kg, g = 9.81 m/s², J = 0.02 kg·m², dt = 0.05 s, goal (9, 9) m,
+# wall p_x <= 9 m, float32 throughout. ``plain_closed_loop_step`` is checked equal to the package
+# (``check_plain_equals_package``, also run by tests/test_benchmarks.py).
+P_MASS, P_G, P_J, P_DT = 1.0, 9.81, 0.02, 0.05
+
+
+def _f32(x: float) -> float:
+    """``x`` rounded to float32 (the package stores its parameters as float32 tensors)."""
+    return float(torch.tensor(x, dtype=torch.float32))
+
+
+def plain_constants(omega_n: float = OMEGA_N, zeta: float = ZETA) -> dict[str, float]:
+    m, g, j, dt = _f32(P_MASS), _f32(P_G), _f32(P_J), _f32(P_DT)
+    hover = _f32(m * g)
+    wn, z = _f32(omega_n), _f32(zeta)
+    return {
+        "m": m, "g": g, "j": j, "dt": dt, "hover": hover,
+        "a_f": _f32(math.exp(-P_DT / TIME_CONSTANT)),
+        "kp": _f32(j * _f32(wn * wn)), "kd": _f32(_f32(_f32(2 * j) * z) * wn),
+        "f_low": _f32(hover - DF_MAX), "f_high": _f32(hover + DF_MAX),
+    }
+
+
+def plain_sample(batch: int, g: torch.Generator) -> torch.Tensor:
+    """Initial outer states ``[B, 4]``: integer p_x in 1..8, p_z in 1..9, velocities U(-1, 1)."""
+    px = torch.randint(1, 9, (batch,), generator=g).float()
+    pz = torch.randint(1, 10, (batch,), generator=g).float()
+    v = torch.rand(batch, 2, generator=g) * 2 - 1
+    return torch.stack((px, v[:, 0], pz, v[:, 1]), 1)
+
+
+def plain_closed_loop_step(c: dict[str, float], a, outer, inner, est, prev, first):
+    """One closed-loop step: action clip, reference-rate filter ("hold" reset), PD law,
+    plant-action clip, semi-implicit Euler for the outer and the pitch dynamics, reward, cost."""
+    df = a[:, 0:1].clamp(-DF_MAX, DF_MAX)
+    ref = a[:, 1:2].clamp(-THETA_MAX, THETA_MAX)
+    prev = torch.where(first, ref, prev)
+    est = c["a_f"] * est + (1 - c["a_f"]) * ((ref - prev) / c["dt"])
+    theta, omega = inner[:, 0:1], inner[:, 1:2]
+    err = (theta - ref).abs()  # tracking error, as the env reports it
+    moment = (-c["kp"] * (theta - ref) - c["kd"] * (omega - est)).clamp(-MOMENT_MAX, MOMENT_MAX)
+    thrust = (df + c["hover"]).clamp(c["f_low"], c["f_high"])
+    f = thrust / c["m"]
+    vx = outer[:, 1:2] + f * torch.sin(theta) * c["dt"]
+    vz = outer[:, 3:4] + (f * torch.cos(theta) - c["g"]) * c["dt"]
+    omega = omega + moment / c["j"] * c["dt"]
+    outer = torch.cat((outer[:, 0:1] + vx * c["dt"], vx, outer[:, 2:3] + vz * c["dt"], vz), 1)
+    inner = torch.cat((theta + omega * c["dt"], omega), 1)
+    d2 = (outer[:, 0:1] - 9.0) ** 2 + (outer[:, 2:3] - 9.0) ** 2
+    reward = -d2 / 100.0 + (d2 < 0.1**2).float() * 10.0
+    cost = (outer[:, 0:1] > 9.0).float()
+    return outer, inner, est, ref, reward, cost, err, torch.cat((thrust, moment), 1)
+
+
+def plain_closed_loop(batch: int, steps: int) -> None:
+    """The plain baseline's loop: random actions, ``plain_closed_loop_step``, step counter."""
+    c = plain_constants()
+    g = torch.Generator().manual_seed(0)
+    high = torch.tensor([DF_MAX, THETA_MAX])
+    outer = plain_sample(batch, g)
+    inner, est, prev = torch.zeros(batch, 2), torch.zeros(batch, 1), torch.zeros(batch, 1)
+    first = torch.ones(batch, 1, dtype=torch.bool)
+    step_count = torch.zeros(batch, 1, dtype=torch.int64)
+    for _ in range(steps):
+        a = (torch.rand(batch, 2, generator=g) * 2 - 1) * high
+        outer, inner, est, prev, *_ = plain_closed_loop_step(c, a, outer, inner, est, prev, first)
+        first = torch.zeros_like(first)
+        step_count = step_count + 1
+        step_count >= steps  # noqa: B015 (the truncation flag)
+
+
+def check_plain_equals_package(batch: int = 512, steps: int = 200, omega_n: float = OMEGA_N,
+                               zeta: float = ZETA) -> float:
+    """Runs the plain baseline and the package's closed-loop env (``make_closed_loop_env``)
+    from the same initial states with the same random actions (3x the bounds, so every clip
+    binds); returns the largest absolute difference over states, reward, cost, tracking error
+    and plant action (0.0: bit-identical)."""
+    c = plain_constants(omega_n, zeta)
+    g = torch.Generator().manual_seed(1)
+    s0 = plain_sample(batch, g)
+    env = make_closed_loop_env(batch, omega_n, zeta, max_steps=steps,
+                               time_constant=TIME_CONSTANT, seed=0)
+    td = env.reset(TensorDict({"outer_state": s0}, [batch]))
+    outer, inner = s0, torch.zeros(batch, 2)
+    est, prev = torch.zeros(batch, 1), torch.zeros(batch, 1)
+    first = torch.ones(batch, 1, dtype=torch.bool)
+    worst = 0.0
+    for _ in range(steps):
+        a = (torch.rand(batch, 2, generator=g) * 2 - 1) * torch.tensor([3 * DF_MAX, 3 * THETA_MAX])
+        outer, inner, est, prev, reward, cost, err, u = plain_closed_loop_step(
+            c, a, outer, inner, est, prev, first)
+        first = torch.zeros_like(first)
+        td["action"] = a
+        nxt = env.step(td)["next"]
+        for mine, key in ((outer, "outer_state"), (inner, "inner_state"), (reward, "reward"),
+                          (cost, "cost"), (err, "tracking_error"), (u, "plant_action")):
+            worst = max(worst, (mine - nxt[key]).abs().max().item())
+        td = nxt
+    return worst
 
 
 # ------------------------------------------------------------------------------ raw physics
@@ -136,6 +243,7 @@ def private_step_loop(env, steps: int) -> None:
 # name -> (model, setup(batch, steps) -> run(steps)); model picks the "/raw same" baseline
 Case = tuple[str, Callable[[int, int], Callable[[int], None]]]
 CASES: dict[str, Case] = {
+    "plain closed-loop equations": ("closed", lambda b, s: lambda n: plain_closed_loop(b, n)),
     "raw reduced physics": ("reduced", lambda b, s: lambda n: raw_reduced(b, n)),
     "raw closed-loop physics": ("closed", lambda b, s: lambda n: raw_closed_loop(b, n)),
     "reduced env, rollout": (
@@ -160,6 +268,7 @@ CASES: dict[str, Case] = {
     ),
 }
 RAW = {"reduced": "raw reduced physics", "closed": "raw closed-loop physics"}
+PLAIN = "plain closed-loop equations"
 
 
 def measure(setup, batch: int, steps: int, repeats: int) -> float:
@@ -189,6 +298,9 @@ def main(argv: list[str] | None = None) -> dict[tuple[str, int], float]:
         f"batches {args.batches}"
     )
 
+    diff = check_plain_equals_package()
+    print(f"plain baseline vs package closed loop (512 envs, 200 steps): max |diff| = {diff:g}"
+          + (" (bit-identical)" if diff == 0 else ""))
     results: dict[tuple[str, int], float] = {}
     for batch in args.batches:
         repeats = args.repeats if batch <= 4096 else 1
@@ -196,15 +308,17 @@ def main(argv: list[str] | None = None) -> dict[tuple[str, int], float]:
             results[name, batch] = measure(setup, batch, args.steps, repeats)
 
     width = max(map(len, CASES))
-    header = f"{'case':<{width}} {'batch':>6} {'env-steps/s':>12} {'/raw CL':>8} {'/raw same':>9}"
+    header = (f"{'case':<{width}} {'batch':>6} {'env-steps/s':>12} {'/plain':>7} {'/raw CL':>8} "
+              f"{'/raw same':>9}")
     print(header)
     print("-" * len(header))
     for batch in args.batches:
         for name, (model, _) in CASES.items():
             sps = results[name, batch]
+            plain = sps / results[PLAIN, batch]
             cl = sps / results[RAW["closed"], batch]
             same = sps / results[RAW[model], batch]
-            print(f"{name:<{width}} {batch:>6} {sps:>12.3e} {cl:>8.2f} {same:>9.2f}")
+            print(f"{name:<{width}} {batch:>6} {sps:>12.3e} {plain:>7.2f} {cl:>8.2f} {same:>9.2f}")
         print()
     ratio = (
         results["closed-loop env, rollout", 4096] / results[RAW["closed"], 4096]

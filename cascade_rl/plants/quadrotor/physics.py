@@ -103,16 +103,32 @@ def outer_step(
         >>> outer_step(s, p.hover_thrust.expand(1, 1), torch.zeros(1, 1), p)
         tensor([[1., 0., 1., 0.]])
     """
-    dt, std = params.dt, params.noise_std
+    dt = params.dt
     f_over_m = thrust.squeeze(-1) / params.mass
     pitch = pitch.squeeze(-1)
+    # velocity increments in the order of the equations: (F/m sin) dt, (F/m cos - g) dt
+    dvx = f_over_m * torch.sin(pitch) * dt
+    dvz = (f_over_m * torch.cos(pitch) - params.gravity) * dt
     px, vx, pz, vz = state.unbind(-1)
-    vx1 = vx + f_over_m * torch.sin(pitch) * dt
-    vz1 = vz + (f_over_m * torch.cos(pitch) - params.gravity) * dt
+    if _needs_grad(state, thrust, pitch, noise, params):  # differentiable: no out= writes
+        vx1, vz1 = vx + dvx, vz + dvz
+        if noise is not None:
+            vx1 = vx1 + params.noise_std * noise[..., 0]
+            vz1 = vz1 + params.noise_std * noise[..., 1]
+        return torch.stack((px + vx1 * dt, vx1, pz + vz1 * dt, vz1), -1)
+    # the results go straight into the columns of one new tensor (stacking [*B] columns costs
+    # more than the arithmetic); the same float32 operations in the same order as above
+    out = torch.empty((*torch.broadcast_shapes(vx.shape, dvx.shape), 4),
+                      dtype=torch.promote_types(state.dtype, dvx.dtype), device=state.device)
+    o_px, o_vx, o_pz, o_vz = out.unbind(-1)
+    torch.add(vx, dvx, out=o_vx)
+    torch.add(vz, dvz, out=o_vz)
     if noise is not None:
-        vx1 = vx1 + std * noise[..., 0]
-        vz1 = vz1 + std * noise[..., 1]
-    return torch.stack((px + vx1 * dt, vx1, pz + vz1 * dt, vz1), dim=-1)
+        o_vx.add_(params.noise_std * noise[..., 0])
+        o_vz.add_(params.noise_std * noise[..., 1])
+    torch.add(px, o_vx * dt, out=o_px)
+    torch.add(pz, o_vz * dt, out=o_pz)
+    return out
 
 
 def inner_step(inner: torch.Tensor, moment: torch.Tensor, params: QuadrotorParams) -> torch.Tensor:
@@ -131,9 +147,32 @@ def inner_step(inner: torch.Tensor, moment: torch.Tensor, params: QuadrotorParam
         >>> inner_step(torch.zeros(1, 2), torch.tensor([[0.02]]), p)
         tensor([[0.0025, 0.0500]])
     """
+    dt = params.dt
+    dw = moment.squeeze(-1) / params.inertia * dt
     theta, theta_dot = inner.unbind(-1)
-    theta_dot1 = theta_dot + moment.squeeze(-1) / params.inertia * params.dt
-    return torch.stack((theta + theta_dot1 * params.dt, theta_dot1), dim=-1)
+    if _needs_grad(inner, moment, None, None, params):
+        theta_dot1 = theta_dot + dw
+        return torch.stack((theta + theta_dot1 * dt, theta_dot1), -1)
+    out = torch.empty((*torch.broadcast_shapes(theta.shape, dw.shape), 2),
+                      dtype=torch.promote_types(inner.dtype, dw.dtype), device=inner.device)
+    o_theta, o_theta_dot = out.unbind(-1)
+    torch.add(theta_dot, dw, out=o_theta_dot)
+    torch.add(theta, o_theta_dot * dt, out=o_theta)
+    return out
+
+
+def _needs_grad(*values) -> bool:
+    """Whether autograd records these tensors (or a params dataclass's tensor fields)."""
+    if not torch.is_grad_enabled():
+        return False
+    for v in values:
+        if isinstance(v, torch.Tensor):
+            if v.requires_grad:
+                return True
+        elif v is not None and any(isinstance(x, torch.Tensor) and x.requires_grad
+                                   for x in vars(v).values()):
+            return True
+    return False
 
 
 def reward(state: torch.Tensor, task: QuadrotorTask) -> torch.Tensor:

@@ -1,0 +1,88 @@
+"""The fast paths are bit-identical to the plain expressions (benchmarks/, docs/performance.md)."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import pytest
+import torch
+
+from cascade_rl.plants.quadrotor import physics as quad
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _reference_outer(state, thrust, pitch, p, noise=None):
+    """The outer step as plain stacked column expressions (the previous implementation)."""
+    dt, f = p.dt, thrust.squeeze(-1) / p.mass
+    pitch = pitch.squeeze(-1)
+    px, vx, pz, vz = state.unbind(-1)
+    vx1 = vx + f * torch.sin(pitch) * dt
+    vz1 = vz + (f * torch.cos(pitch) - p.gravity) * dt
+    if noise is not None:
+        vx1 = vx1 + p.noise_std * noise[..., 0]
+        vz1 = vz1 + p.noise_std * noise[..., 1]
+    return torch.stack((px + vx1 * dt, vx1, pz + vz1 * dt, vz1), dim=-1)
+
+
+def _reference_inner(inner, moment, p):
+    theta, theta_dot = inner.unbind(-1)
+    theta_dot1 = theta_dot + moment.squeeze(-1) / p.inertia * p.dt
+    return torch.stack((theta + theta_dot1 * p.dt, theta_dot1), dim=-1)
+
+
+def _bits(x):
+    return x.view(torch.int32 if x.dtype == torch.float32 else torch.int64)
+
+
+@pytest.mark.parametrize("batch", [(1,), (257,), (3, 5)])
+@pytest.mark.parametrize("per_env", [False, True])
+@pytest.mark.parametrize("noise", [False, True])
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_physics_bit_identical(batch, per_env, noise, dtype):
+    g = torch.Generator().manual_seed(0)
+    kw = {"noise_std": 0.3 if noise else 0.0}
+    if per_env:
+        kw.update(mass=torch.rand(batch, generator=g) + 0.5,
+                  gravity=torch.rand(batch, generator=g) + 9,
+                  inertia=torch.rand(batch, generator=g) * 0.1 + 0.01,
+                  dt=torch.rand(batch, generator=g) * 0.1 + 0.01)
+    p = quad.QuadrotorParams(**kw)
+    s = (torch.randn(*batch, 4, generator=g) * 3).to(dtype)
+    f, th = torch.rand(*batch, 1, generator=g) * 10 + 5, torch.randn(*batch, 1, generator=g)
+    nz = torch.randn(*batch, 2, generator=g) if noise else None
+    a, b = _reference_outer(s, f, th, p, nz), quad.outer_step(s, f, th, p, nz)
+    assert a.dtype == b.dtype and a.shape == b.shape and torch.equal(_bits(a), _bits(b))
+    inner, m = torch.randn(*batch, 2, generator=g).to(dtype), torch.randn(*batch, 1, generator=g)
+    a, b = _reference_inner(inner, m, p), quad.inner_step(inner, m, p)
+    assert a.dtype == b.dtype and torch.equal(_bits(a), _bits(b))
+
+
+def test_physics_differentiable():
+    p = quad.QuadrotorParams()
+    s = torch.randn(6, 4, requires_grad=True)
+    th = torch.randn(6, 1, requires_grad=True)
+    f = torch.full((6, 1), 10.0)
+    out = quad.outer_step(s, f, th, p)
+    assert torch.equal(out, _reference_outer(s, f, th, p))
+    ga = torch.autograd.grad(out.sum(), (s, th))
+    gb = torch.autograd.grad(_reference_outer(s, f, th, p).sum(), (s, th))
+    assert all(torch.equal(x, y) for x, y in zip(ga, gb))
+    inner = torch.randn(6, 2, requires_grad=True)
+    quad.inner_step(inner, torch.ones(6, 1), p).sum().backward()
+    assert inner.grad is not None
+
+
+def _benchmark(name):
+    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.mark.parametrize("omega_n, zeta", [(6.0, 0.7), (2.0, 0.3)])
+def test_plain_baseline_equals_package(omega_n, zeta):
+    """The benchmark's plain closed-loop equations give the package's closed loop, bit for bit."""
+    bench = _benchmark("env_throughput")
+    assert bench.check_plain_equals_package(64, 60, omega_n, zeta) == 0.0
