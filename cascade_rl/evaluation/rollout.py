@@ -13,7 +13,7 @@ import math
 import torch
 from tensordict import TensorDict
 from torchrl.envs import EnvBase
-from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
+from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from cascade_rl.envs.base import OUTER_STATE
 from cascade_rl.plants import CascadePlant
@@ -75,21 +75,31 @@ def rollout_records(env: EnvBase, policy, initial_states: torch.Tensor, *,
     td = env.reset(TensorDict({OUTER_STATE: initial_states.to(env.device)}, env.batch_size))
     closed = "tracking_error" in env.observation_spec.keys()
     keys = ["cost", "reward"] + (["tracking_error", "plant_action"] if closed else [])
-    record: dict[str, list] = {k: [] for k in keys + ["reference"]}
     ref_i, ctrl_i = plant.reference_index, plant.control_index
+    # preallocated [*B, T] records, one column written per step (no lists, no final stack)
+    shape = (*env.batch_size, steps)
+    record = {k: None for k in ["reference", *keys]}
     xi0 = final = None
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         for t in range(steps):
             td = env.step(policy(td))
-            record["reference"].append(td.get("action")[..., ref_i])
+            nxt = td.get("next")
+            values = [td.get("action")[..., ref_i]]
             for k in keys:
-                v = td.get(("next", k))
-                record[k].append(v[..., ctrl_i] if k == "plant_action" else v[..., 0])
+                v = nxt.get(k)
+                values.append(v[..., ctrl_i] if k == "plant_action" else v[..., 0])
+            for k, v in zip(record, values):
+                if record[k] is None:
+                    record[k] = torch.empty(shape, dtype=v.dtype, device=v.device)
+                record[k].select(-1, t).copy_(v)
             if closed and t == 0:
                 xi0 = plant.initial_error_state(td, env, gains)
-            final = td.get(("next", OUTER_STATE))
-            td = step_mdp(td)
-    out = {k: torch.stack(v, -1) for k, v in record.items()}
+            final = nxt.get(OUTER_STATE)
+            # the next step's input is the "next" entry (what step_mdp would keep of it: every
+            # state entry the env reads and the observation the policy reads); the root's
+            # transient keys and the reward are not carried
+            td = nxt
+    out = dict(record)
     if closed:
         out["control"] = out.pop("plant_action")
         out["xi0"] = xi0

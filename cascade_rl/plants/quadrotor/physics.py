@@ -118,7 +118,7 @@ def outer_step(
         return torch.stack((px + vx1 * dt, vx1, pz + vz1 * dt, vz1), -1)
     # the results go straight into the columns of one new tensor (stacking [*B] columns costs
     # more than the arithmetic); the same float32 operations in the same order as above
-    out = torch.empty((*torch.broadcast_shapes(vx.shape, dvx.shape), 4),
+    out = torch.empty((*_broadcast(vx.shape, dvx.shape), 4),
                       dtype=torch.promote_types(state.dtype, dvx.dtype), device=state.device)
     o_px, o_vx, o_pz, o_vz = out.unbind(-1)
     torch.add(vx, dvx, out=o_vx)
@@ -153,12 +153,17 @@ def inner_step(inner: torch.Tensor, moment: torch.Tensor, params: QuadrotorParam
     if _needs_grad(inner, moment, None, None, params):
         theta_dot1 = theta_dot + dw
         return torch.stack((theta + theta_dot1 * dt, theta_dot1), -1)
-    out = torch.empty((*torch.broadcast_shapes(theta.shape, dw.shape), 2),
+    out = torch.empty((*_broadcast(theta.shape, dw.shape), 2),
                       dtype=torch.promote_types(inner.dtype, dw.dtype), device=inner.device)
     o_theta, o_theta_dot = out.unbind(-1)
     torch.add(theta_dot, dw, out=o_theta_dot)
     torch.add(theta, o_theta_dot * dt, out=o_theta)
     return out
+
+
+def _broadcast(a: torch.Size, b: torch.Size) -> torch.Size:
+    """``torch.broadcast_shapes(a, b)``, without its cost when the shapes match."""
+    return a if a == b else torch.broadcast_shapes(a, b)
 
 
 def _needs_grad(*values) -> bool:
