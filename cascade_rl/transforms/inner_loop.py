@@ -130,6 +130,11 @@ class InnerLoop(Transform):
                           ("_tracked_idx", self.tracked_index),
                           ("_assemble", sorted(range(len(order)), key=order.__getitem__))):
             self.register_buffer(name, torch.tensor(idx, dtype=torch.long), persistent=False)
+        # the same entries as plain slices (views, cheaper than index_select) where they are
+        # contiguous ascending runs; None where not
+        self._ref_sl, self._feed_sl, self._tracked_sl, self._ctrl_sl, self._pfeed_sl = map(
+            as_slice, (self.reference_index, self.feedthrough_index, self.tracked_index,
+                       self.control_index, self.plant_feed_index))
         self.state_size = int(getattr(controller, "state_size", 0))
         if self.state_size < 0:
             raise ValueError(f"controller.state_size must be >= 0, got {self.state_size}")
@@ -164,7 +169,7 @@ class InnerLoop(Transform):
             action = action.to(self._low.dtype)
         check_finite("action", action)
         action = torch.clamp(action, self._low, self._high)
-        ref = action.index_select(-1, self._ref_idx)
+        ref = take(action, self._ref_sl, self._ref_idx)
         x = tensordict.get(self.inner_state_key)
         extras = [tensordict.get(k, None) for k in self.controller_keys]
         for key, value in zip(self.controller_keys, extras):
@@ -179,13 +184,20 @@ class InnerLoop(Transform):
             tensordict.set(self.controller_state_update_key, state)  # _step carries it to "next"
         else:
             u = self.controller(ref, x, *extras)
-        feed = action.index_select(-1, self._feed_idx) + self.feedthrough_offset
+        feed = take(action, self._feed_sl, self._feed_idx) + self.feedthrough_offset
         # [u, feed-through] in the plant action's order
-        plant = torch.cat((u, feed), -1).index_select(-1, self._assemble)
+        if self._ctrl_sl is not None and self._pfeed_sl is not None and u.shape[:-1] == \
+                feed.shape[:-1]:  # two column copies into one new tensor (what cat would copy)
+            plant = torch.empty((*u.shape[:-1], self.n_plant),
+                                dtype=torch.promote_types(u.dtype, feed.dtype), device=u.device)
+            plant[..., self._ctrl_sl].copy_(u)
+            plant[..., self._pfeed_sl].copy_(feed)
+        else:
+            plant = torch.cat((u, feed), -1).index_select(-1, self._assemble)
         tensordict.set(self.action_key, plant)
         tensordict.set(self.plant_action_key, plant)
         tensordict.set(self.tracking_error_key,
-                       (x.index_select(-1, self._tracked_idx) - ref).abs())
+                       (take(x, self._tracked_sl, self._tracked_idx) - ref).abs())
         return tensordict
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase):
@@ -264,6 +276,19 @@ class InnerLoop(Transform):
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         raise NotImplementedError("InnerLoop reads the plant state: it only runs inside an env.")
+
+
+def as_slice(index: Sequence[int]) -> slice | None:
+    """``slice(a, a + n)`` if ``index`` is the run ``[a, a+1, ..., a+n-1]`` (n >= 1), else None."""
+    index = list(index)
+    if index and index == list(range(index[0], index[0] + len(index))) and index[0] >= 0:
+        return slice(index[0], index[0] + len(index))
+    return None
+
+
+def take(x: torch.Tensor, sl: slice | None, index: torch.Tensor) -> torch.Tensor:
+    """``x[..., index]`` along the last dim: a view through ``sl`` if given, else a copy."""
+    return x[..., sl] if sl is not None else x.index_select(-1, index)
 
 
 def _deep_clone(transform: Transform) -> Transform:

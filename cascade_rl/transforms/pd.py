@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Sequence
 
 import torch
@@ -9,7 +10,7 @@ from tensordict.utils import NestedKey
 from torchrl.data import TensorSpec
 
 from cascade_rl.transforms.controller import InnerLoopController
-from cascade_rl.transforms.inner_loop import InnerLoop
+from cascade_rl.transforms.inner_loop import InnerLoop, as_slice, take
 from cascade_rl.validation import check_positive
 
 __all__ = ["PDController", "PDInnerLoop"]
@@ -63,6 +64,8 @@ class PDController(InnerLoopController):
         self.position_index, self.rate_index = list(position_index), list(rate_index)
         self.register_buffer("_pos_idx", torch.tensor(self.position_index), persistent=False)
         self.register_buffer("_rate_idx", torch.tensor(self.rate_index), persistent=False)
+        self._pos_sl, self._rate_sl = as_slice(self.position_index), as_slice(self.rate_index)
+        self._gain_cache: tuple | None = None
 
     def _check_together(self, gains: dict[str, torch.Tensor]) -> None:
         inertia = getattr(self, "inertia", None)
@@ -76,11 +79,31 @@ class PDController(InnerLoopController):
     def forward(
         self, reference: torch.Tensor, inner_state: torch.Tensor, reference_rate: torch.Tensor
     ) -> torch.Tensor:
-        wn, zeta, j = self.column("omega_n"), self.column("zeta"), self.inertia
-        kp, kd = j * wn**2, 2 * j * zeta * wn
-        x = inner_state.index_select(-1, self._pos_idx)
-        x_dot = inner_state.index_select(-1, self._rate_idx)
+        kp, kd = self._pd_gains()
+        x = take(inner_state, self._pos_sl, self._pos_idx)
+        x_dot = take(inner_state, self._rate_sl, self._rate_idx)
         return -kp * (x - reference) - kd * (x_dot - reference_rate)
+
+
+    def _pd_gains(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """``K_p = J ω_n²``, ``K_d = 2 J ζ ω_n`` (broadcastable to ``[*B, 1]``), computed again
+        only when a gain tensor is replaced or changed in place (or autograd tracks one)."""
+        tensors = (self.omega_n, self.zeta, self.inertia)
+        try:
+            key = tuple(t._version for t in tensors)
+        except RuntimeError:  # inference tensors carry no version counter: no cache
+            key = None
+        cache = self._gain_cache
+        if (key is not None and cache is not None and cache[1] == key
+                and all(a is b for a, b in zip(cache[0], tensors))):
+            return cache[2]
+        cacheable = key is not None and not any(t.requires_grad for t in tensors)
+        # normal tensors even under inference_mode, so a cached gain may be used outside it
+        with torch.inference_mode(False) if cacheable else contextlib.nullcontext():
+            wn, zeta, j = self.column("omega_n"), self.column("zeta"), self.inertia
+            gains = (j * wn**2, 2 * j * zeta * wn)
+        self._gain_cache = (tensors, key, gains) if cacheable else None
+        return gains
 
 
 class PDInnerLoop(InnerLoop):

@@ -11,7 +11,7 @@ from tensordict.utils import NestedKey, expand_as_right
 from torchrl.data import Binary, Composite, Unbounded
 from torchrl.envs.transforms import Transform
 
-from cascade_rl.transforms.inner_loop import _deep_clone
+from cascade_rl.transforms.inner_loop import _deep_clone, as_slice, take
 from cascade_rl.validation import check_positive
 
 __all__ = ["ReferenceRateFilter"]
@@ -94,6 +94,7 @@ class ReferenceRateFilter(Transform):
         self.prev_key, self.init_key = prev_key, init_key
         self.reset_mode = reset_mode
         self.register_buffer("_index", torch.tensor(index), persistent=False)
+        self._slice = as_slice(index)
         self._bounds: tuple[torch.Tensor, torch.Tensor] | None = None
 
     def _state_keys(self):
@@ -113,11 +114,13 @@ class ReferenceRateFilter(Transform):
                              f"reference filter reads entries {list(self.index)}), got shape "
                              f"{tuple(action.shape)}")
         # a float64 action is cast to the filter's dtype, as the inner loop and the envs do
-        ref = action.index_select(-1, self._index).to(prev.dtype)
         if self._bounds is None and self.parent is not None:
             self._read_bounds(self.parent.full_action_spec[self.action_key])
         if self._bounds is not None:  # the plant sees the clipped reference: so must the filter
-            ref = torch.clamp(ref, *self._bounds)
+            # (a view of the entries is enough: clamp makes the new tensor)
+            ref = torch.clamp(take(action, self._slice, self._index).to(prev.dtype), *self._bounds)
+        else:
+            ref = action.index_select(-1, self._index).to(prev.dtype)
         if self.reset_mode == "hold":
             prev = torch.where(tensordict.get(self.init_key), ref, prev)
         raw = (ref - prev) / self.dt
