@@ -15,13 +15,19 @@ Measures env-steps/s (``steps * batch / seconds``) of
 - ``reduced env, rollout``: ``ReducedQuadrotorEnv(...).rollout(T, break_when_any_done=False)``
   with the random policy (``policy=None``: ``env.rand_action``);
 - ``closed-loop env, rollout``: the same on ``make_closed_loop_env(...)``;
+- ``reduced env, rollout_records`` / ``closed-loop env, rollout_records``:
+  :func:`~cascade_rl.evaluation.rollout.rollout_records` with a random policy module (the path
+  the sweep, transfer and evaluation use: preallocated records, the ``"next"`` entry as the
+  next input instead of ``step_mdp``); the ratio the issue's goal (>= 0.5x plain) is about;
 - variants that cut TorchRL overhead without touching the env code: the loop ``rollout`` runs
   (``env.step_and_maybe_reset``) written out, keeping every step in a
   ``LazyStackedTensorDict`` (same data, no final ``torch.stack`` copy) or storing nothing, and a
   loop on ``env._step`` (skips ``EnvBase.step``'s checks, done completion and ``step_mdp``;
   nothing stored, private API: for profiling only).
 
-Every run starts from a reset and lasts ``--steps`` steps; the envs get ``max_steps = --steps``
+Figures are the best of ``--repeats`` timed runs, interleaved case by case in one process, so
+a shared machine's load spreads over every row alike. Every run starts from a reset and lasts
+``--steps`` steps; the envs get ``max_steps = --steps``
 so no row pays for mid-run resets. Each figure is the best of a few timed runs after a short
 warm-up. ``/raw CL`` is the ratio to raw closed-loop physics at the same batch size, ``/raw
 same`` the ratio to the raw physics of the same model (reduced rows to raw reduced physics).
@@ -41,10 +47,14 @@ from collections.abc import Callable
 
 import torch
 from tensordict import LazyStackedTensorDict, TensorDict
+from tensordict.nn import TensorDictModule
 
+from cascade_rl.evaluation.rollout import rollout_records
+from cascade_rl.plants import get_plant
 from cascade_rl.plants.quadrotor import ReducedQuadrotorEnv, make_closed_loop_env
 from cascade_rl.plants.quadrotor import physics as quad
 
+QUAD = get_plant("quadrotor")
 DF_MAX, THETA_MAX, MOMENT_MAX = 5.0, 0.5, 10.0
 OMEGA_N, ZETA, TIME_CONSTANT = 6.0, 0.7, 0.1
 
@@ -233,6 +243,27 @@ def manual_loop(env, steps: int, store: bool) -> LazyStackedTensorDict | None:
     return LazyStackedTensorDict(*out, stack_dim=len(env.batch_size)) if store else None
 
 
+class RandomPolicy(torch.nn.Module):
+    """Uniform random actions within the reduced bounds, as a TensorDict module's network (what
+    the plain baseline draws; a trained actor's forward costs more and is not env time)."""
+
+    def __init__(self, seed: int = 0):
+        super().__init__()
+        self.g = torch.Generator().manual_seed(seed)
+        self.high = torch.tensor([DF_MAX, THETA_MAX])
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return (torch.rand((*obs.shape[:-1], 2), generator=self.g) * 2 - 1) * self.high
+
+
+def records_path(env, steps: int, plant) -> None:
+    """:func:`~cascade_rl.evaluation.rollout.rollout_records`: the path the sweep, transfer and
+    the trainer's evaluation run (preallocated ``[*B, T]`` records, no ``step_mdp``)."""
+    policy = TensorDictModule(RandomPolicy(), ["observation"], ["action"])
+    s0 = plant.sample_initial_state(env.batch_size, torch.Generator().manual_seed(1))
+    rollout_records(env, policy, s0, plant=plant, steps=steps)
+
+
 def private_step_loop(env, steps: int) -> None:
     """``env._step`` directly: transforms + plant, no ``EnvBase.step`` bookkeeping."""
     td = env.reset()
@@ -254,6 +285,14 @@ CASES: dict[str, Case] = {
         "closed",
         lambda b, s: (lambda env: lambda n: rollout(env, n))(make_closed(b, s)),
     ),
+    "reduced env, rollout_records": (
+        "reduced",
+        lambda b, s: (lambda env: lambda n: records_path(env, n, QUAD))(make_reduced(b, s)),
+    ),
+    "closed-loop env, rollout_records": (
+        "closed",
+        lambda b, s: (lambda env: lambda n: records_path(env, n, QUAD))(make_closed(b, s)),
+    ),
     "closed-loop, step loop + lazy stack": (
         "closed",
         lambda b, s: (lambda env: lambda n: manual_loop(env, n, True))(make_closed(b, s)),
@@ -271,16 +310,19 @@ RAW = {"reduced": "raw reduced physics", "closed": "raw closed-loop physics"}
 PLAIN = "plain closed-loop equations"
 
 
-def measure(setup, batch: int, steps: int, repeats: int) -> float:
-    """Best env-steps/s over ``repeats`` timed runs, after a short warm-up run."""
-    run = setup(batch, steps)
-    run(min(steps, 5))
-    best = math.inf
+def measure(cases: dict[str, Case], batch: int, steps: int, repeats: int) -> dict[str, float]:
+    """Best env-steps/s of each case over ``repeats`` rounds (every case once per round, so load
+    from other jobs spreads over the cases alike), after a short warm-up run of each."""
+    runs = {name: setup(batch, steps) for name, (_, setup) in cases.items()}
+    for run in runs.values():
+        run(min(steps, 5))
+    best = dict.fromkeys(runs, math.inf)
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        run(steps)
-        best = min(best, time.perf_counter() - t0)
-    return steps * batch / best
+        for name, run in runs.items():
+            t0 = time.perf_counter()
+            run(steps)
+            best[name] = min(best[name], time.perf_counter() - t0)
+    return {name: steps * batch / t for name, t in best.items()}
 
 
 def main(argv: list[str] | None = None) -> dict[tuple[str, int], float]:
@@ -289,8 +331,13 @@ def main(argv: list[str] | None = None) -> dict[tuple[str, int], float]:
     parser.add_argument("--steps", type=int, default=200, help="steps per run (and max_steps)")
     parser.add_argument("--batches", type=int, nargs="+", default=[1, 256, 4096, 65536])
     parser.add_argument(
-        "--repeats", type=int, default=3, help="timed runs per figure for batches <= 4096"
+        "--repeats", type=int, default=3, help="timed rounds for batches <= 4096"
     )
+    parser.add_argument("--repeats-large", type=int, default=2,
+                        help="timed rounds for batches > 4096")
+    parser.add_argument("--cases", nargs="+", default=None, metavar="SUBSTRING",
+                        help="only the cases whose name contains one of these (the plain "
+                             "baseline and the raw physics always run)")
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     print(
@@ -301,36 +348,35 @@ def main(argv: list[str] | None = None) -> dict[tuple[str, int], float]:
     diff = check_plain_equals_package()
     print(f"plain baseline vs package closed loop (512 envs, 200 steps): max |diff| = {diff:g}"
           + (" (bit-identical)" if diff == 0 else ""))
+    cases = {name: case for name, case in CASES.items()
+             if args.cases is None or name in (PLAIN, *RAW.values())
+             or any(c in name for c in args.cases)}
     results: dict[tuple[str, int], float] = {}
     for batch in args.batches:
-        repeats = args.repeats if batch <= 4096 else 1
-        for name, (_, setup) in CASES.items():
-            results[name, batch] = measure(setup, batch, args.steps, repeats)
+        repeats = args.repeats if batch <= 4096 else args.repeats_large
+        for name, sps in measure(cases, batch, args.steps, repeats).items():
+            results[name, batch] = sps
 
-    width = max(map(len, CASES))
+    width = max(map(len, cases))
     header = (f"{'case':<{width}} {'batch':>6} {'env-steps/s':>12} {'/plain':>7} {'/raw CL':>8} "
               f"{'/raw same':>9}")
     print(header)
     print("-" * len(header))
     for batch in args.batches:
-        for name, (model, _) in CASES.items():
+        for name, (model, _) in cases.items():
             sps = results[name, batch]
             plain = sps / results[PLAIN, batch]
             cl = sps / results[RAW["closed"], batch]
             same = sps / results[RAW[model], batch]
             print(f"{name:<{width}} {batch:>6} {sps:>12.3e} {plain:>7.2f} {cl:>8.2f} {same:>9.2f}")
         print()
-    ratio = (
-        results["closed-loop env, rollout", 4096] / results[RAW["closed"], 4096]
-        if (4096 in args.batches)
-        else None
-    )
-    if ratio is not None:
+    for batch in args.batches:
+        if batch not in (4096, 65536) or ("closed-loop env, rollout_records", batch) not in results:
+            continue
+        ratio = results["closed-loop env, rollout_records", batch] / results[PLAIN, batch]
         verdict = "meets" if ratio >= 0.5 else "misses"
-        print(
-            f"closed-loop rollout / raw closed-loop physics at batch 4096: {ratio:.2f} "
-            f"({verdict} the >= 0.5 target)"
-        )
+        print(f"closed-loop rollout_records / plain closed-loop equations at batch {batch}: "
+              f"{ratio:.2f} ({verdict} the >= 0.5 goal)")
     return results
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-__all__ = ["check_positive", "check_finite", "as_float_tensor"]
+__all__ = ["check_positive", "check_finite", "all_finite_sum", "as_float_tensor"]
 
 
 def as_float_tensor(value, device=None, name: str = "value") -> torch.Tensor:
@@ -61,3 +61,13 @@ def check_finite(name: str, value: torch.Tensor) -> None:
     rows = (~finite).reshape(*value.shape[:-1], -1).any(-1) if value.ndim else ~finite
     idx = rows.nonzero().tolist()[:8]
     raise ValueError(f"non-finite {name} at env indices {idx} (showing up to 8)")
+
+
+def all_finite_sum(*values: torch.Tensor) -> bool:
+    """``True`` if the sum of every entry of ``values`` is finite (one host sync), so every
+    entry is; ``False`` means a NaN/inf *or* an overflowing sum: run :func:`check_finite` on
+    each to name the culprit (it passes on a mere overflow)."""
+    total = values[0].sum()
+    for v in values[1:]:
+        total = total + v.sum()
+    return bool(torch.isfinite(total))

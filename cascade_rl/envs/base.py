@@ -22,7 +22,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from cascade_rl.validation import check_finite, check_positive
+from cascade_rl.validation import all_finite_sum, check_finite, check_positive
 
 __all__ = ["CascadeEnvBase", "OUTER_STATE", "INNER_STATE"]
 
@@ -261,10 +261,11 @@ class CascadeEnvBase(EnvBase):
         action = torch.clamp(action, self._action_low, self._action_high)
         state = {k: tensordict.get(k) for k in self.state_dims}
         next_state = self._transition(state, action)
-        for key, value in next_state.items():
-            check_finite(f"state {key!r} after step", value)
         reward, cost = self._reward_cost(next_state)
-        check_finite("reward after step", reward)
+        if not all_finite_sum(*next_state.values(), reward):  # one test; on failure, name it
+            for key, value in next_state.items():
+                check_finite(f"state {key!r} after step", value)
+            check_finite("reward after step", reward)
         step_count = tensordict.get("step_count") + 1
         truncated = step_count >= self.max_steps
         return TensorDict(

@@ -76,8 +76,9 @@ def rollout_records(env: EnvBase, policy, initial_states: torch.Tensor, *,
     closed = "tracking_error" in env.observation_spec.keys()
     keys = ["cost", "reward"] + (["tracking_error", "plant_action"] if closed else [])
     ref_i, ctrl_i = plant.reference_index, plant.control_index
-    # preallocated [*B, T] records, one column written per step (no lists, no final stack)
-    shape = (*env.batch_size, steps)
+    # preallocated time-major [T, *B] records: one contiguous row written per step (a column
+    # of [*B, T] would touch a cache line per env), turned into [*B, T] by one copy at the end
+    shape = (steps, *env.batch_size)
     record = {k: None for k in ["reference", *keys]}
     xi0 = final = None
     with set_exploration_type(ExplorationType.DETERMINISTIC):
@@ -91,7 +92,7 @@ def rollout_records(env: EnvBase, policy, initial_states: torch.Tensor, *,
             for k, v in zip(record, values):
                 if record[k] is None:
                     record[k] = torch.empty(shape, dtype=v.dtype, device=v.device)
-                record[k].select(-1, t).copy_(v)
+                record[k][t].copy_(v)
             if closed and t == 0:
                 xi0 = plant.initial_error_state(td, env, gains)
             final = nxt.get(OUTER_STATE)
@@ -99,7 +100,7 @@ def rollout_records(env: EnvBase, policy, initial_states: torch.Tensor, *,
             # state entry the env reads and the observation the policy reads); the root's
             # transient keys and the reward are not carried
             td = nxt
-    out = dict(record)
+    out = {k: v.movedim(0, -1).contiguous() for k, v in record.items()}
     if closed:
         out["control"] = out.pop("plant_action")
         out["xi0"] = xi0
