@@ -86,3 +86,79 @@ def test_plain_baseline_equals_package(omega_n, zeta):
     """The benchmark's plain closed-loop equations give the package's closed loop, bit for bit."""
     bench = _benchmark("env_throughput")
     assert bench.check_plain_equals_package(64, 60, omega_n, zeta) == 0.0
+
+
+def _reference_records(env, policy, s0, plant, steps):
+    """rollout_records as it was: lists, ``torch.stack`` and ``step_mdp`` each step."""
+    from tensordict import TensorDict
+    from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
+
+    with torch.inference_mode(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        td = env.reset(TensorDict({"outer_state": s0}, env.batch_size))
+        closed = "tracking_error" in env.observation_spec.keys()
+        keys = ["cost", "reward"] + (["tracking_error", "plant_action"] if closed else [])
+        rec = {k: [] for k in keys + ["reference"]}
+        for _ in range(steps):
+            td = env.step(policy(td))
+            rec["reference"].append(td.get("action")[..., plant.reference_index])
+            for k in keys:
+                v = td.get(("next", k))
+                rec[k].append(v[..., plant.control_index] if k == "plant_action" else v[..., 0])
+            final = td.get(("next", "outer_state"))
+            td = step_mdp(td)
+        out = {k: torch.stack(v, -1) for k, v in rec.items()}
+        if closed:
+            out["control"] = out.pop("plant_action")
+        out["final"] = final
+        return out
+
+
+@pytest.mark.parametrize("closed", [False, True])
+@pytest.mark.parametrize("noise_std", [0.0, 0.05])
+def test_rollout_records_bit_identical(closed, noise_std):
+    """Preallocated records and the "next" entry as the next input give what lists + stack +
+    step_mdp gave, bit for bit (reduced and closed loop, with and without process noise)."""
+    from tensordict.nn import TensorDictModule
+
+    from cascade_rl.evaluation.rollout import rollout_records
+    from cascade_rl.plants import get_plant
+    from cascade_rl.plants.quadrotor import ReducedQuadrotorEnv, make_closed_loop_env
+
+    plant = get_plant("quadrotor")
+    net = torch.nn.Sequential(torch.nn.Linear(4, 2), torch.nn.Tanh())
+    torch.manual_seed(0)
+    policy = TensorDictModule(net, ["observation"], ["action"])
+    s0 = plant.sample_initial_state((3, 7), torch.Generator().manual_seed(3))
+
+    def make():
+        p = quad.QuadrotorParams(noise_std=noise_std)
+        if closed:
+            return make_closed_loop_env((3, 7), torch.tensor([2.0, 6.0, 9.0])[:, None].expand(3, 7),
+                                        0.6, params=p, max_steps=40, seed=5)
+        return ReducedQuadrotorEnv(batch_size=(3, 7), params=p, max_steps=40, seed=5)
+
+    ref = _reference_records(make(), policy, s0, plant, 40)
+    new = rollout_records(make(), policy, s0, plant=plant, steps=40)
+    for k, v in ref.items():
+        assert new[k].shape == v.shape and new[k].is_contiguous(), k
+        assert torch.equal(_bits(new[k]), _bits(v)), k
+
+
+def test_pd_gain_cache_follows_gain_changes():
+    from cascade_rl.transforms import PDController
+
+    pd = PDController(6.0, 0.5, inertia=0.02, position_index=[0], rate_index=[1])
+    r, x, rd = torch.tensor([[0.1]]), torch.zeros(1, 2), torch.zeros(1, 1)
+    first = pd(r, x, rd)
+    assert torch.equal(pd(r, x, rd), first)  # cached
+    pd.set_gains(omega_n=3.0)  # a new tensor
+    assert torch.allclose(pd(r, x, rd), first / 4)
+    with torch.no_grad():
+        pd.omega_n.mul_(2)  # in place: the version counter moves
+    assert torch.equal(pd(r, x, rd), first)
+    with torch.inference_mode():
+        assert torch.equal(pd(r, x, rd), first)
+    assert torch.equal(pd(r, x, rd), first)  # the gains cached under inference_mode are normal
+    out = pd(r.requires_grad_(), x, rd)
+    out.sum().backward()
+    assert r.grad is not None

@@ -100,7 +100,9 @@ def rollout_records(env: EnvBase, policy, initial_states: torch.Tensor, *,
             # state entry the env reads and the observation the policy reads); the root's
             # transient keys and the reward are not carried
             td = nxt
-    out = {k: v.movedim(0, -1).contiguous() for k, v in record.items()}
+    out = {}  # one record at a time, so the peak holds one extra copy, not one of each
+    for k in list(record):
+        out[k] = record.pop(k).movedim(0, -1).contiguous()
     if closed:
         out["control"] = out.pop("plant_action")
         out["xi0"] = xi0
