@@ -162,3 +162,11 @@ def test_pd_gain_cache_follows_gain_changes():
     out = pd(r.requires_grad_(), x, rd)
     out.sum().backward()
     assert r.grad is not None
+
+
+def test_physics_float64_noise_promotes_like_before():
+    p = quad.QuadrotorParams(noise_std=0.2)
+    s, f, th = torch.randn(5, 4), torch.rand(5, 1) + 9, torch.randn(5, 1)
+    noise = torch.randn(5, 2, dtype=torch.float64)
+    a, b = _reference_outer(s, f, th, p, noise), quad.outer_step(s, f, th, p, noise)
+    assert a.dtype == b.dtype == torch.float64 and torch.equal(_bits(a), _bits(b))

@@ -96,9 +96,9 @@ def rollout_records(env: EnvBase, policy, initial_states: torch.Tensor, *,
             if closed and t == 0:
                 xi0 = plant.initial_error_state(td, env, gains)
             final = nxt.get(OUTER_STATE)
-            # the next step's input is the "next" entry (what step_mdp would keep of it: every
-            # state entry the env reads and the observation the policy reads); the root's
-            # transient keys and the reward are not carried
+            # the next step's input is the "next" entry itself: it holds every state entry the
+            # env reads and the observation the policy reads (what step_mdp keeps); the root's
+            # transient keys are not carried, the reward stays in it unread
             td = nxt
     out = {}  # one record at a time, so the peak holds one extra copy, not one of each
     for k in list(record):

@@ -118,8 +118,10 @@ def outer_step(
         return torch.stack((px + vx1 * dt, vx1, pz + vz1 * dt, vz1), -1)
     # the results go straight into the columns of one new tensor (stacking [*B] columns costs
     # more than the arithmetic); the same float32 operations in the same order as above
-    out = torch.empty((*_broadcast(vx.shape, dvx.shape), 4),
-                      dtype=torch.promote_types(state.dtype, dvx.dtype), device=state.device)
+    dtype = torch.promote_types(state.dtype, dvx.dtype)
+    if noise is not None:  # (vx + dvx) + std * noise promotes to the noise's dtype too
+        dtype = torch.promote_types(dtype, torch.result_type(params.noise_std, noise))
+    out = torch.empty((*_broadcast(vx.shape, dvx.shape), 4), dtype=dtype, device=state.device)
     o_px, o_vx, o_pz, o_vz = out.unbind(-1)
     torch.add(vx, dvx, out=o_vx)
     torch.add(vz, dvz, out=o_vz)
