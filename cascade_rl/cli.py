@@ -96,6 +96,9 @@ def _check_outputs(settings, run_dir: Path) -> None:
     for key in ("output", "table"):
         value = getattr(settings, key, None)
         if isinstance(value, str):
+            if (run_dir / value).resolve() == run_dir.resolve():
+                fail(key, value, "a file name (relative to the run dir) or a file path, not the "
+                                 "run dir itself")
             check_writable(key, run_dir / value)
 
 

@@ -21,6 +21,7 @@ from pathlib import Path
 
 from cascade_rl import cli
 from cascade_rl import sweep as sweep_cmd
+from cascade_rl.config.checks import ConfigError
 from cascade_rl.config.settings import compose_settings
 from cascade_rl.reporting import dashboard
 from cascade_rl.reporting.report import build_report, format_grid
@@ -75,6 +76,11 @@ def main(argv: list[str] | None = None) -> dict:
             train_cfg.progress = False
             sweep_cfg = compose_settings("sweep", [f"policy={results / 'policy.pt'}",
                                                    *args.sweep])
+            if sweep_cfg.env.plant != train_cfg.env.plant:  # the policy would not fit
+                raise ConfigError(
+                    f"invalid config value --sweep env.plant={sweep_cfg.env.plant!r}: the sweep "
+                    f"runs the trained policy, so it needs the training's plant "
+                    f"{train_cfg.env.plant!r} (e.g. --sweep env={train_cfg.env.plant})")
             cli.check_writable("--results", results, is_dir=True)
             cli.check_writable("output", results / "train" / train_cfg.output)
             trainer = start(train_cfg, results / "train")

@@ -62,3 +62,21 @@ def assert_one_error(result: Result, *needles: str) -> str:
     for needle in needles:
         assert needle in line, f"{needle!r} not in {line!r}\n{result.explain()}"
     return line
+
+
+def tiny_sweep_doc() -> dict:
+    """A ``sweep.json`` document computed in process: a 2 x 2 grid, 16 initial conditions x 30
+    steps, an untrained test policy."""
+    import tempfile
+
+    from policy_helpers import SMALL, save_test_policy
+
+    from cascade_rl.config.settings import compose_settings
+    from cascade_rl.evaluation import jobs
+    from cascade_rl.training.checkpoint import load_eval_policy
+
+    with tempfile.TemporaryDirectory() as d:
+        policy = save_test_policy(Path(d) / "p.pt")
+        cfg = compose_settings("sweep", [f"policy={policy}", *SMALL, "grid.omega_n=[2,6]",
+                                         "grid.zeta=[0.3,0.7]"])
+        return jobs.sweep(cfg, d, load_eval_policy(policy, env=cfg.env))

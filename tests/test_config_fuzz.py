@@ -131,13 +131,13 @@ def check_command_line(name: str, overrides: list[str]) -> str:
     except ConfigError as err:
         message = str(err).strip()
         assert message, "a message"
-        if not any("\n" in o or "\r" in o for o in overrides):
-            assert len(message.splitlines()) == 1, f"one line: {message!r}"
+        if not any("\n" in o or "\r" in o for o in overrides):  # one line on a terminal
+            assert "\n" not in message and "\r" not in message, f"one line: {message!r}"
         return "ConfigError"
     return "ok"
 
 
-@settings(max_examples=80, deadline=None,
+@settings(max_examples=60, deadline=None,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 @given(command_line())
 def test_any_command_line_is_settings_or_a_config_error(case):

@@ -104,8 +104,27 @@ def _row_key(row: dict, gains: tuple[str, str]) -> tuple[float, float]:
 def _gains_of(rows, missing=()) -> tuple[str, str]:
     """The gain names of rows (their first two keys, as every grid row starts with them)."""
     for r in (*rows, *missing):
-        return tuple(list(r)[:2])
-    raise ReportError("no rows: cannot tell the gain names")
+        if isinstance(r, dict) and len(r) >= 2:
+            return tuple(list(r)[:2])
+    raise ReportError("no rows with two gains: cannot tell the gain names")
+
+
+def _row_problem(row, gains) -> str | None:
+    """What is wrong with a grid row read from a file (``None``: nothing): not a mapping, a
+    gain that is not a finite number, a value that is not a number, bool, null or (for the
+    ``*_reason`` keys) a string."""
+    if not isinstance(row, dict):
+        return f"a {type(row).__name__}, not a mapping"
+    for g in gains:
+        v = row.get(g)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            return f"{g}={v!r}: a gain must be a finite number"
+    for k in GRID_KEYS[2:]:
+        v = row.get(k)
+        if v is not None and not isinstance(v, (bool, int, float)) and not (
+                isinstance(v, str) and k.endswith("_reason")):
+            return f"{k}={v!r}: a number, a boolean or null is needed"
+    return None
 
 
 def _sorted(rows: list[dict], gains: tuple[str, str]) -> list[dict]:
@@ -130,12 +149,14 @@ def collect(source: str | Path) -> Table:
         doc = _read_json(source)
         if doc is None or not ("grid" in doc or "result" in doc):
             raise ReportError(f"{source} is not a sweep.json or transfer.json")
-        return _from_sweep(doc) if "grid" in doc else _from_multirun(source.parent, [source])
+        if "grid" in doc:
+            return _from_sweep(doc, source)
+        return _from_multirun(source.parent, [source])
     if (source / "sweep.json").is_file():
         doc = _read_json(source / "sweep.json")
         if doc is None or "grid" not in doc:
             raise ReportError(f"{source / 'sweep.json'} is unreadable or has no 'grid'")
-        return _from_sweep(doc)
+        return _from_sweep(doc, source / "sweep.json")
     files = sorted(source.rglob("transfer.json"))
     if not files:
         raise ReportError(f"{source} holds no sweep.json and no transfer.json (at any depth): "
@@ -151,14 +172,24 @@ def _read_json(path: Path) -> dict | None:
     return doc if isinstance(doc, dict) else None
 
 
-def _from_sweep(doc: dict) -> Table:
-    table = Table([], settings=doc.get("settings", {}), reduced=doc.get("reduced", {}),
-                  source="sweep")
-    rows = [r for r in doc["grid"] if isinstance(r, dict)]
+def _from_sweep(doc: dict, path: Path | str = "sweep.json") -> Table:
+    settings, reduced = doc.get("settings"), doc.get("reduced")
+    table = Table([], settings=settings if isinstance(settings, dict) else {},
+                  reduced=reduced if isinstance(reduced, dict) else {}, source="sweep")
+    grid = doc["grid"] if isinstance(doc["grid"], list) else []
+    rows = [r for r in grid if isinstance(r, dict)]
     if not rows:
-        raise ReportError("the sweep's 'grid' holds no rows")
-    if not table.settings.get("gain_names"):
+        raise ReportError(f"the 'grid' of {path} holds no rows")
+    names = table.settings.get("gain_names")
+    if names and (not isinstance(names, list) or len(names) != 2
+                  or not all(isinstance(n, str) for n in names)):
+        raise ReportError(f"{path}: settings.gain_names={names!r}: two gain names are needed")
+    if not names:
         table.settings = {**table.settings, "gain_names": list(_gains_of(rows))}
+    for i, row in enumerate(grid):
+        problem = _row_problem(row, table.gains)
+        if problem:
+            raise ReportError(f"{path}: grid row {i} is malformed ({problem})")
     table.rows = _sorted([{k: r.get(k) for k in table.keys} for r in rows], table.gains)
     return table
 
@@ -175,10 +206,18 @@ def _from_multirun(root: Path, files: list[Path]) -> Table:
             warnings.append(f"unreadable transfer result skipped: {path}")
             continue
         res, job = doc["result"], doc.get("settings", {})
-        g = g or tuple(job.get("gain_names") or _gains_of([res]))
+        job = job if isinstance(job, dict) else {}
+        names = job.get("gain_names")
+        if g is None and isinstance(names, list) and len(names) == 2:
+            g = tuple(str(n) for n in names)
+        g = g or _gains_of([res])
         if any(k not in res for k in g):
             warnings.append(f"result of another plant (gains other than {list(g)}) skipped: "
                             f"{path}")
+            continue
+        problem = _row_problem(res, g)
+        if problem:
+            warnings.append(f"malformed transfer result skipped ({problem}): {path}")
             continue
         key = _row_key(res, g)
         if key in found:

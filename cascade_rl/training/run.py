@@ -26,12 +26,17 @@ def start(cfg: TrainConfig, run_dir: str | Path) -> PPOLagrangianTrainer:
     """
     run_dir = Path(run_dir)
     torch.set_num_threads(cfg.threads)
-    RunLock(run_dir).acquire()  # refuse a run dir another live run owns, before any work
-    trainer = PPOLagrangianTrainer(cfg, run_dir)
-    ckpt = Path(cfg.checkpoint) if cfg.checkpoint else run_dir / "checkpoint.pt"
-    if cfg.resume or cfg.checkpoint:
-        trainer.resume(ckpt, allow_changes=cfg.resume_allow_changes)
-        print(f"resumed from {ckpt} at iteration {trainer.iteration}")
+    lock = RunLock(run_dir)
+    lock.acquire()  # refuse a run dir another live run owns, before any work
+    try:
+        trainer = PPOLagrangianTrainer(cfg, run_dir)
+        ckpt = Path(cfg.checkpoint) if cfg.checkpoint else run_dir / "checkpoint.pt"
+        if cfg.resume or cfg.checkpoint:
+            trainer.resume(ckpt, allow_changes=cfg.resume_allow_changes)
+            print(f"resumed from {ckpt} at iteration {trainer.iteration}")
+    except BaseException:  # a refused input leaves the run dir free
+        lock.release()
+        raise
     return trainer
 
 
