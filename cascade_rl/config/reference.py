@@ -250,8 +250,8 @@ def render() -> str:
              "commands' in `cascade_rl/config/schema.py`, each plant's `env` and `inner_loop` in",
              "`cascade_rl/plants/<plant>/config.py` and its gains (do not edit by hand).",
              "Defaults are the schemas'; the YAML files under `conf/` choose the group values",
-             "(see each file). Invalid values, and unknown keys under `env` and `inner_loop`",
-             "(with or without Hydra's `+`), stop every entry point at start-up with the key,",
+             "(see each file). Invalid values and unknown keys (with or without Hydra's",
+             "`+`, the nearest valid key suggested) stop every entry point at start-up with the key,",
              "the value and what is allowed.", ""]
     for name, schema in SCHEMAS.items():
         lines += [f"## `{name}` (`conf/{name}.yaml`)", "", "| key | default | meaning |",
