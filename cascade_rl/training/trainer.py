@@ -306,7 +306,10 @@ class PPOLagrangianTrainer:
         a = self.cfg.algo
         self.loss.compute_advantage(batch)
         smooth_coeff = self._smoothness_coeff()
-        flat = batch.reshape(-1)
+        # the minibatches carry what the loss reads: the advantages are computed, so neither the
+        # "next" entries nor the env's state and cost bookkeeping are gathered again and again
+        flat = batch.exclude("next", "outer_state", "episode_cost", "cost",
+                             "collector").reshape(-1)
         n = flat.shape[0]
         mb = min(a.minibatch_size, n)
         sums: dict[str, float] = {}
