@@ -28,7 +28,7 @@ def test_two_iterations_finite_losses_and_checkpoint(tmp_path):
     summary = run(small_cfg(), tmp_path)
     assert summary["iterations"] == 2 and summary["frames"] == 2 * 4 * 20
     assert (tmp_path / "checkpoint.pt").is_file() and (tmp_path / "policy.pt").is_file()
-    state = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+    state = torch.load(tmp_path / "checkpoint.pt", weights_only=True)
     for h in state["history"]:
         for k in ("train/loss_objective", "train/loss_critic"):
             assert math.isfinite(h[k])
@@ -142,7 +142,7 @@ def test_sigkill_then_resume_finishes_with_clean_history(tmp_path):
         time.sleep(0.01)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
-    state = torch.load(ckpt, weights_only=False)  # never half-written: loads
+    state = torch.load(ckpt, weights_only=True)  # never half-written: loads
     assert 1 <= state["iteration"] < n_iter
     out = subprocess.run(args + ["resume=true"], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
