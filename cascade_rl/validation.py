@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import torch
 
-__all__ = ["check_positive", "check_finite", "all_finite_sum", "as_float_tensor"]
+__all__ = ["check_positive", "check_finite", "check_broadcasts", "all_finite_sum",
+           "as_float_tensor"]
 
 
 def as_float_tensor(value, device=None, name: str = "value") -> torch.Tensor:
@@ -44,6 +45,25 @@ def check_positive(name: str, value, *, allow_zero: bool = False) -> torch.Tenso
         rel = ">= 0" if allow_zero else "> 0"
         raise ValueError(f"{name} must be finite and {rel}, got {bad}")
     return t
+
+
+def check_broadcasts(name: str, shape, batch: torch.Size) -> None:
+    """Raise ``ValueError`` naming ``name`` unless ``shape`` broadcasts to ``batch`` (and
+    stays ``batch``): a per-env parameter or gain is a scalar or ``[*B]``-shaped.
+
+    Examples:
+        >>> check_broadcasts("omega_n", (3,), torch.Size([2]))
+        Traceback (most recent call last):
+        ...
+        ValueError: omega_n of shape (3,) does not broadcast to the batch shape (2,)
+    """
+    try:
+        ok = torch.broadcast_shapes(tuple(shape), batch) == batch
+    except RuntimeError:
+        ok = False
+    if not ok:
+        raise ValueError(f"{name} of shape {tuple(shape)} does not broadcast to the batch "
+                         f"shape {tuple(batch)}")
 
 
 def check_finite(name: str, value: torch.Tensor) -> None:

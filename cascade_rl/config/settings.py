@@ -177,11 +177,8 @@ def to_settings(cfg: DictConfig, schema: type):
         if is_dataclass(value) and f.name != "inner_loop":
             value.check(f.name)
     actor = getattr(obj, "actor", None)
-    if actor is not None and actor.output_bound is not None:
-        n = len(plant.action_bounds(obj.env)[1])
-        if len(actor.output_bound) != n:
-            fail("actor.output_bound", list(actor.output_bound),
-                 f"null or {n} bound(s), one per action entry of {plant.name}")
+    if actor is not None:
+        plant.policy_bounds(obj.env, actor.output_bound)
     obj.check()
     return obj
 

@@ -22,7 +22,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from cascade_rl.validation import all_finite_sum, check_finite, check_positive
+from cascade_rl.validation import all_finite_sum, check_broadcasts, check_finite, check_positive
 
 __all__ = ["CascadeEnvBase", "OUTER_STATE", "INNER_STATE"]
 
@@ -108,6 +108,8 @@ class CascadeEnvBase(EnvBase):
             self._check_params(params, batch_size)
             params = params.to(device)
         self.params = params
+        std = getattr(params, "noise_std", None)
+        self._noisy = std is not None and bool((std > 0).any())  # once, not a sync per step
         self.cost_margin = float(check_positive("cost_margin", cost_margin, allow_zero=True))
         super().__init__(device=device, batch_size=batch_size)
         self.state_dims = dict(state_dims)
@@ -123,17 +125,8 @@ class CascadeEnvBase(EnvBase):
             raise ValueError(f"params must be a dataclass of tensors, got {type(params).__name__}")
         for f in fields(params):
             value = getattr(params, f.name)
-            if not isinstance(value, torch.Tensor):
-                continue
-            try:
-                ok = torch.broadcast_shapes(value.shape, batch) == batch
-            except RuntimeError:
-                ok = False
-            if not ok:
-                raise ValueError(
-                    f"params.{f.name} of shape {tuple(value.shape)} does not broadcast to the "
-                    f"batch shape {tuple(batch)}"
-                )
+            if isinstance(value, torch.Tensor):
+                check_broadcasts(f"params.{f.name}", value.shape, batch)
 
     # ----------------------------------------------------------------- hooks for subclasses
     def _sample_state(self, shape: torch.Size) -> dict[str, torch.Tensor]:
@@ -159,8 +152,7 @@ class CascadeEnvBase(EnvBase):
     def _noise(self, shape: torch.Size, n: int) -> torch.Tensor | None:
         """Standard-normal draws ``[*shape, n]`` from the env's generator, or ``None`` when
         ``params.noise_std`` is 0 everywhere (deterministic dynamics)."""
-        std = getattr(self.params, "noise_std", None)
-        if std is None or not bool((std > 0).any()):
+        if not self._noisy:
             return None
         return torch.randn((*shape, n), generator=self.rng, device=self.device)
 

@@ -9,7 +9,7 @@ from torchrl.envs import Compose, EnvBase, Transform, TransformedEnv
 
 from cascade_rl.transforms.inner_loop import InnerLoop
 from cascade_rl.transforms.reference_rate import ReferenceRateFilter
-from cascade_rl.validation import as_float_tensor
+from cascade_rl.validation import as_float_tensor, check_broadcasts
 
 __all__ = ["ClosedLoopEnv", "check_gain_shapes"]
 
@@ -17,14 +17,7 @@ __all__ = ["ClosedLoopEnv", "check_gain_shapes"]
 def check_gain_shapes(gains: Mapping[str, object], batch: torch.Size) -> None:
     """Raises ``ValueError`` naming the gain whose shape does not broadcast to ``batch``."""
     for name, value in gains.items():
-        shape = as_float_tensor(value, name=name).shape
-        try:
-            ok = torch.broadcast_shapes(shape, batch) == batch
-        except RuntimeError:
-            ok = False
-        if not ok:
-            raise ValueError(f"{name} of shape {tuple(shape)} does not broadcast to the batch "
-                             f"shape {tuple(batch)}")
+        check_broadcasts(name, as_float_tensor(value, name=name).shape, batch)
 
 
 class ClosedLoopEnv(TransformedEnv):

@@ -18,7 +18,7 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
 
-from cascade_rl.config.checks import check_range
+from cascade_rl.config.checks import check_range, fail
 from cascade_rl.envs.closed_loop import ClosedLoopEnv
 from cascade_rl.safety.bound import ContractionCertificate
 
@@ -185,6 +185,23 @@ class CascadePlant(ABC):
     @abstractmethod
     def settings(self, env: EnvConfig, inner_loop: InnerLoopConfig) -> dict:
         """The plant's entries of the ``"settings"`` block of ``transfer``/``sweep`` JSON."""
+
+    def policy_bounds(self, env: EnvConfig,
+                      output_bound=None) -> tuple[list[float], list[float]]:
+        """The policy's own action bounds: :meth:`action_bounds` tightened entry by entry by
+        ``output_bound`` (``actor.output_bound``; ``None``: the env's).
+
+        Raises:
+            ConfigError: ``output_bound`` does not have one entry per action entry.
+        """
+        low, high = self.action_bounds(env)
+        if output_bound is None:
+            return list(low), list(high)
+        if len(output_bound) != len(high):
+            fail("actor.output_bound", list(output_bound),
+                 f"null or {len(high)} bound(s), one per action entry of {self.name}")
+        return ([max(-b, lo) for b, lo in zip(output_bound, low)],
+                [min(b, h) for b, h in zip(output_bound, high)])
 
     def reference_bound(self, env: EnvConfig) -> float:
         """The env's bound of the inner reference (the policy's output is clipped to it)."""

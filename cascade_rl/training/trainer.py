@@ -79,15 +79,7 @@ def actor_spec(cfg: TrainConfig) -> dict:
         ConfigError: ``actor.output_bound`` does not have one entry per action entry.
     """
     plant = get_plant(cfg.env.plant)
-    low, high = plant.action_bounds(cfg.env)
-    bound = cfg.actor.output_bound
-    if bound is not None:
-        if len(bound) != len(high):
-            raise ConfigError(
-                f"invalid config value actor.output_bound={list(bound)!r}: allowed null or "
-                f"{len(high)} bound(s), one per action entry of {plant.name}")
-        high = [min(b, h) for b, h in zip(bound, high)]
-        low = [max(-b, lo) for b, lo in zip(bound, low)]
+    low, high = plant.policy_bounds(cfg.env, cfg.actor.output_bound)
     return {"action_low": low, "action_high": high, "hidden": list(cfg.actor.hidden),
             "activation": cfg.actor.activation, "init_log_std": cfg.actor.init_log_std,
             **plant.network_kwargs()}
