@@ -39,7 +39,7 @@ from cascade_rl.io import atomic_write_text
 
 __all__ = [
     "make_logger", "log_metrics", "log_summary", "finish", "wandb_mode", "hydra_context",
-    "truncate_csv_log",
+    "truncate_csv_log", "flatten_config",
     "sweep_group", "OfflineRun", "read_wandb_offline_run", "wandb_offline_runs",
 ]
 
@@ -171,17 +171,26 @@ def _save_hydra_files(run, hydra_dir: Path) -> None:
     run.save(str(dst / "*.yaml"), base_path=run.dir, policy="now")
 
 
-def _flatten(d: Mapping, prefix: str = "") -> dict[str, Any]:
+def flatten_config(d: Mapping, prefix: str = "") -> dict[str, Any]:
+    """Nested mappings -> one level with dotted keys, the values as they are.
+
+    Examples:
+        >>> flatten_config({"seed": 0, "algo": {"lr": 0.1, "hidden": [64]}})
+        {'seed': 0, 'algo.lr': 0.1, 'algo.hidden': [64]}
+    """
     out: dict[str, Any] = {}
     for k, v in d.items():
-        key = f"{prefix}{k}"
         if isinstance(v, Mapping):
-            out.update(_flatten(v, f"{key}."))
-        elif v is None or isinstance(v, (bool, int, float, str)):
-            out[key] = "null" if v is None else v
+            out.update(flatten_config(v, f"{prefix}{k}."))
         else:
-            out[key] = json.dumps(v)
+            out[f"{prefix}{k}"] = v
     return out
+
+
+def _flatten(d: Mapping) -> dict[str, Any]:
+    """:func:`flatten_config` with values a TensorBoard hparam takes (``"null"``, JSON)."""
+    return {k: "null" if v is None else v if isinstance(v, (bool, int, float, str))
+            else json.dumps(v) for k, v in flatten_config(d).items()}
 
 
 def tensorboard_config(writer, config: dict) -> None:

@@ -25,6 +25,7 @@ from cascade_rl.io import atomic_save
 from cascade_rl.objectives.lagrangian import LagrangeMultiplier
 from cascade_rl.objectives.ppo_lagrangian import PPOLagrangianLoss
 from cascade_rl.plants import get_plant
+from cascade_rl.tracking import flatten_config
 from cascade_rl.training.checkpoint import load_checkpoint, save_policy
 from cascade_rl.training.models import GaussianHead, make_actor, make_critic
 from cascade_rl.transforms import CostSum, InitialStateCurriculum
@@ -37,16 +38,6 @@ RESUMABLE_KEYS = ("resume", "resume_allow_changes", "checkpoint", "progress", "c
                   "output", "threads", "device", "algo.iterations", "eval.every", "logger.")
 
 
-def _flat(d: dict, prefix: str = "") -> dict:
-    out = {}
-    for k, v in d.items():
-        if isinstance(v, dict):
-            out.update(_flat(v, f"{prefix}{k}."))
-        else:
-            out[f"{prefix}{k}"] = v
-    return out
-
-
 def config_changes(stored: dict, current: dict) -> dict:
     """Keys (dotted) whose value differs between a checkpoint's config and this run's, less
     :data:`RESUMABLE_KEYS`: ``{key: (stored, current)}``.
@@ -56,7 +47,7 @@ def config_changes(stored: dict, current: dict) -> dict:
         ...                {"seed": 1, "algo": {"iterations": 9}})
         {'seed': (0, 1)}
     """
-    a, b = _flat(stored), _flat(current)
+    a, b = flatten_config(stored), flatten_config(current)
     keys = sorted(set(a) | set(b))
     return {k: (a.get(k), b.get(k)) for k in keys
             if a.get(k) != b.get(k) and not any(k == r or (r.endswith(".") and k.startswith(r))
