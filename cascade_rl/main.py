@@ -117,7 +117,9 @@ def main(argv: list[str] | None = None) -> dict:
         print(f"    failing pairs span {g1} <= {max(r[g1] for r in failing):g}, "
               f"{g2} in [{min(r[g2] for r in failing):g}, {max(r[g2] for r in failing):g}]")
     print(certified_region(doc))
-    print(format_grid(rows, "tracking_error", "tracking error (rad)"))
+    unit = doc["settings"].get("labels", {}).get("tracking_unit", "")
+    print(format_grid(rows, "tracking_error", f"tracking error ({unit})" if unit
+                      else "tracking error"))
     print(f"  results in {results.resolve()}: "
           + ", ".join(sorted(["policy.pt", *(p.name for p in report['files'].values())])))
     print(dashboard.how_to_look(board, results / "train"))
