@@ -21,6 +21,7 @@ from cascade_rl import cli
 from cascade_rl.config.schema import SweepConfig
 from cascade_rl.evaluation import jobs
 from cascade_rl.plants import get_plant
+from cascade_rl.reporting.console import cost_margin_note
 from cascade_rl.reporting.report import build_report, format_grid
 from cascade_rl.training.checkpoint import load_eval_policy
 
@@ -34,9 +35,9 @@ def _sweep(settings: SweepConfig, run_dir: Path) -> None:
 def run(settings: SweepConfig, run_dir: Path, policy) -> dict:
     """The sweep with its console lines and, with ``report=true``, its report."""
     plant = get_plant(settings.env.plant)
-    if settings.env.cost_margin:
-        print(f"note: env.cost_margin={settings.env.cost_margin} ignored: the sweep evaluates "
-              f"the true cost {plant.labels.cost_text}")
+    note = cost_margin_note(settings.env, plant.labels.cost_text, "sweep")
+    if note:
+        print(note)
     doc = jobs.sweep(settings, run_dir, policy)
     s = doc["settings"]
     print(f"sweep: {s['num_pairs']} pairs x {settings.eval.num_initial_states} initial "

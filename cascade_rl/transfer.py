@@ -20,7 +20,7 @@ from cascade_rl import cli
 from cascade_rl.config.schema import TransferConfig
 from cascade_rl.evaluation import jobs
 from cascade_rl.plants import get_plant
-from cascade_rl.reporting.console import format_pair
+from cascade_rl.reporting.console import cost_margin_note, format_pair
 from cascade_rl.tracking import finish, log_metrics, log_summary, make_logger
 from cascade_rl.training.checkpoint import load_eval_policy
 
@@ -29,9 +29,9 @@ def _transfer(settings: TransferConfig, run_dir: Path) -> None:
     with cli.error_boundary():
         policy = load_eval_policy(settings.policy, settings.device, env=settings.env)
     plant = get_plant(settings.env.plant)
-    if settings.env.cost_margin:
-        print(f"note: env.cost_margin={settings.env.cost_margin} ignored: the transfer evaluates "
-              f"the true cost {plant.labels.cost_text}")
+    note = cost_margin_note(settings.env, plant.labels.cost_text, "transfer")
+    if note:
+        print(note)
     doc = jobs.transfer(settings, run_dir, policy)
     pair = doc["result"]
     gains = " ".join(f"{k}={pair[k]:g}" for k in plant.gain_names)

@@ -9,7 +9,22 @@ import math
 
 from cascade_rl.safety.certify import TABLE_COLUMNS
 
-__all__ = ["format_pair", "format_certify_table", "format_certify_csv"]
+__all__ = ["format_pair", "format_certify_table", "format_certify_csv", "cost_margin_note"]
+
+
+def cost_margin_note(env, cost_text: str, command: str) -> str | None:
+    """The note that an evaluation command ignores the training-only ``env.cost_margin``
+    (``None`` without one).
+
+    Examples:
+        >>> from types import SimpleNamespace
+        >>> cost_margin_note(SimpleNamespace(cost_margin=0.05), "1{p_x > 9}", "sweep")
+        'note: env.cost_margin=0.05 ignored: the sweep evaluates the true cost 1{p_x > 9}'
+    """
+    if not env.cost_margin:
+        return None
+    return (f"note: env.cost_margin={env.cost_margin} ignored: the {command} evaluates the true "
+            f"cost {cost_text}")
 
 
 def format_pair(pair: dict, gain_names: tuple[str, ...], unit: str = "") -> str:
