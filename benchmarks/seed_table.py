@@ -26,7 +26,6 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import multiprocessing as mp
 import os
@@ -78,8 +77,11 @@ def judge(policy_path: str, *, n: int, eval_seed: int, train_cfg) -> dict:
     from cascade_rl.config.settings import compose_settings
     from cascade_rl.evaluation.gain_grid import evaluate_gain_grid
     from cascade_rl.evaluation.jobs import grid_pairs
-    from cascade_rl.evaluation.rollout import (episode_figures, evaluation_initial_states,
-                                               rollout_records)
+    from cascade_rl.evaluation.rollout import (
+        episode_figures,
+        evaluation_initial_states,
+        rollout_records,
+    )
     from cascade_rl.plants import get_plant
     from cascade_rl.training.checkpoint import load_eval_policy
 

@@ -7,6 +7,7 @@ defaults:
   - algo: default
   - lagrangian: asymmetric
   - curriculum: goal_anchor
+  - shaping: none
   - logger: wandb
   - eval: default
   - constraint: none

@@ -15,6 +15,7 @@ from cascade_rl.config.schema import (
     LoggerConfig,
     PolicyConfig,
     SafetyConfig,
+    ShapingConfig,
     SweepConfig,
     TrainConfig,
     TransferConfig,
@@ -23,5 +24,5 @@ from cascade_rl.config.schema import (
 __all__ = [
     "ConfigError", "PolicyConfig", "AlgoConfig", "LagrangianConfig", "CurriculumConfig",
     "LoggerConfig", "EvalConfig", "TrainConfig", "TransferConfig", "SweepConfig",
-    "ConstraintConfig", "SafetyConfig", "CertifyConfig",
+    "ConstraintConfig", "SafetyConfig", "CertifyConfig", "ShapingConfig",
 ]

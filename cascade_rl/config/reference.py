@@ -76,6 +76,10 @@ DESCRIPTIONS: dict[str, str] = {
     "curriculum.anchor": "outer state to pull toward (inside the safe part of the goal ball; one entry per outer-state entry); null: the plant's own (quadrotor `[8.925, 0, 9, 0]`, motor_cart `[0.8, 0]`)",
     "curriculum.start_weight": "initial pull weight in [0, 1]",
     "curriculum.decay_iterations": "iterations over which the weight decays linearly to 0",
+    # shaping (training-only, docs/transfer.md)
+    "shaping.lookahead": "s; the training cost also counts a step whose position this far ahead at the current velocity crosses the tightened wall (0: off)",
+    "shaping.goal_coeff": "training reward -goal_coeff ||p - goal_target|| per step, linear in the distance (0: off)",
+    "shaping.goal_target": "the position the goal shaping pulls toward (the plant's goal entries, quadrotor `[p_x, p_z]`); null: the curriculum anchor's",
     # logger
     "logger.backend": "`wandb` (offline by default), `csv`, `tensorboard` or `none`",
     "logger.project": "wandb project",
@@ -86,6 +90,8 @@ DESCRIPTIONS: dict[str, str] = {
     "eval.seed": "seed of the N initial conditions (the same set for every gain pair)",
     "eval.every": "evaluate the deterministic policy every this many iterations",
     "eval.goal_distance": "'ends near the goal': mean final distance bound (the plant's outer-state units)",
+    "eval.min_in_goal": "'trained' also needs this fraction of the evaluation episodes to end within goal_radius of the goal (0: not required)",
+    "eval.goal_radius": "the goal ball's radius for min_in_goal (the task's bonus radius: 0.1)",
     # constraint (reference-variation control, docs/certify.md)
     "constraint.kind": "reference-variation control: `none`, `lagrangian` (a second constraint D <= d_max, own multiplier) or `penalty` (fixed coeff)",
     "constraint.d_max": "bound D_max on E sum_t |r_t - r_{t-1}| of the inner reference r (quadrotor: theta*, rad), per episode (`lagrangian`)",
@@ -95,6 +101,7 @@ DESCRIPTIONS: dict[str, str] = {
     "constraint.lambda_max": "upper clamp of lambda_2 (null: none)",
     "constraint.coeff": "fixed coefficient of the reference-variation term (`penalty`)",
     "constraint.measure": "D the multiplier sees: `deterministic` (the deterministic reference at the collected states) or `sampled` (the collected actions)",
+    "constraint.normalize": "step lambda_2 on the relative error (D - d_max) / d_max instead of D - d_max",
     "constraint.penalize": "where the term acts: `policy` (actor loss, deterministic reference, differentiable) or `reward` (r - lambda_2 |dr| of the sampled actions)",
     # safety (certified training, docs/certify.md)
     "safety.target_delta": "target full-order failure probability; set: train, certify, tighten lagrangian.delta, repeat (null: plain training; needs env.noise_std > 0)",

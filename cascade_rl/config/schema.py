@@ -17,7 +17,8 @@ from cascade_rl.config.checks import ConfigError, check_choice, check_range
 from cascade_rl.config.checks import fail as _fail
 
 __all__ = [
-    "PolicyConfig", "AlgoConfig", "LagrangianConfig", "CurriculumConfig", "LoggerConfig",
+    "PolicyConfig", "AlgoConfig", "LagrangianConfig", "CurriculumConfig", "ShapingConfig",
+    "LoggerConfig",
     "EvalConfig", "TrainConfig", "TransferConfig", "SweepConfig", "ConstraintConfig",
     "SafetyConfig", "CertifyConfig", "EvaluationCommandConfig", "ConfidenceConfig",
     "CONSTRAINT_KINDS",
@@ -146,6 +147,31 @@ class CurriculumConfig:
 
 
 @dataclass
+class ShapingConfig:
+    """Training-only task shaping (``conf/shaping/``; :mod:`cascade_rl.transforms.shaping`).
+
+    ``lookahead`` (s): the training cost also counts a step whose position ``lookahead``
+    seconds ahead at the current velocity crosses the tightened wall ``x_max - env.cost_margin``
+    (0: off). ``goal_coeff``: a reward of ``-goal_coeff·||p - goal_target||`` per step (0:
+    off); ``goal_target`` the position (the plant's goal entries), ``None``: the position of
+    the plant's curriculum anchor.
+    """
+
+    lookahead: float = 0.0
+    goal_coeff: float = 0.0
+    goal_target: list[float] | None = None
+
+    def check(self, p: str) -> None:
+        _range(f"{p}.lookahead", self.lookahead, 0, 100)
+        _range(f"{p}.goal_coeff", self.goal_coeff, 0, 1000)
+        if self.goal_target is not None and (
+            not self.goal_target or not all(math.isfinite(a) for a in self.goal_target)
+        ):
+            _fail(f"{p}.goal_target", list(self.goal_target),
+                  "null or finite numbers, one per position entry of the plant's goal")
+
+
+@dataclass
 class LoggerConfig:
     """Experiment tracking. wandb runs offline unless ``mode=online`` (or ``WANDB_MODE``)."""
 
@@ -167,12 +193,18 @@ class EvalConfig:
     seed: int = 2024
     every: int = 5
     goal_distance: float = 0.25
+    #: "trained" also needs this fraction of the evaluation episodes to end strictly within
+    #: ``goal_radius`` of the goal (0: no such requirement)
+    min_in_goal: float = 0.0
+    goal_radius: float = 0.1
 
     def check(self, p: str) -> None:
         _range(f"{p}.num_initial_states", self.num_initial_states, 1, 1_000_000)
         _range(f"{p}.seed", self.seed, 0, MAX_SEED)
         _range(f"{p}.every", self.every, 1, None)
         _range(f"{p}.goal_distance", self.goal_distance, 0, None, lo_open=True)
+        _range(f"{p}.min_in_goal", self.min_in_goal, 0, 1)
+        _range(f"{p}.goal_radius", self.goal_radius, 0, None, lo_open=True)
 
 
 #: ``constraint.kind``: no reference-variation control, a Lagrangian constraint, a fixed penalty.
@@ -204,6 +236,8 @@ class ConstraintConfig:
     coeff: float = 0.0
     measure: str = "deterministic"
     penalize: str = "policy"
+    #: step on the relative error ``(D - d_max) / d_max`` (``LagrangeMultiplier(normalize=)``)
+    normalize: bool = False
 
     def check(self, p: str) -> None:
         _choice(f"{p}.kind", self.kind, CONSTRAINT_KINDS)
@@ -289,6 +323,7 @@ class TrainConfig:
     algo: AlgoConfig = field(default_factory=AlgoConfig)
     lagrangian: LagrangianConfig = field(default_factory=LagrangianConfig)
     curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
+    shaping: ShapingConfig = field(default_factory=ShapingConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
     seed: int = 0

@@ -42,6 +42,10 @@ class LagrangeMultiplier(nn.Module):
     Update rules, with ``C`` the cost estimate (e.g. mean episodic/discounted cost, in cost units)
     and ``err = C - delta``:
 
+    With ``normalize`` (per constraint) the error is relative, ``err = (C - delta) / delta``:
+    dual ascent on the equivalent constraint ``C / delta <= 1``, so one step size suits
+    constraints of any scale (a reference variation in rad beside a cost in [0, 1]).
+
     * ``"dual_ascent"``: ``lambda <- clamp(lambda + eta * err, 0, lambda_max)`` with
       ``eta = lr_up`` if ``err > 0`` else ``lr``. Without ``lambda_max`` this is exactly the
       projected step ``lambda_{k+1} = max(0, lambda_k + eta (C_k - delta))``.
@@ -68,6 +72,8 @@ class LagrangeMultiplier(nn.Module):
             Default 0.0.
         ema_alpha_d: EMA factor of the cost used by the derivative, in [0, 1). Default 0.0.
         d_delay: int >= 1, number of updates spanned by the derivative difference. Default 1.
+        normalize: bool or a sequence of bools (one per constraint): relative error
+            ``(C - delta) / delta``. Default ``False``.
 
     Raises:
         ValueError: on any invalid argument; the message names the argument and the value.
@@ -100,6 +106,7 @@ class LagrangeMultiplier(nn.Module):
         ema_alpha_p: Vec = 0.0,
         ema_alpha_d: Vec = 0.0,
         d_delay: int = 1,
+        normalize: bool | Sequence[bool] = False,
     ) -> None:
         super().__init__()
         if mode not in _MODES:
@@ -147,8 +154,16 @@ class LagrangeMultiplier(nn.Module):
             "ema_alpha_p": _vec("ema_alpha_p", ema_alpha_p, n, "in [0, 1)", unit),
             "ema_alpha_d": _vec("ema_alpha_d", ema_alpha_d, n, "in [0, 1)", unit),
         }
+        flags = [normalize] * n if isinstance(normalize, bool) else list(normalize)
+        if len(flags) != n or not all(isinstance(f, bool) for f in flags):
+            raise ValueError(f"`normalize` must be a bool or {n} bools (one per constraint), "
+                             f"got {normalize!r}")
         for name, value in hp.items():
             self.register_buffer(name, value)
+        # set by the constructor's arguments, like the steps, but not saved: checkpoints made
+        # before it existed still load (x / 1 is exact, so a plain constraint is unchanged)
+        self.register_buffer("err_scale", torch.where(torch.tensor(flags), hp["delta"],
+                                                      torch.ones(n)), persistent=False)
         self.register_buffer("multiplier", lam0.clone())
         self.register_buffer("integral", lam0.clone())
         self.register_buffer("p_ema", torch.zeros(n))
@@ -188,7 +203,7 @@ class LagrangeMultiplier(nn.Module):
         if not bool(torch.isfinite(c).all()):
             raise ValueError(f"`cost_estimate` must be finite, got {cost_estimate!r}")
         c = c.expand(self.n)
-        err = c - self.delta
+        err = (c - self.delta) / self.err_scale
         if self.mode == "dual_ascent":
             step = torch.where(err > 0, self.lr_up, self.lr)
             new = (self.multiplier + step * err).clamp(min=0.0).minimum(self.lambda_max)

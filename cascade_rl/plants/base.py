@@ -114,6 +114,11 @@ class CascadePlant(ABC):
         control_index (int): entry of the plant action driven by the inner loop.
         curriculum_anchor (tuple of float): default curriculum anchor (an outer state).
         obs_loc, obs_scale (tuple of float): fixed observation scaling of the networks.
+        wall (tuple, optional): ``(position_index, velocity_index, x_max)`` of the task's
+            wall (safe set ``outer[position_index] <= x_max``), for the training-only
+            look-ahead cost (``shaping.lookahead``); ``None``: the plant has no such wall.
+        goal_index (tuple of int, optional): the outer-state entries whose distance to the
+            goal the task rewards, for the goal shaping (``shaping.goal_coeff``).
     """
 
     name: ClassVar[str]
@@ -127,6 +132,8 @@ class CascadePlant(ABC):
     curriculum_anchor: ClassVar[tuple[float, ...]]
     obs_loc: ClassVar[tuple[float, ...] | None] = None
     obs_scale: ClassVar[tuple[float, ...] | None] = None
+    wall: ClassVar[tuple[int, int, float] | None] = None
+    goal_index: ClassVar[tuple[int, ...] | None] = None
 
     @property
     def gain_names(self) -> tuple[str, ...]:

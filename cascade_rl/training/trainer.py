@@ -28,7 +28,7 @@ from cascade_rl.plants import get_plant
 from cascade_rl.tracking import flatten_config
 from cascade_rl.training.checkpoint import load_checkpoint, save_policy
 from cascade_rl.training.models import GaussianHead, make_actor, make_critic
-from cascade_rl.transforms import CostSum, InitialStateCurriculum
+from cascade_rl.transforms import CostSum, GoalShaping, InitialStateCurriculum, LookaheadCost
 
 __all__ = ["PPOLagrangianTrainer", "discounted_cost_estimate", "make_reduced_env",
            "multiplier_kwargs", "reference_increments", "actor_spec", "config_changes"]
@@ -48,6 +48,9 @@ def config_changes(stored: dict, current: dict) -> dict:
         {'seed': (0, 1)}
     """
     a, b = flatten_config(stored), flatten_config(current)
+    # a key newer than the checkpoint is no change while this run keeps its default
+    defaults = flatten_config(asdict(TrainConfig()))
+    a.update({k: defaults[k] for k in set(b) - set(a) if k in defaults})
     keys = sorted(set(a) | set(b))
     return {k: (a.get(k), b.get(k)) for k in keys
             if a.get(k) != b.get(k) and not any(k == r or (r.endswith(".") and k.startswith(r))
@@ -59,6 +62,37 @@ def make_reduced_env(cfg: TrainConfig, num_envs: int, *, cost_margin: float,
     """The reduced env of ``cfg.env`` (plant ``cfg.env.plant``) with ``num_envs`` rows."""
     return get_plant(cfg.env.plant).make_reduced_env(cfg.env, num_envs, cost_margin=cost_margin,
                                                      seed=seed, device=cfg.device)
+
+
+def shaping_transforms(cfg: TrainConfig, plant, anchor: list[float]) -> list:
+    """The training env's task shaping (``cfg.shaping``): a :class:`LookaheadCost` and/or a
+    :class:`GoalShaping` (none when both are off).
+
+    Raises:
+        ConfigError: shaping asked of a plant without the ``wall``/``goal_index`` it needs, or a
+            ``goal_target`` of the wrong length.
+    """
+    s, out = cfg.shaping, []
+    if s.lookahead > 0:
+        if plant.wall is None:
+            raise ConfigError(f"invalid config value shaping.lookahead={s.lookahead!r}: allowed "
+                              f"0 for {plant.name} (the plant declares no wall)")
+        pos, vel, x_max = plant.wall
+        out.append(LookaheadCost(pos, vel, x_max, horizon=s.lookahead,
+                                 margin=cfg.env.cost_margin))
+    if s.goal_coeff > 0:
+        if plant.goal_index is None:
+            raise ConfigError(f"invalid config value shaping.goal_coeff={s.goal_coeff!r}: "
+                              f"allowed 0 for {plant.name} (the plant declares no goal entries)")
+        index = list(plant.goal_index)
+        target = ([anchor[i] for i in index] if s.goal_target is None
+                  else list(s.goal_target))
+        if len(target) != len(index):
+            raise ConfigError(f"invalid config value shaping.goal_target={s.goal_target!r}: "
+                              f"allowed {len(index)} finite numbers (the goal entries {index} of "
+                              f"{plant.name}'s outer state) or null")
+        out.append(GoalShaping(index, target, coeff=s.goal_coeff))
+    return out
 
 
 def actor_spec(cfg: TrainConfig) -> dict:
@@ -101,6 +135,7 @@ def multiplier_kwargs(cfg: TrainConfig) -> dict:
     out["mode"] = lg.mode
     out["lr_up"] = [lg.lr if lg.lr_up is None else lg.lr_up,
                     con.lr if con.lr_up is None else con.lr_up]
+    out["normalize"] = [False, bool(con.normalize)]
     out["lambda_max"] = None if lg.lambda_max is None and con.lambda_max is None else [
         math.inf if v is None else v for v in (lg.lambda_max, con.lambda_max)]
     return out
@@ -172,7 +207,8 @@ class PPOLagrangianTrainer:
         base = make_reduced_env(cfg, e.num_envs, cost_margin=e.cost_margin, seed=cfg.seed)
         self.curriculum = InitialStateCurriculum(anchor, weight=0.0)
         # the per-episode cost sum ("episode_cost") is what the cost metrics read
-        self.env: EnvBase = TransformedEnv(base, Compose(self.curriculum, CostSum()))
+        self.env: EnvBase = TransformedEnv(base, Compose(
+            self.curriculum, *shaping_transforms(cfg, plant, anchor), CostSum()))
         self.eval_env = make_reduced_env(cfg, cfg.eval.num_initial_states, cost_margin=0.0,
                                          seed=cfg.seed)
         self.eval_states = evaluation_initial_states(plant, cfg.eval.num_initial_states,
@@ -324,16 +360,20 @@ class PPOLagrangianTrainer:
         """Deterministic policy on the reduced model over the fixed evaluation set."""
         m = episode_figures(rollout_records(self.eval_env, self.actor, self.eval_states,
                                             plant=self.plant), self.plant)
+        ev = self.cfg.eval
+        in_goal = (m["final_distance"] < ev.goal_radius).float().mean().item()
         return {
             "eval/p_fail": m["failed"].float().mean().item(),
             "eval/return": m["return"].mean().item(),
             "eval/final_distance": m["final_distance"].mean().item(),
+            "eval/in_goal": in_goal,
             "eval/reference_variation": m["reference_variation"].mean().item(),
-            "eval/trained": float(is_trained(m, self.cfg.lagrangian.delta,
-                                             self.cfg.eval.goal_distance) and (
-                # a reference-variation constraint is part of "trained" (docs/certify.md)
-                self.cfg.constraint.kind != "lagrangian"
-                or m["reference_variation"].mean().item() <= self.cfg.constraint.d_max)),
+            "eval/trained": float(
+                is_trained(m, self.cfg.lagrangian.delta, ev.goal_distance)
+                and in_goal >= ev.min_in_goal and (
+                    # a reference-variation constraint is part of "trained" (docs/certify.md)
+                    self.cfg.constraint.kind != "lagrangian"
+                    or m["reference_variation"].mean().item() <= self.cfg.constraint.d_max)),
         }
 
     def _reference_costs(self, batch: TensorDictBase, cost: torch.Tensor) -> dict:

@@ -32,6 +32,8 @@ class MotorCartPlant(CascadePlant):
     control_index = 0
     #: start at the goal with no speed (the goal ball [0.7, 0.9] m is inside the safe set)
     curriculum_anchor = (0.8, 0.0)
+    wall = (0, 1, 1.0)  # x <= 1, velocity v
+    goal_index = (0,)
     #: fixed observation scaling of the networks: centre and spread of the track
     obs_loc = (-0.5, 0.0)
     obs_scale = (1.0, 1.0)

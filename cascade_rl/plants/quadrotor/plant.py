@@ -32,6 +32,8 @@ class QuadrotorPlant(CascadePlant):
     reference_index = 1
     control_index = 1
     curriculum_anchor = (8.925, 0.0, 9.0, 0.0)
+    wall = (0, 1, 9.0)  # p_x <= 9, velocity v_x
+    goal_index = (0, 2)  # (p_x, p_z)
     #: fixed observation scaling of the networks: centre of the arena, typical spread
     obs_loc = (5.0, 0.0, 5.0, 0.0)
     obs_scale = (4.0, 1.5, 4.0, 1.5)
