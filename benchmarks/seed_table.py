@@ -29,8 +29,8 @@ import argparse
 import math
 import multiprocessing as mp
 import os
+import shutil
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -119,6 +119,8 @@ def judge(policy_path: str, *, n: int, eval_seed: int, train_cfg) -> dict:
         "rank_corr_failure_tracking": _spearman([r[p] for r in rows],
                                                 [r["tracking_error"] for r in rows]),
         "certified_pairs": sum(bool(r["certified"]) for r in rows),
+        "grid": [{k: r[k] for k in ("omega_n", "zeta", p, "tracking_error", "D")}
+                 for r in rows],
     })
     out["transfer_holds"] = (out["max_failure_omega_ge_6"] == 0.0
                              and out["max_failure_other_outside"] <= 0.005)
@@ -137,7 +139,8 @@ def run_seed(args: tuple) -> dict:
     from cascade_rl.config.settings import compose_settings
     from cascade_rl.training import run as training
 
-    run_dir = Path(workdir) / f"{name}_seed{seed}"
+    run_dir = Path(workdir) / f"seed{seed}"
+    shutil.rmtree(run_dir, ignore_errors=True)  # a fresh run each time (the script owns it)
     cfg = compose_settings("train", [*overrides, f"seed={seed}", "logger=none",
                                      "progress=false"])
     t0 = time.perf_counter()
@@ -177,17 +180,19 @@ def main(argv=None) -> None:
     ap.add_argument("--jobs", type=int, default=2, help="seeds trained at once (processes)")
     ap.add_argument("--out", type=Path, default=None, help="JSON output (default results/"
                                                           "seed_table/<name>.json)")
+    ap.add_argument("--runs", type=Path, default=None,
+                    help="where the seeds' run dirs go (default: beside --out, <name>/)")
     args = ap.parse_args(argv)
     name = args.name or args.config
     overrides = args.overrides if args.overrides is not None else CONFIGS[args.config]
     out = args.out or ROOT / "results" / "seed_table" / f"{name}.json"
-    with tempfile.TemporaryDirectory(prefix="seed_table_") as work:
-        jobs = [(name, overrides, s, args.n, args.eval_seed, work) for s in args.seeds]
-        if args.jobs > 1:
-            with mp.get_context("spawn").Pool(args.jobs) as pool:
-                rows = pool.map(run_seed, jobs, chunksize=1)
-        else:
-            rows = [run_seed(j) for j in jobs]
+    work = args.runs or out.parent / name  # one training run dir per seed, kept
+    jobs = [(name, overrides, s, args.n, args.eval_seed, str(work)) for s in args.seeds]
+    if args.jobs > 1:
+        with mp.get_context("spawn").Pool(args.jobs) as pool:
+            rows = pool.map(run_seed, jobs, chunksize=1)
+    else:
+        rows = [run_seed(j) for j in jobs]
     from cascade_rl.io import atomic_write_json
 
     atomic_write_json({"config": name, "overrides": overrides, "n": args.n,
