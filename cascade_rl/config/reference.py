@@ -41,6 +41,7 @@ DESCRIPTIONS: dict[str, str] = {
     "actor.hidden": "hidden layer sizes of actor and critics",
     "actor.activation": "`tanh`, `relu` or `elu`",
     "actor.init_log_std": "initial exploration log-std (pre-tanh)",
+    "actor.output_low": "the policy's own bound of the low side per action entry (`-output_low[i] <= a_i <= output_bound[i]`); null: symmetric (`output_bound`)",
     "actor.output_bound": "the policy's own bound per entry of the reduced action (`abs(a_i) <= output_bound[i]`, tanh-squashed, tighter than the env's; one per action entry of the plant: quadrotor `[dF, theta*]`, motor_cart `[f*]`); null: the env's bounds",
     # algo
     "algo.name": "algorithm (`ppo_lagrangian`)",

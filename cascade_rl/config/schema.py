@@ -32,12 +32,15 @@ _range, _choice = check_range, check_choice
 class PolicyConfig:
     """Actor/critic networks. ``output_bound``: the policy's own bound per entry of the reduced
     action (``|a_i| <= output_bound[i]``, tanh-squashed; tighter than the env's, which still
-    clips), or null for the env's bounds."""
+    clips), or null for the env's bounds. ``output_low``: the bound of the low side instead
+    (``-output_low[i] <= a_i <= output_bound[i]``; null: symmetric), e.g. more pitch to brake
+    away from the wall than to approach it."""
 
     hidden: list[int] = field(default_factory=lambda: [64, 64])
     activation: str = "tanh"
     init_log_std: float = -0.5
     output_bound: list[float] | None = None
+    output_low: list[float] | None = None
 
     def check(self, p: str) -> None:
         if not self.hidden or any(not isinstance(h, int) or h < 1 for h in self.hidden):
@@ -50,6 +53,12 @@ class PolicyConfig:
                       "null or one bound > 0 per action entry")
             for b in self.output_bound:
                 _range(f"{p}.output_bound", b, 0, None, lo_open=True)
+        if self.output_low is not None:
+            if self.output_bound is None or len(self.output_low) != len(self.output_bound):
+                _fail(f"{p}.output_low", list(self.output_low),
+                      "null, or one bound > 0 per entry of actor.output_bound (which must be set)")
+            for b in self.output_low:
+                _range(f"{p}.output_low", b, 0, None, lo_open=True)
 
 
 @dataclass

@@ -178,7 +178,7 @@ def to_settings(cfg: DictConfig, schema: type):
             value.check(f.name)
     actor = getattr(obj, "actor", None)
     if actor is not None:
-        plant.policy_bounds(obj.env, actor.output_bound)
+        plant.policy_bounds(obj.env, actor.output_bound, actor.output_low)
     obj.check()
     return obj
 

@@ -193,10 +193,11 @@ class CascadePlant(ABC):
     def settings(self, env: EnvConfig, inner_loop: InnerLoopConfig) -> dict:
         """The plant's entries of the ``"settings"`` block of ``transfer``/``sweep`` JSON."""
 
-    def policy_bounds(self, env: EnvConfig,
-                      output_bound=None) -> tuple[list[float], list[float]]:
-        """The policy's own action bounds: :meth:`action_bounds` tightened entry by entry by
-        ``output_bound`` (``actor.output_bound``; ``None``: the env's).
+    def policy_bounds(self, env: EnvConfig, output_bound=None,
+                      output_low=None) -> tuple[list[float], list[float]]:
+        """The policy's own action bounds: :meth:`action_bounds` tightened entry by entry to
+        ``[-output_low, output_bound]`` (``actor.output_bound``, ``actor.output_low``; ``None``:
+        the env's, and symmetric).
 
         Raises:
             ConfigError: ``output_bound`` does not have one entry per action entry.
@@ -207,7 +208,8 @@ class CascadePlant(ABC):
         if len(output_bound) != len(high):
             fail("actor.output_bound", list(output_bound),
                  f"null or {len(high)} bound(s), one per action entry of {self.name}")
-        return ([max(-b, lo) for b, lo in zip(output_bound, low)],
+        below = output_bound if output_low is None else output_low
+        return ([max(-b, lo) for b, lo in zip(below, low)],
                 [min(b, h) for b, h in zip(output_bound, high)])
 
     def reference_bound(self, env: EnvConfig) -> float:

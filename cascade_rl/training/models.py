@@ -101,9 +101,10 @@ def make_actor(
         raise ValueError(f"action bounds must satisfy low < high, got {low} and {high}")
     mlp = _mlp(obs_dim, low.numel(), hidden, activation)
     last = [m for m in mlp.modules() if isinstance(m, nn.Linear)][-1]
-    with torch.no_grad():  # start near the centre of the action box (hover, level pitch)
-        last.weight.mul_(0.01)
-        last.bias.zero_()
+    with torch.no_grad():  # start near hover, level pitch: action 0 (the box's centre if it is
+        last.weight.mul_(0.01)  # symmetric; atanh of 0's place in an asymmetric box otherwise)
+        zero = ((-low - high) / (high - low)).clamp(-0.999, 0.999)
+        last.bias.copy_(torch.atanh(zero) if bool(((low < 0) & (high > 0)).all()) else 0.0)
     net = nn.Sequential(
         ObservationScaler(obs_loc, obs_scale), mlp, GaussianHead(low.numel(), init_log_std)
     )

@@ -104,7 +104,7 @@ def actor_spec(cfg: TrainConfig) -> dict:
         ConfigError: ``actor.output_bound`` does not have one entry per action entry.
     """
     plant = get_plant(cfg.env.plant)
-    low, high = plant.policy_bounds(cfg.env, cfg.actor.output_bound)
+    low, high = plant.policy_bounds(cfg.env, cfg.actor.output_bound, cfg.actor.output_low)
     return {"action_low": low, "action_high": high, "hidden": list(cfg.actor.hidden),
             "activation": cfg.actor.activation, "init_log_std": cfg.actor.init_log_std,
             **plant.network_kwargs()}

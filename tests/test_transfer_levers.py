@@ -159,3 +159,34 @@ def test_reference_constraint_passes_normalize():
     cfg = small_train_cfg(constraint="reference_variation")
     kw = multiplier_kwargs(cfg)
     assert kw["normalize"] == [False, cfg.constraint.normalize]
+
+
+def test_asymmetric_output_bound_keeps_the_initial_policy_at_hover():
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from cascade_rl.training.trainer import actor_spec
+
+    cfg = small_train_cfg(**{"actor.output_bound": [5.0, 0.1], "actor.output_low": [5.0, 0.3]})
+    spec = actor_spec(cfg)
+    assert spec["action_low"] == pytest.approx([-5.0, -0.3])
+    assert spec["action_high"] == pytest.approx([5.0, 0.1])
+    from cascade_rl.training.models import make_actor
+
+    actor = make_actor(**spec)
+    obs = get_plant("quadrotor").sample_initial_state((64,), torch.Generator().manual_seed(0))
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        act = actor(TensorDict({"observation": obs}, [64]))["action"]
+    assert act[:, 1].abs().max() < 0.01  # near level pitch, not the box's centre (-0.1)
+    with torch.no_grad():
+        sampled = torch.stack([actor(TensorDict({"observation": obs}, [64]))["action"]
+                               for _ in range(20)])
+    assert sampled[..., 1].min() >= -0.3 and sampled[..., 1].max() <= 0.1
+
+
+@pytest.mark.parametrize("over", [{"actor.output_low": [5.0, 0.3]},  # no output_bound
+                                  {"actor.output_bound": [5.0, 0.1], "actor.output_low": [0.3]},
+                                  {"actor.output_bound": [5.0, 0.1],
+                                   "actor.output_low": [5.0, -0.3]}])
+def test_bad_output_low_is_named(over):
+    with pytest.raises(ConfigError, match="actor.output_low"):
+        small_train_cfg(**{"actor": "full_range", **over})
