@@ -79,6 +79,9 @@ class CascadeEnvBase(EnvBase):
     """
 
     batch_locked = True
+    #: set by :class:`~cascade_rl.envs.TensorStep` around a compiled step (see :meth:`_noise`)
+    _noise_draws: list | None = None
+    _noise_record: list | None = None
 
     def __init__(
         self,
@@ -154,6 +157,11 @@ class CascadeEnvBase(EnvBase):
         ``params.noise_std`` is 0 everywhere (deterministic dynamics)."""
         if not self._noisy:
             return None
+        if self._noise_record is not None:  # TensorStep asks which draws a step makes
+            self._noise_record.append((*shape, n))
+            return torch.zeros((*shape, n), device=self.device)
+        if self._noise_draws:  # a compiled TensorStep drew them eagerly, in this order
+            return self._noise_draws.pop(0)
         return torch.randn((*shape, n), generator=self.rng, device=self.device)
 
     def observe(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -248,12 +256,29 @@ class CascadeEnvBase(EnvBase):
             device=self.device,
         )
 
+    def step_tensors(
+        self, state: Mapping[str, torch.Tensor], action: torch.Tensor
+    ) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor]:
+        """One transition on tensors, no checks and no TensorDict: the action clipped to the
+        bounds, :meth:`_transition`, :meth:`_reward_cost`. What :meth:`_step` runs after its
+        checks, and what :class:`~cascade_rl.envs.TensorStep` (the compilable step) calls.
+
+        Args:
+            state (Mapping[str, Tensor]): every key of ``state_dims``.
+            action (Tensor): ``[*B, n_a]`` in the spec's dtype.
+
+        Returns:
+            ``(next_state, reward [*B, 1], cost [*B, 1])``.
+        """
+        action = torch.clamp(action, self._action_low, self._action_high)
+        next_state = self._transition(dict(state), action)
+        reward, cost = self._reward_cost(next_state)
+        return next_state, reward, cost
+
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = self._checked_action(tensordict.get("action"))
-        action = torch.clamp(action, self._action_low, self._action_high)
         state = {k: tensordict.get(k) for k in self.state_dims}
-        next_state = self._transition(state, action)
-        reward, cost = self._reward_cost(next_state)
+        next_state, reward, cost = self.step_tensors(state, action)
         if not all_finite_sum(*next_state.values(), reward):  # one test; on failure, name it
             for key, value in next_state.items():
                 check_finite(f"state {key!r} after step", value)

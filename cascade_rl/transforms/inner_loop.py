@@ -168,8 +168,6 @@ class InnerLoop(Transform):
         if action.dtype != self._low.dtype:  # a float64 action is cast, as the envs do
             action = action.to(self._low.dtype)
         check_finite("action", action)
-        action = torch.clamp(action, self._low, self._high)
-        ref = take(action, self._ref_sl, self._ref_idx)
         x = tensordict.get(self.inner_state_key)
         extras = [tensordict.get(k, None) for k in self.controller_keys]
         for key, value in zip(self.controller_keys, extras):
@@ -179,26 +177,50 @@ class InnerLoop(Transform):
                     "provides it, put the filter after the inner loop in the Compose (inverse "
                     "transforms run last to first)"
                 )
+        state = tensordict.get(self.controller_state_key) if self.state_size else None
+        plant, error, state = self.plant_action(action, x, extras, state)
         if self.state_size:
-            u, state = self.controller(ref, x, tensordict.get(self.controller_state_key), *extras)
             tensordict.set(self.controller_state_update_key, state)  # _step carries it to "next"
+        tensordict.set(self.action_key, plant)
+        tensordict.set(self.plant_action_key, plant)
+        tensordict.set(self.tracking_error_key, error)
+        return tensordict
+
+    def plant_action(self, action: torch.Tensor, inner_state: torch.Tensor,
+                     extras: Sequence[torch.Tensor] = (),
+                     controller_state: torch.Tensor | None = None):
+        """The loop's arithmetic on tensors, no checks (what :meth:`_inv_call` and the
+        tensor step :class:`~cascade_rl.envs.TensorStep` both run).
+
+        Args:
+            action (Tensor): the policy action ``[*B, n_a]`` in the spec's dtype (unclipped).
+            inner_state (Tensor): ``x``, ``[*B, m]``.
+            extras (sequence of Tensor): the ``controller_keys`` values, in order.
+            controller_state (Tensor, optional): ``s_{t-1}`` of a stateful controller.
+
+        Returns:
+            ``(plant_action [*B, n_u], tracking_error [*B, n_ref], s_t or None)``.
+        """
+        action = torch.clamp(action, self._low, self._high)
+        ref = take(action, self._ref_sl, self._ref_idx)
+        x = inner_state
+        state = None
+        if self.state_size:
+            u, state = self.controller(ref, x, controller_state, *extras)
         else:
             u = self.controller(ref, x, *extras)
         feed = take(action, self._feed_sl, self._feed_idx) + self.feedthrough_offset
         # [u, feed-through] in the plant action's order
         if self._ctrl_sl is not None and self._pfeed_sl is not None and u.shape[:-1] == \
-                feed.shape[:-1]:  # two column copies into one new tensor (what cat would copy)
+                feed.shape[:-1] and not torch.compiler.is_compiling():
+            # two column copies into one new tensor (what cat would copy)
             plant = torch.empty((*u.shape[:-1], self.n_plant),
                                 dtype=torch.promote_types(u.dtype, feed.dtype), device=u.device)
             plant[..., self._ctrl_sl].copy_(u)
             plant[..., self._pfeed_sl].copy_(feed)
         else:
             plant = torch.cat((u, feed), -1).index_select(-1, self._assemble)
-        tensordict.set(self.action_key, plant)
-        tensordict.set(self.plant_action_key, plant)
-        tensordict.set(self.tracking_error_key,
-                       (take(x, self._tracked_sl, self._tracked_idx) - ref).abs())
-        return tensordict
+        return plant, (take(x, self._tracked_sl, self._tracked_idx) - ref).abs(), state
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase):
         next_tensordict.set(self.plant_action_key, tensordict.get(self.plant_action_key))

@@ -88,6 +88,9 @@ class PDController(InnerLoopController):
     def _pd_gains(self) -> tuple[torch.Tensor, torch.Tensor]:
         """``K_p = J ω_n²``, ``K_d = 2 J ζ ω_n`` (broadcastable to ``[*B, 1]``), computed again
         only when a gain tensor is replaced or changed in place (or autograd tracks one)."""
+        if torch.compiler.is_compiling():  # traced: no cache (the graph computes them)
+            wn, zeta, j = self.column("omega_n"), self.column("zeta"), self.inertia
+            return j * wn**2, 2 * j * zeta * wn
         tensors = (self.omega_n, self.zeta, self.inertia)
         try:
             key = tuple(t._version for t in tensors)

@@ -107,28 +107,45 @@ class ReferenceRateFilter(Transform):
         return copy
 
     def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
-        prev = tensordict.get(self.prev_key)
         action = tensordict.get(self.action_key)
         if action.shape[-1] <= max(self.index):
             raise ValueError(f"action must have at least {max(self.index) + 1} entries (the "
                              f"reference filter reads entries {list(self.index)}), got shape "
                              f"{tuple(action.shape)}")
-        # a float64 action is cast to the filter's dtype, as the inner loop and the envs do
         if self._bounds is None and self.parent is not None:
             self._read_bounds(self.parent.full_action_spec[self.action_key])
+        est, ref = self.filter_step(action, tensordict.get(self.prev_key),
+                                    tensordict.get(self.rate_key), tensordict.get(self.init_key))
+        # the inner loop reads est_t; _step carries est_t and r_t to "next"
+        tensordict.set(self.estimate_key, est)
+        tensordict.set(self.prev_key, ref)
+        return tensordict
+
+    def filter_step(self, action: torch.Tensor, prev: torch.Tensor, rate: torch.Tensor,
+                    init: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The filter's arithmetic on tensors, no checks (what :meth:`_inv_call` and the tensor
+        step :class:`~cascade_rl.envs.TensorStep` both run).
+
+        Args:
+            action (Tensor): the policy action ``[*B, n_a]``.
+            prev (Tensor): ``r_{t-1}`` ``[*B, n]``.
+            rate (Tensor): ``est_{t-1}`` ``[*B, n]``.
+            init (Tensor): the first-step flag ``[*B, 1]`` (bool).
+
+        Returns:
+            ``(est_t, r_t)``, each ``[*B, n]``.
+        """
+        # a float64 action is cast to the filter's dtype, as the inner loop and the envs do
         if self._bounds is not None:  # the plant sees the clipped reference: so must the filter
             # (a view of the entries is enough: clamp makes the new tensor)
             ref = torch.clamp(take(action, self._slice, self._index).to(prev.dtype), *self._bounds)
         else:
             ref = action.index_select(-1, self._index).to(prev.dtype)
         if self.reset_mode == "hold":
-            prev = torch.where(tensordict.get(self.init_key), ref, prev)
+            prev = torch.where(init, ref, prev)
         raw = (ref - prev) / self.dt
-        est = self.a_f * tensordict.get(self.rate_key) + (1.0 - self.a_f) * raw
-        # the inner loop reads est_t; _step carries est_t and r_t to "next"
-        tensordict.set(self.estimate_key, est)
-        tensordict.set(self.prev_key, ref)
-        return tensordict
+        est = self.a_f * rate + (1.0 - self.a_f) * raw
+        return est, ref
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase):
         next_tensordict.set(self.rate_key, tensordict.get(self.estimate_key))

@@ -110,7 +110,7 @@ def outer_step(
     dvx = f_over_m * torch.sin(pitch) * dt
     dvz = (f_over_m * torch.cos(pitch) - params.gravity) * dt
     px, vx, pz, vz = state.unbind(-1)
-    if _needs_grad(state, thrust, pitch, noise, params):  # differentiable: no out= writes
+    if _needs_grad(state, thrust, pitch, noise, params) or _compiling():  # no out= writes
         vx1, vz1 = vx + dvx, vz + dvz
         if noise is not None:
             vx1 = vx1 + params.noise_std * noise[..., 0]
@@ -152,7 +152,7 @@ def inner_step(inner: torch.Tensor, moment: torch.Tensor, params: QuadrotorParam
     dt = params.dt
     dw = moment.squeeze(-1) / params.inertia * dt
     theta, theta_dot = inner.unbind(-1)
-    if _needs_grad(inner, moment, None, None, params):
+    if _needs_grad(inner, moment, None, None, params) or _compiling():
         theta_dot1 = theta_dot + dw
         return torch.stack((theta + theta_dot1 * dt, theta_dot1), -1)
     out = torch.empty((*_broadcast(theta.shape, dw.shape), 2),
@@ -166,6 +166,13 @@ def inner_step(inner: torch.Tensor, moment: torch.Tensor, params: QuadrotorParam
 def _broadcast(a: torch.Size, b: torch.Size) -> torch.Size:
     """``torch.broadcast_shapes(a, b)``, without its cost when the shapes match."""
     return a if a == b else torch.broadcast_shapes(a, b)
+
+
+def _compiling() -> bool:
+    """Whether ``torch.compile`` traces this call: Dynamo refuses ``out=`` into a column view,
+    and the stack it then sees is fused by the compiler, so it takes the stacking path (the same
+    operations in the same order)."""
+    return torch.compiler.is_compiling()
 
 
 def _needs_grad(*values) -> bool:
