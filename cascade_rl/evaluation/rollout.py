@@ -16,6 +16,7 @@ from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from cascade_rl.envs.base import OUTER_STATE
+from cascade_rl.envs.step import TensorStep, tensor_step
 from cascade_rl.plants import CascadePlant
 
 __all__ = ["evaluation_initial_states", "rollout_records", "episode_figures", "is_trained"]
@@ -46,7 +47,7 @@ def evaluation_initial_states(plant: CascadePlant, n: int = 100, seed: int = 202
 @torch.inference_mode()
 def rollout_records(env: EnvBase, policy, initial_states: torch.Tensor, *,
                     plant: CascadePlant, steps: int | None = None,
-                    gains: dict | None = None) -> dict[str, torch.Tensor]:
+                    gains: dict | None = None, compile: bool = False) -> dict[str, torch.Tensor]:
     """Deterministic rollout of ``policy`` from ``initial_states``, keeping the figures' inputs.
 
     Args:
@@ -60,6 +61,15 @@ def rollout_records(env: EnvBase, policy, initial_states: torch.Tensor, *,
         steps (int, optional): defaults to the env's horizon.
         gains (dict, optional): the closed loop's gains ``[G]`` for a ``[G, N]`` batch (for the
             certificate's initial error state); ``None``: the env's own.
+        compile (bool): step through ``torch.compile(fullgraph=True)`` (results equal to the
+            eager ones within float32 rounding, ``docs/performance.md``). Defaults to ``False``.
+
+    The env steps through its :class:`~cascade_rl.envs.TensorStep` (the same functions as
+    ``env.step``, bit-identical in eager mode) where it has one, else through ``env.step``.
+    The finite checks are deferred: one on-device flag over the rollout, checked once at the
+    end; if it is set the rollout runs again from the same start (same generator state) with
+    ``env.step``'s checks at every step, which raise its ``ValueError`` with ``at step t``
+    appended (``non-finite action at env indices [[3]] (showing up to 8) at step 17``).
 
     Returns:
         Tensors in the env's dtype: ``cost``, ``reward`` and ``reference`` (the policy's raw
@@ -75,6 +85,82 @@ def rollout_records(env: EnvBase, policy, initial_states: torch.Tensor, *,
     td = env.reset(TensorDict({OUTER_STATE: initial_states.to(env.device)}, env.batch_size))
     closed = "tracking_error" in env.observation_spec.keys()
     keys = ["cost", "reward"] + (["tracking_error", "plant_action"] if closed else [])
+    stepper = tensor_step(env, compile=compile)
+    if stepper is not None:
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            record, xi0, final = _fast_records(stepper, env, policy, td, steps, plant, gains,
+                                               keys)
+    else:
+        record, xi0, final = _env_records(env, policy, td, steps, plant, gains, keys)
+    out = {}  # one record at a time, so the peak holds one extra copy, not one of each
+    for k in list(record):
+        out[k] = record.pop(k).movedim(0, -1).contiguous()
+    if closed:
+        out["control"] = out.pop("plant_action")
+        out["xi0"] = xi0
+    out["final"] = final
+    return out
+
+
+def _record(record: dict, shape, t: int, values) -> None:
+    """Writes step ``t``'s values into the preallocated time-major ``[T, *B]`` records (one
+    contiguous row per step; a column of ``[*B, T]`` would touch a cache line per env),
+    allocated on the first step; turned into ``[*B, T]`` by one copy at the end."""
+    for k, v in zip(record, values):
+        if record[k] is None:
+            record[k] = torch.empty(shape, dtype=v.dtype, device=v.device)
+        record[k][t].copy_(v)
+
+
+def _fast_records(stepper: TensorStep, env: EnvBase, policy, td, steps: int,
+                  plant: CascadePlant, gains, keys: list[str]):
+    """:func:`rollout_records`' loop on the env's :class:`TensorStep`: no TensorDict per step
+    but the policy's input, one deferred finite check."""
+    closed = "tracking_error" in keys
+    ref_i, ctrl_i = plant.reference_index, plant.control_index
+    batch = env.batch_size
+    shape = (steps, *batch)
+    in_keys = list(getattr(policy, "in_keys", []) or [])
+    only_obs = in_keys == ["observation"]
+    rng = stepper.base.rng.get_state()
+    carry0, obs0 = stepper.carry(td), td.get("observation")
+
+    def run(checked: bool):
+        record = {k: None for k in ["reference", *keys]}
+        carry, obs, xi0 = carry0, obs0, None
+        bad = torch.zeros((), dtype=torch.bool, device=env.device)
+        for t in range(steps):
+            inputs = {"observation": obs} if only_obs else {**carry, "observation": obs}
+            action = policy(TensorDict(inputs, batch)).get("action")
+            action = stepper.checked_action(action)
+            new, out, flag = stepper(carry, action)
+            if checked:
+                stepper.check_step(carry, action, new, out, t)
+            else:
+                bad |= flag
+            values = [action[..., ref_i]]
+            for k in keys:
+                v = out[k]
+                values.append(v[..., ctrl_i] if k == "plant_action" else v[..., 0])
+            _record(record, shape, t, values)
+            if closed and t == 0:
+                step_td = TensorDict({**carry, "action": action, "next": {**new, **out}}, batch)
+                xi0 = plant.initial_error_state(step_td, env, gains)
+            carry, obs = new, out["observation"]
+        return record, xi0, carry[OUTER_STATE], bad
+
+    result = run(False)
+    if bool(result[3]):  # the one host sync of the checks: rerun, checking every step
+        stepper.base.rng.set_state(rng)
+        checked = run(True)  # raises, or the flag was a finite sum that overflowed
+        result = checked
+    return result[:3]
+
+
+def _env_records(env: EnvBase, policy, td, steps: int, plant: CascadePlant, gains,
+                 keys: list[str]):
+    """:func:`rollout_records`' loop through ``env.step`` (envs without a TensorStep)."""
+    closed = "tracking_error" in keys
     ref_i, ctrl_i = plant.reference_index, plant.control_index
     # preallocated time-major [T, *B] records: one contiguous row written per step (a column
     # of [*B, T] would touch a cache line per env), turned into [*B, T] by one copy at the end
@@ -89,10 +175,7 @@ def rollout_records(env: EnvBase, policy, initial_states: torch.Tensor, *,
             for k in keys:
                 v = nxt.get(k)
                 values.append(v[..., ctrl_i] if k == "plant_action" else v[..., 0])
-            for k, v in zip(record, values):
-                if record[k] is None:
-                    record[k] = torch.empty(shape, dtype=v.dtype, device=v.device)
-                record[k][t].copy_(v)
+            _record(record, shape, t, values)
             if closed and t == 0:
                 xi0 = plant.initial_error_state(td, env, gains)
             final = nxt.get(OUTER_STATE)
@@ -100,14 +183,7 @@ def rollout_records(env: EnvBase, policy, initial_states: torch.Tensor, *,
             # env reads and the observation the policy reads (what step_mdp keeps); the root's
             # transient keys are not carried, the reward stays in it unread
             td = nxt
-    out = {}  # one record at a time, so the peak holds one extra copy, not one of each
-    for k in list(record):
-        out[k] = record.pop(k).movedim(0, -1).contiguous()
-    if closed:
-        out["control"] = out.pop("plant_action")
-        out["xi0"] = xi0
-    out["final"] = final
-    return out
+    return record, xi0, final
 
 
 def episode_figures(records: dict[str, torch.Tensor], plant: CascadePlant) -> dict:
