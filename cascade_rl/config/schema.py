@@ -294,6 +294,9 @@ class TrainConfig:
     seed: int = 0
     device: str = "cpu"
     threads: int = 1
+    #: compile the env step with ``torch.compile(fullgraph=True)`` (training's collection);
+    #: results equal to eager within float32 rounding, not bit for bit (docs/performance.md)
+    compile: bool = False
     checkpoint_every: int = 10
     resume: bool = False
     #: let ``resume=true`` continue a checkpoint made with another config (seed, env, ...)
@@ -354,6 +357,9 @@ class EvaluationCommandConfig:
     output: str = "result.json"
     device: str = "cpu"
     threads: int = 1
+    #: compile the env step with ``torch.compile(fullgraph=True)`` (every rollout); results
+    #: equal to eager within float32 rounding, not bit for bit (docs/performance.md)
+    compile: bool = False
 
     def check(self, p: str = "") -> None:
         _range("delta", self.delta, 0, 1, lo_open=True, hi_open=True)

@@ -117,8 +117,9 @@ class TensorStep:
         self.loop = next((t for t in transforms if isinstance(t, InnerLoop)), None)
         self.sums = [t for t in transforms if isinstance(t, CostSum)]
         for f in self.filters:  # the filter clips to the policy-side bounds it reads from the env
-            if f._bounds is None:
-                f._read_bounds(env.full_action_spec[f.action_key])
+            if f._bounds is None:  # (normal tensors, even when built under inference_mode)
+                with torch.inference_mode(False):
+                    f._read_bounds(env.full_action_spec[f.action_key].clone())
         keys = list(self.base.state_dims)
         for f in self.filters:
             keys += [f.rate_key, f.prev_key, f.init_key]

@@ -142,9 +142,9 @@ def _figures(records: dict, plant: CascadePlant) -> dict:
 
 
 def evaluate_reduced(policy, initial_states: torch.Tensor, *, env: EnvConfig, seed: int = 2024,
-                     device: str | torch.device = "cpu") -> dict:
+                     device: str | torch.device = "cpu", compile: bool = False) -> dict:
     """The policy on the reduced model from ``initial_states`` ``[N, obs_dim]`` (true cost,
-    margin 0), for the plant ``env.plant``.
+    margin 0), for the plant ``env.plant`` (``compile``: see :func:`rollout_records`).
 
     Returns:
         ``{"reduced_failure_probability", "reduced_return", "reduced_final_distance"}``: means
@@ -154,7 +154,7 @@ def evaluate_reduced(policy, initial_states: torch.Tensor, *, env: EnvConfig, se
     plant = get_plant(env.plant)
     red = plant.make_reduced_env(env, n, cost_margin=0.0, seed=seed, device=device)
     records = rollout_records(red, policy, initial_states.to(red.device), plant=plant,
-                              steps=env.max_steps)
+                              steps=env.max_steps, compile=compile)
     fig = _figures(records, plant)
     return {"reduced_failure_probability": _num(fig["failed"].mean()),
             "reduced_return": _num(fig["return"].mean()),
@@ -256,6 +256,7 @@ def evaluate_gain_grid(
     max_bytes: int = MAX_BYTES,
     confidence: float = 0.95,
     target_failure: float = 0.01,
+    compile: bool = False,
 ) -> list[dict]:
     """Transfer figures and Theorem-1 terms of ``G`` gain pairs, run as batches ``[g, N]``.
 
@@ -287,6 +288,7 @@ def evaluate_gain_grid(
             of ``N``. Defaults to 0.95.
         target_failure (float): a pair is ``certified`` when ``failure_upper`` is at most
             this. Defaults to 0.01.
+        compile (bool): compile the env step (:func:`rollout_records`). Defaults to ``False``.
 
     Returns:
         ``G`` dicts (keys :func:`pair_keys`), in the order of the gains. A pair whose closed
@@ -320,7 +322,8 @@ def evaluate_gain_grid(
         raise ValueError(f"initial_states must be [N, {d}], got {tuple(initial_states.shape)}")
     n = initial_states.shape[0]
     check_grid_memory(n, env.max_steps, max_bytes)
-    reduced = evaluate_reduced(policy, initial_states, env=env, seed=seed, device=device)
+    reduced = evaluate_reduced(policy, initial_states, env=env, seed=seed, device=device,
+                               compile=compile)
     delta_bound = max(float(delta), reduced["reduced_failure_probability"])
     kw = {"env": env, "inner_loop": inner_loop, "delta": delta_bound, "margin": lyapunov_margin,
           "plant": plant}
@@ -333,7 +336,8 @@ def evaluate_gain_grid(
                                         seed=seed, device=device)
         try:
             records = rollout_records(cl, policy, initial_states.to(cl.device).expand(g, n, d),
-                                      plant=plant, steps=env.max_steps, gains=sub)
+                                      plant=plant, steps=env.max_steps, gains=sub,
+                                      compile=compile)
         except ValueError as err:
             if "non-finite" not in str(err):
                 raise

@@ -61,6 +61,7 @@ def _evaluate(cfg, policy, gains: dict[str, list[float]]) -> tuple[list[dict], d
         policy, gains, ics, env=cfg.env, inner_loop=cfg.inner_loop, delta=cfg.delta,
         lyapunov_margin=cfg.lyapunov_margin, seed=cfg.eval.seed, device=cfg.device,
         confidence=cfg.confidence.level, target_failure=cfg.confidence.target_failure,
+        compile=cfg.compile,
     )
     wall = time.perf_counter() - t0
     settings = run_settings(

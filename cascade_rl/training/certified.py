@@ -152,6 +152,7 @@ def run_certified(cfg: TrainConfig, run_dir: str | Path) -> dict:
                 load_eval_policy(path, cfg.device), gains, ics, env=cfg.env,
                 inner_loop=cfg.inner_loop, delta=delta,
                 lyapunov_margin=s.lyapunov_margin, seed=cfg.eval.seed, device=cfg.device,
+                compile=cfg.compile,
             )
             res = certify_rows(rows, s.target_delta, l_unit=unit, gain_names=names)
             rec = round_record(k, delta, res, s.route, {

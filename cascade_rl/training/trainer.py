@@ -27,6 +27,7 @@ from cascade_rl.objectives.ppo_lagrangian import PPOLagrangianLoss
 from cascade_rl.plants import get_plant
 from cascade_rl.tracking import flatten_config
 from cascade_rl.training.checkpoint import load_checkpoint, save_policy
+from cascade_rl.training.collect import episode_collector
 from cascade_rl.training.models import GaussianHead, make_actor, make_critic
 from cascade_rl.transforms import CostSum, InitialStateCurriculum
 
@@ -199,10 +200,15 @@ class PPOLagrangianTrainer:
         self.iteration, self.frames, self.history = 0, 0, []
         self.trained_at: int | None = None
         self.frames_per_batch = e.num_envs * e.max_steps
-        self.collector = Collector(
-            self.env, self.actor, frames_per_batch=self.frames_per_batch, total_frames=-1,
-            reset_at_each_iter=True, device=cfg.device, auto_register_policy_transforms=False,
-        )
+        # the same batches as TorchRL's Collector, bit for bit, without its per-step overhead
+        # (training/collect.py); the Collector where the env or the actor is not supported
+        self.collector = episode_collector(self.env, self.actor, compile=cfg.compile)
+        if self.collector is None:
+            self.collector = Collector(
+                self.env, self.actor, frames_per_batch=self.frames_per_batch, total_frames=-1,
+                reset_at_each_iter=True, device=cfg.device,
+                auto_register_policy_transforms=False,
+            )
         self._iterator = None
 
     # ------------------------------------------------------------------ checkpointing
