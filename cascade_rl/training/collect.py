@@ -40,6 +40,15 @@ def _actor_parts(actor):
     return head.module, prob
 
 
+def _no_validation(dist) -> None:
+    """Turns off ``torch.distributions``' argument validation along a distribution's chain
+    (``TanhNormal -> Independent -> Normal``): checks only, no value changes; a NaN policy
+    output then reaches the deferred finite check of the action instead."""
+    while dist is not None:
+        dist._validate_args = False
+        dist = getattr(dist, "base_dist", None)
+
+
 class EpisodeCollector:
     """One episode per env per batch, into preallocated ``[N, T]`` storage.
 
@@ -83,6 +92,7 @@ class EpisodeCollector:
         if self._dist is None:
             self._dist = self.prob.get_dist(TensorDict({"loc": loc, "scale": scale},
                                                        loc.shape[:-1]))
+            _no_validation(self._dist)
         else:  # the same distribution object, given the new parameters (its own update path)
             self._dist.update(loc, scale)
         action, log_prob = sample_and_log_prob(self._dist, reparameterize=self._dist.has_rsample)
