@@ -107,6 +107,10 @@ DESCRIPTIONS: dict[str, str] = {
     "seed": "seed of every random draw (iteration k uses (seed, k))",
     "device": "`cpu`, `cuda`, `cuda:N` or `mps`",
     "threads": "torch threads (1 is fastest for these small networks on 2 cores)",
+    "compile": "compile the env step with `torch.compile(fullgraph=True)` (training's "
+               "collection; every rollout of transfer/sweep/certify); equal to eager within "
+               "float32 rounding, not bit for bit; a few seconds of compile per env shape, so it "
+               "pays only for long runs (docs/performance.md)",
     "checkpoint_every": "write `checkpoint.pt` every this many iterations (and at the end)",
     "resume": "continue from `checkpoint.pt` in the run dir",
     "resume_allow_changes": "let `resume=true` continue a checkpoint made with another config (seed, env, ...); otherwise that is refused, naming the changed keys",

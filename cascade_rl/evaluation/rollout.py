@@ -69,7 +69,9 @@ def rollout_records(env: EnvBase, policy, initial_states: torch.Tensor, *,
     The finite checks are deferred: one on-device flag over the rollout, checked once at the
     end; if it is set the rollout runs again from the same start (same generator state) with
     ``env.step``'s checks at every step, which raise its ``ValueError`` with ``at step t``
-    appended (``non-finite action at env indices [[3]] (showing up to 8) at step 17``).
+    appended (``non-finite action at env indices [[3]] (showing up to 8) at step 17``); the
+    rerun calls the policy again, so it must be a function of its input (a deterministic
+    evaluation policy is).
 
     Returns:
         Tensors in the env's dtype: ``cost``, ``reward`` and ``reference`` (the policy's raw
