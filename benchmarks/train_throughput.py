@@ -10,12 +10,14 @@ directly and writes PPO-clip, GAE and the tanh-Gaussian log-prob by hand (CleanR
 from __future__ import annotations
 
 import argparse
+import copy
 import math
 import tempfile
 import time
 
 import torch
 from torch import nn
+from torchrl.collectors import Collector
 
 from cascade_rl.config import TrainConfig
 from cascade_rl.config.settings import compose_settings
@@ -23,9 +25,13 @@ from cascade_rl.plants.quadrotor import physics as quad
 from cascade_rl.training.trainer import PPOLagrangianTrainer, actor_spec
 
 
-def torchrl_fps(cfg: TrainConfig, iterations: int) -> float:
+def torchrl_fps(cfg: TrainConfig, iterations: int, torchrl_collector: bool = False) -> float:
     with tempfile.TemporaryDirectory() as d:
         trainer = PPOLagrangianTrainer(cfg, d)
+        if torchrl_collector:  # the previous collection path (same batches, bit for bit)
+            trainer.collector = Collector(
+                trainer.env, trainer.actor, frames_per_batch=trainer.frames_per_batch,
+                total_frames=-1, reset_at_each_iter=True, auto_register_policy_transforms=False)
         trainer.step()  # warm-up
         t0 = time.perf_counter()
         for _ in range(iterations):
@@ -115,20 +121,33 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--iterations", type=int, default=6)
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--rounds", type=int, default=1, help="interleaved rounds (best of)")
+    ap.add_argument("--compile", action="store_true", help="also time compile=true")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     cfg = compose_settings("train", ["logger=none", "progress=false"])
     cfg.eval.every = 10**9  # time training only
     cfg.curriculum.enabled = False
     cfg.algo.iterations = 10**9
-    base = pure_torch_fps(cfg, args.iterations)
-    ours = torchrl_fps(cfg, args.iterations)
+    cases = {"pure-torch PPO (baseline)": lambda: pure_torch_fps(cfg, args.iterations),
+             "cascade_rl (EpisodeCollector)": lambda: torchrl_fps(cfg, args.iterations),
+             "cascade_rl, TorchRL Collector": lambda: torchrl_fps(cfg, args.iterations, True)}
+    if args.compile:
+        compiled = copy.deepcopy(cfg)
+        compiled.compile = True
+        cases["cascade_rl, compile=true"] = lambda: torchrl_fps(compiled, args.iterations)
+    best: dict[str, float] = {}
+    for _ in range(args.rounds):  # interleaved, so the machine's load weighs on each alike
+        for name, run in cases.items():
+            best[name] = max(best.get(name, 0.0), run())
+    base = best["pure-torch PPO (baseline)"]
     print(f"torch threads: {torch.get_num_threads()}; {cfg.env.num_envs} envs x "
           f"{cfg.env.max_steps} steps, {cfg.algo.epochs} epochs, minibatch "
-          f"{cfg.algo.minibatch_size}, {args.iterations} iterations each")
+          f"{cfg.algo.minibatch_size}, {args.iterations} iterations each, best of "
+          f"{args.rounds} interleaved round(s)")
     print(f"{'pipeline':32s} {'frames/s':>10s} {'ratio':>7s}")
-    print(f"{'pure-torch PPO (baseline)':32s} {base:10.0f} {1.0:7.2f}")
-    print(f"{'cascade_rl on TorchRL':32s} {ours:10.0f} {ours / base:7.2f}")
+    for name, fps in best.items():
+        print(f"{name:32s} {fps:10.0f} {fps / base:7.2f}")
 
 
 if __name__ == "__main__":
