@@ -150,8 +150,10 @@ def test_compiled_rollout_records_equal_eager():
         torch.testing.assert_close(compiled[k], v, atol=ATOL, rtol=RTOL)
 
 
-def test_episode_collector_is_bit_identical_to_torchrl_collector(tmp_path):
-    trainer = PPOLagrangianTrainer(small_train_cfg(), tmp_path)
+@pytest.mark.parametrize("over", [{}, {"shaping.lookahead": 1.0, "shaping.goal_coeff": 0.2}],
+                         ids=["plain", "shaped"])
+def test_episode_collector_is_bit_identical_to_torchrl_collector(over, tmp_path):
+    trainer = PPOLagrangianTrainer(small_train_cfg(**over), tmp_path)
     assert isinstance(trainer.collector, EpisodeCollector)
     theirs = iter(Collector(trainer.env, trainer.actor, frames_per_batch=trainer.frames_per_batch,
                             total_frames=-1, reset_at_each_iter=True,

@@ -16,9 +16,11 @@ once (:meth:`TensorStep.check_step` then names the key, the envs and the step, a
 Supported envs: a :class:`~cascade_rl.envs.CascadeEnvBase`, or one ``TransformedEnv`` over it
 whose transforms are :class:`~cascade_rl.transforms.InnerLoop` (any controller),
 :class:`~cascade_rl.transforms.ReferenceRateFilter`, :class:`~cascade_rl.transforms.CostSum`
-(on ``"cost"``) and :class:`~cascade_rl.transforms.InitialStateCurriculum` (reset only), in an
-order ``env.step`` accepts. :func:`tensor_step` returns ``None`` for anything else, and the
-callers then take TorchRL's ``env.step``.
+(on ``"cost"``), :class:`~cascade_rl.transforms.InitialStateCurriculum` (reset only) and the
+training-only :class:`~cascade_rl.transforms.LookaheadCost` and
+:class:`~cascade_rl.transforms.GoalShaping` (on ``"outer_state"``, ``"cost"``, before any
+``CostSum``), in an order ``env.step`` accepts. :func:`tensor_step` returns ``None`` for
+anything else, and the callers then take TorchRL's ``env.step``.
 """
 
 from __future__ import annotations
@@ -38,8 +40,10 @@ def _parts(env: EnvBase):
     """``(base, transforms)`` of a supported env, else ``None``."""
     from cascade_rl.transforms import (
         CostSum,
+        GoalShaping,
         InitialStateCurriculum,
         InnerLoop,
+        LookaheadCost,
         ReferenceRateFilter,
     )
 
@@ -48,8 +52,14 @@ def _parts(env: EnvBase):
     if not isinstance(env, TransformedEnv) or not isinstance(env.base_env, CascadeEnvBase):
         return None
     transforms = list(env.transform) if isinstance(env.transform, Compose) else [env.transform]
-    kinds = (InnerLoop, ReferenceRateFilter, CostSum, InitialStateCurriculum)
+    kinds = (InnerLoop, ReferenceRateFilter, CostSum, InitialStateCurriculum, LookaheadCost,
+             GoalShaping)
+    summed = False
     for t in transforms:
+        if isinstance(t, (LookaheadCost, GoalShaping)):
+            if summed or t.state_key != "outer_state" or getattr(t, "cost_key", "cost") != "cost":
+                return None  # a CostSum before it would sum the unshaped cost
+        summed = summed or isinstance(t, CostSum)
         if type(t) not in kinds and not isinstance(t, (InnerLoop, ReferenceRateFilter)):
             return None
         if isinstance(t, CostSum) and list(t.in_keys) != ["cost"]:
@@ -105,7 +115,13 @@ class TensorStep:
     """
 
     def __init__(self, env: EnvBase, *, compile: bool = False):
-        from cascade_rl.transforms import CostSum, InnerLoop, ReferenceRateFilter
+        from cascade_rl.transforms import (
+            CostSum,
+            GoalShaping,
+            InnerLoop,
+            LookaheadCost,
+            ReferenceRateFilter,
+        )
 
         parts = _parts(env)
         if parts is None:
@@ -116,6 +132,7 @@ class TensorStep:
         self.filters = [t for t in reversed(transforms) if isinstance(t, ReferenceRateFilter)]
         self.loop = next((t for t in transforms if isinstance(t, InnerLoop)), None)
         self.sums = [t for t in transforms if isinstance(t, CostSum)]
+        self.shapers = [t for t in transforms if isinstance(t, (LookaheadCost, GoalShaping))]
         for f in self.filters:  # the filter clips to the policy-side bounds it reads from the env
             if f._bounds is None:  # (normal tensors, even when built under inference_mode)
                 with torch.inference_mode(False):
@@ -202,6 +219,11 @@ class TensorStep:
             total = total + v.sum()
         total = total + reward.sum()
         new.update(next_state)
+        for t in self.shapers:  # in the Compose's order, as env.step applies them
+            if hasattr(t, "shape_cost"):
+                cost = t.shape_cost(next_state[t.state_key], cost)
+            else:
+                reward = t.shape_reward(next_state[t.state_key], reward)
         for s in self.sums:
             for k in s.out_keys:
                 new[k] = carry[k] + cost

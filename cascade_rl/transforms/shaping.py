@@ -79,14 +79,17 @@ class LookaheadCost(Transform):
     def clone(self) -> LookaheadCost:
         return _deep_clone(self)
 
+    def shape_cost(self, state: torch.Tensor, cost: torch.Tensor) -> torch.Tensor:
+        """The shaped cost ``[*B, 1]`` of post-step states ``[*B, n]`` and their cost."""
+        x = state[..., self.position_index:self.position_index + 1]
+        v = state[..., self.velocity_index:self.velocity_index + 1]
+        ahead = (x + self.horizon * v > self.x_max - self.margin).to(cost.dtype)
+        return torch.maximum(cost, ahead)
+
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase
               ) -> TensorDictBase:
-        s = next_tensordict.get(self.state_key)
-        x = s[..., self.position_index:self.position_index + 1]
-        v = s[..., self.velocity_index:self.velocity_index + 1]
-        cost = next_tensordict.get(self.cost_key)
-        ahead = (x + self.horizon * v > self.x_max - self.margin).to(cost.dtype)
-        next_tensordict.set(self.cost_key, torch.maximum(cost, ahead))
+        next_tensordict.set(self.cost_key, self.shape_cost(next_tensordict.get(self.state_key),
+                                                           next_tensordict.get(self.cost_key)))
         return next_tensordict
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -134,13 +137,17 @@ class GoalShaping(Transform):
     def clone(self) -> GoalShaping:
         return _deep_clone(self)
 
+    def shape_reward(self, state: torch.Tensor, reward: torch.Tensor) -> torch.Tensor:
+        """The shaped reward ``[*B, 1]`` of post-step states ``[*B, n]`` and their reward."""
+        p = state.index_select(-1, self.index.to(state.device))
+        dist = (p - self.target.to(state.device)).norm(dim=-1, keepdim=True)
+        return reward - self.coeff * dist.to(reward.dtype)
+
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase
               ) -> TensorDictBase:
-        s = next_tensordict.get(self.state_key)
-        p = s.index_select(-1, self.index.to(s.device))
-        dist = (p - self.target.to(s.device)).norm(dim=-1, keepdim=True)
-        reward = next_tensordict.get(self.parent.reward_key)
-        next_tensordict.set(self.parent.reward_key, reward - self.coeff * dist.to(reward.dtype))
+        key = self.parent.reward_key
+        next_tensordict.set(key, self.shape_reward(next_tensordict.get(self.state_key),
+                                                   next_tensordict.get(key)))
         return next_tensordict
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
