@@ -26,6 +26,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import multiprocessing as mp
 import os
@@ -131,25 +132,31 @@ def judge(policy_path: str, *, n: int, eval_seed: int, train_cfg) -> dict:
 
 def run_seed(args: tuple) -> dict:
     """Trains one seed (timed) and judges it; runs in a worker process."""
-    name, overrides, seed, n, eval_seed, workdir = args
+    name, overrides, seed, n, eval_seed, workdir, rejudge = args
     os.environ.setdefault("WANDB_MODE", "offline")
     import torch
 
     torch.set_num_threads(1)
     from cascade_rl.config.settings import compose_settings
+    from cascade_rl.io import atomic_write_json
     from cascade_rl.training import run as training
 
     run_dir = Path(workdir) / f"seed{seed}"
-    shutil.rmtree(run_dir, ignore_errors=True)  # a fresh run each time (the script owns it)
     cfg = compose_settings("train", [*overrides, f"seed={seed}", "logger=none",
                                      "progress=false"])
-    t0 = time.perf_counter()
-    summary = training.run(cfg, run_dir)
-    seconds = time.perf_counter() - t0
-    row = {"config": name, "seed": seed, "train_seconds": seconds,
-           "iterations": summary["iterations"], "frames": summary["frames"],
-           "trained_at": summary["trained_at"]}
-    row.update(judge(summary["policy"], n=n, eval_seed=eval_seed, train_cfg=cfg))
+    trained = run_dir / "trained.json"
+    if rejudge and trained.is_file():  # judge the kept policy again (e.g. with another --n)
+        row = json.loads(trained.read_text())
+    else:
+        shutil.rmtree(run_dir, ignore_errors=True)  # a fresh run each time (the script owns it)
+        t0 = time.perf_counter()
+        summary = training.run(cfg, run_dir)
+        seconds = time.perf_counter() - t0
+        row = {"config": name, "seed": seed, "train_seconds": seconds,
+               "iterations": summary["iterations"], "frames": summary["frames"],
+               "trained_at": summary["trained_at"], "policy": summary["policy"]}
+        atomic_write_json(row, trained)
+    row.update(judge(row["policy"], n=n, eval_seed=eval_seed, train_cfg=cfg))
     return row
 
 
@@ -182,12 +189,15 @@ def main(argv=None) -> None:
                                                           "seed_table/<name>.json)")
     ap.add_argument("--runs", type=Path, default=None,
                     help="where the seeds' run dirs go (default: beside --out, <name>/)")
+    ap.add_argument("--rejudge", action="store_true",
+                    help="judge the policies a previous run of this name kept (no training)")
     args = ap.parse_args(argv)
     name = args.name or args.config
     overrides = args.overrides if args.overrides is not None else CONFIGS[args.config]
     out = args.out or ROOT / "results" / "seed_table" / f"{name}.json"
     work = args.runs or out.parent / name  # one training run dir per seed, kept
-    jobs = [(name, overrides, s, args.n, args.eval_seed, str(work)) for s in args.seeds]
+    jobs = [(name, overrides, s, args.n, args.eval_seed, str(work), args.rejudge)
+            for s in args.seeds]
     if args.jobs > 1:
         with mp.get_context("spawn").Pool(args.jobs) as pool:
             rows = pool.map(run_seed, jobs, chunksize=1)
