@@ -155,10 +155,14 @@ def test_relative_multiplier_step():
     LagrangeMultiplier(delta=[0.025, 0.08], normalize=[False, True]).load_state_dict(state)
 
 
-def test_reference_constraint_passes_normalize():
+def test_reference_constraint_steps_on_the_relative_error(tmp_path):
     cfg = small_train_cfg(constraint="reference_variation")
-    kw = multiplier_kwargs(cfg)
-    assert kw["normalize"] == [False, cfg.constraint.normalize]
+    assert multiplier_kwargs(cfg)["normalize"] == [False, True]  # conf/constraint/*.yaml
+    lag = PPOLagrangianTrainer(cfg, tmp_path).multiplier
+    assert lag.err_scale.tolist() == pytest.approx([1.0, cfg.constraint.d_max])
+    before = lag.lambda_[1].item()
+    lam = lag.update(torch.tensor([0.0, 2 * cfg.constraint.d_max]))  # D twice its bound
+    assert lam[1].item() == pytest.approx(before + cfg.constraint.lr_up * 1.0)
 
 
 def test_asymmetric_output_bound_keeps_the_initial_policy_at_hover():
