@@ -2,14 +2,16 @@
 defaults:
   - train_schema
   - env: quadrotor
-  - actor: gentle
+  - actor: gentle_brake
   - optional actor_plant: ${actor}_${env}  # a plant's own take on the actor (actor_plant/)
   - algo: default
   - lagrangian: asymmetric
   - curriculum: goal_anchor
-  - shaping: none
+  - shaping: gentle_approach
+  - optional shaping_plant: ${shaping}_${env}  # a plant's own take (shaping_plant/)
   - logger: wandb
   - eval: default
+  - optional eval_plant: ${eval}_${env}  # a plant's own take (eval_plant/)
   - constraint: none
   - _self_
 

@@ -102,7 +102,7 @@ def test_trainer_builds_the_shaping_from_the_config(tmp_path):
     assert goal.target.tolist() == pytest.approx([8.925, 9.0])  # the anchor's position
     # the evaluation env is the plain task
     assert not isinstance(t.eval_env, TransformedEnv)
-    plain = PPOLagrangianTrainer(small_train_cfg(), tmp_path / "plain")
+    plain = PPOLagrangianTrainer(small_train_cfg(shaping="none"), tmp_path / "plain")
     assert [type(x) for x in plain.env.transform][1:] == [CostSum]
 
 

@@ -54,9 +54,9 @@ class PolicyConfig:
             for b in self.output_bound:
                 _range(f"{p}.output_bound", b, 0, None, lo_open=True)
         if self.output_low is not None:
-            if self.output_bound is None or len(self.output_low) != len(self.output_bound):
+            if self.output_bound is None or not self.output_low:
                 _fail(f"{p}.output_low", list(self.output_low),
-                      "null, or one bound > 0 per entry of actor.output_bound (which must be set)")
+                      "null, or one bound > 0 per action entry with actor.output_bound set")
             for b in self.output_low:
                 _range(f"{p}.output_low", b, 0, None, lo_open=True)
 

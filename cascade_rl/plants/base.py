@@ -208,6 +208,9 @@ class CascadePlant(ABC):
         if len(output_bound) != len(high):
             fail("actor.output_bound", list(output_bound),
                  f"null or {len(high)} bound(s), one per action entry of {self.name}")
+        if output_low is not None and len(output_low) != len(high):
+            fail("actor.output_low", list(output_low),
+                 f"null or {len(high)} bound(s), one per action entry of {self.name}")
         below = output_bound if output_low is None else output_low
         return ([max(-b, lo) for b, lo in zip(below, low)],
                 [min(b, h) for b, h in zip(output_bound, high)])

@@ -3,3 +3,5 @@ num_initial_states: 100
 seed: 2024
 every: 5
 goal_distance: 0.1
+min_in_goal: 0.0
+goal_radius: 0.1
