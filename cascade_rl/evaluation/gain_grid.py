@@ -59,6 +59,13 @@ from cascade_rl.safety import (
     transfer_bound,
 )
 from cascade_rl.safety.confidence import clopper_pearson_upper
+from cascade_rl.safety.coupling import (
+    NO_MODEL_REASON,
+    NO_NOISE_REASON,
+    NON_POSITIVE_REASON,
+    CouplingMonitor,
+    coupling_bound,
+)
 
 __all__ = [
     "PAIR_KEYS", "GRID_KEYS", "REDUCED_KEYS", "DIVERGED_REASON",
@@ -79,7 +86,9 @@ GRID_KEYS = (
     "max_tracking_error", "return", "final_distance", "control_saturated", "e0", "e0_P", "D",
     "rho", "alpha", "beta", "c_e", "alpha_fit", "beta_fit", "L", "L_P", "delta_bound",
     "bound", "bound_vacuous", "bound_reason", "bound_fit", "bound_fit_vacuous",
-    "bound_fit_reason",
+    "bound_fit_reason", "tv_sum", "decoupling", "decoupling_upper", "reduced_failure_upper",
+    "bound_coupling", "bound_coupling_vacuous", "bound_coupling_reason", "bound_tv",
+    "bound_tv_vacuous", "bound_tv_reason", "bound_tv_point",
 )
 #: Memory per env and step of :func:`evaluate_gain_grid` (records, float64 copies, bound
 #: terms), a generous estimate in bytes.
@@ -171,9 +180,44 @@ def _fit(e: torch.Tensor, d: torch.Tensor, chunk: int = 4) -> tuple[torch.Tensor
     return torch.cat([a for a, _ in parts]), torch.cat([b for _, b in parts])
 
 
+def _coupling_columns(monitor: CouplingMonitor | None, g: int, *, env: EnvConfig,
+                      coupling: dict, delta: float) -> list[dict]:
+    """The coupling routes' keys of ``g`` pairs (``docs/certify.md``, "The coupling bound")
+    from the monitor of their ``[g, N]`` rollout; ``coupling``: ``reduced_failures``,
+    ``n_reduced``, ``confidence``; ``delta``: the analytic and fitted routes' ``delta``
+    (for ``bound_tv_point``, on their footing: point estimates, no sampling error)."""
+    keys = ("tv_sum", "decoupling", "decoupling_upper", "reduced_failure_upper",
+            "bound_coupling", "bound_tv", "bound_tv_point")
+    if monitor is None or not monitor.available or monitor.tv_sum is None:
+        reason = NO_NOISE_REASON if not float(env.noise_std) > 0 else NO_MODEL_REASON
+        return [{**dict.fromkeys(keys), "bound_coupling_vacuous": True,
+                 "bound_coupling_reason": reason, "bound_tv_vacuous": True,
+                 "bound_tv_reason": reason} for _ in range(g)]
+    cb = coupling_bound(coupling["reduced_failures"], coupling["n_reduced"],
+                        monitor.decoupling, monitor.tv_sum, monitor.steps,
+                        coupling["confidence"])
+    out = []
+    for i in range(g):
+        point = 1.0 - float(delta) - float(cb.tv_sum[i])
+        out.append({
+            "tv_sum": _num(cb.tv_sum[i]), "decoupling": _num(cb.decoupling[i]),
+            "decoupling_upper": _num(cb.decoupling_upper[i]),
+            "reduced_failure_upper": _num(cb.reduced_upper[i]),
+            "bound_coupling": None if cb.vacuous[i] else _num(cb.bound[i]),
+            "bound_coupling_vacuous": bool(cb.vacuous[i]),
+            "bound_coupling_reason": NON_POSITIVE_REASON if cb.vacuous[i] else "ok",
+            "bound_tv": None if cb.vacuous_tv[i] else _num(cb.bound_tv[i]),
+            "bound_tv_vacuous": bool(cb.vacuous_tv[i]),
+            "bound_tv_reason": NON_POSITIVE_REASON if cb.vacuous_tv[i] else "ok",
+            "bound_tv_point": _num(point) if point > 0 else None,
+        })
+    return out
+
+
 def _pair_dicts(gains: dict[str, torch.Tensor], records: dict, *, env: EnvConfig,
                 inner_loop: InnerLoopConfig, delta: float, margin: float,
-                plant: CascadePlant) -> list[dict]:
+                plant: CascadePlant, monitor: CouplingMonitor | None = None,
+                coupling: dict | None = None) -> list[dict]:
     """Figures and bound terms of ``G`` pairs from a closed-loop rollout ``[G, N, T]``.
 
     ``gains``: the plant's two gains, name -> ``[G]``.
@@ -193,6 +237,8 @@ def _pair_dicts(gains: dict[str, torch.Tensor], records: dict, *, env: EnvConfig
     saturated = (ro["control"].abs() > plant.control_limit(inner_loop)).flatten(1).any(-1)
     err = ro["tracking_error"]
     sat_reason = plant.labels.saturated_reason
+    coupled = _coupling_columns(monitor, ro["cost"].shape[0], env=env, coupling=coupling or {},
+                                delta=delta)
     out = []
     for g in range(ro["cost"].shape[0]):
         p_fail = _num(fig["failed"][g].mean())
@@ -216,7 +262,7 @@ def _pair_dicts(gains: dict[str, torch.Tensor], records: dict, *, env: EnvConfig
             "bound": None if a_vac else _num(analytic.value[g]), "bound_vacuous": a_vac,
             "bound_reason": a_reason,
             "bound_fit": _num(fitted.value[g]), "bound_fit_vacuous": bool(fitted.vacuous[g]),
-            "bound_fit_reason": REASONS[int(fitted.reason[g])],
+            "bound_fit_reason": REASONS[int(fitted.reason[g])], **coupled[g],
         })
     return out
 
@@ -237,6 +283,8 @@ def _diverged_dict(gains: Mapping[str, float], *, env: EnvConfig, inner_loop: In
         "L": _num(L), "L_P": _num(L * cert.c_e), "delta_bound": float(delta),
         "bound_vacuous": True, "bound_reason": DIVERGED_REASON,
         "bound_fit_vacuous": True, "bound_fit_reason": DIVERGED_REASON,
+        "bound_coupling_vacuous": True, "bound_coupling_reason": DIVERGED_REASON,
+        "bound_tv_vacuous": True, "bound_tv_reason": DIVERGED_REASON,
     })
     return row
 
@@ -324,6 +372,9 @@ def evaluate_gain_grid(
     delta_bound = max(float(delta), reduced["reduced_failure_probability"])
     kw = {"env": env, "inner_loop": inner_loop, "delta": delta_bound, "margin": lyapunov_margin,
           "plant": plant}
+    coupling = {"reduced_failures": round(reduced["reduced_failure_probability"] * n),
+                "n_reduced": n, "confidence": confidence}
+    noisy = float(env.noise_std) > 0
 
     def run(idx: list[int], seed: int) -> list[dict]:
         g = len(idx)
@@ -331,16 +382,19 @@ def evaluate_gain_grid(
         cl = plant.make_closed_loop_env(env, inner_loop, (g, n),
                                         {k: v[:, None].expand(g, n) for k, v in sub.items()},
                                         seed=seed, device=device)
+        monitor = CouplingMonitor(lambda td: plant.transition_gap(td, env),
+                                  float(env.noise_std)) if noisy else None
         try:
             records = rollout_records(cl, policy, initial_states.to(cl.device).expand(g, n, d),
-                                      plant=plant, steps=env.max_steps, gains=sub)
+                                      plant=plant, steps=env.max_steps, gains=sub,
+                                      step_hook=monitor)
         except ValueError as err:
             if "non-finite" not in str(err):
                 raise
             if g > 1:  # find the offending pairs: halves, down to single pairs
                 return run(idx[: g // 2], seed) + run(idx[g // 2:], seed)
             return [_diverged_dict({k: float(v[0]) for k, v in sub.items()}, **kw)]
-        return _pair_dicts(sub, records, **kw)
+        return _pair_dicts(sub, records, **kw, monitor=monitor, coupling=coupling)
 
     per_chunk = max(1, int(max_envs) // n)
     rows = []

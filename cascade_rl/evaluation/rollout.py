@@ -46,7 +46,7 @@ def evaluation_initial_states(plant: CascadePlant, n: int = 100, seed: int = 202
 @torch.inference_mode()
 def rollout_records(env: EnvBase, policy, initial_states: torch.Tensor, *,
                     plant: CascadePlant, steps: int | None = None,
-                    gains: dict | None = None) -> dict[str, torch.Tensor]:
+                    gains: dict | None = None, step_hook=None) -> dict[str, torch.Tensor]:
     """Deterministic rollout of ``policy`` from ``initial_states``, keeping the figures' inputs.
 
     Args:
@@ -60,6 +60,9 @@ def rollout_records(env: EnvBase, policy, initial_states: torch.Tensor, *,
         steps (int, optional): defaults to the env's horizon.
         gains (dict, optional): the closed loop's gains ``[G]`` for a ``[G, N]`` batch (for the
             certificate's initial error state); ``None``: the env's own.
+        step_hook (callable, optional): called with each step's tensordict (root: state and
+            action at ``t``; ``"next"``: the post-step entries), e.g. a
+            :class:`~cascade_rl.safety.coupling.CouplingMonitor`; its return value is ignored.
 
     Returns:
         Tensors in the env's dtype: ``cost``, ``reward`` and ``reference`` (the policy's raw
@@ -84,6 +87,8 @@ def rollout_records(env: EnvBase, policy, initial_states: torch.Tensor, *,
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         for t in range(steps):
             td = env.step(policy(td))
+            if step_hook is not None:
+                step_hook(td)
             nxt = td.get("next")
             values = [td.get("action")[..., ref_i]]
             for k in keys:

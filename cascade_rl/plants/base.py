@@ -193,6 +193,21 @@ class CascadePlant(ABC):
     def settings(self, env: EnvConfig, inner_loop: InnerLoopConfig) -> dict:
         """The plant's entries of the ``"settings"`` block of ``transfer``/``sweep`` JSON."""
 
+    def transition_gap(self, td: TensorDictBase,
+                       env: EnvConfig) -> tuple[torch.Tensor, torch.Tensor] | None:
+        """The coupling bound's inputs from one closed-loop step's tensordict (root: the state
+        and the policy's action at ``t``; ``"next"``: the post-step state), or ``None`` where
+        the plant has no such model (the coupling bound is then vacuous).
+
+        Returns ``(gap, xi)``, both ``[*B, k]`` float64 over the ``k`` noisy coordinates: ``gap
+        = mu_full - mu_red``, the difference of the means of the full and the reduced outer
+        transition from the same outer state and action (the noise having covariance
+        ``env.noise_std^2 I`` in both, and the rest of the outer state following from the noisy
+        coordinates by the same map), and ``xi`` the full step's realised standardised noise
+        (``(x_{t+1} - mu_full) / noise_std``). See :mod:`cascade_rl.safety.coupling`.
+        """
+        return None
+
     def policy_bounds(self, env: EnvConfig,
                       output_bound=None) -> tuple[list[float], list[float]]:
         """The policy's own action bounds: :meth:`action_bounds` tightened entry by entry by
