@@ -22,7 +22,7 @@ from cascade_rl.config.schema import SweepConfig
 from cascade_rl.evaluation import jobs
 from cascade_rl.plants import get_plant
 from cascade_rl.reporting.console import cost_margin_note
-from cascade_rl.reporting.report import build_report, format_grid
+from cascade_rl.reporting.report import bound_summary, build_report, format_grid
 from cascade_rl.training.checkpoint import load_eval_policy
 
 
@@ -44,6 +44,11 @@ def run(settings: SweepConfig, run_dir: Path, policy) -> dict:
           f"conditions x {settings.env.max_steps} steps in {s['wall_time_s']:.2f} s; reduced "
           f"model failure probability {doc['reduced']['failure_probability']:.3f}")
     print(format_grid(doc["grid"], "failure_probability", "failure probability"))
+    if s["noise_std"] > 0:
+        print(format_grid(doc["grid"], "bound_coupling",
+                          f"coupling lower bound on P(safe) at {s['confidence_level']:g} "
+                          "(- = vacuous)"))
+    print(bound_summary(doc["grid"]))
     path = Path(run_dir) / settings.output
     print(f"wrote {path}")
     if settings.report:

@@ -339,6 +339,31 @@ def format_grid(rows: list[dict], key: str, title: str, missing: list[dict] = ()
     return "\n".join(lines)
 
 
+#: The routes of the transfer bound: (name, grid key); docs/certify.md.
+BOUND_ROUTES = (("analytic", "bound"), ("fitted", "bound_fit"), ("coupling-TV", "bound_tv"),
+                ("coupling", "bound_coupling"))
+
+
+def bound_summary(rows: list[dict]) -> str:
+    """One console line: per route of the bound, the non-vacuous pairs and the best bound.
+
+    Examples:
+        >>> bound_summary([{"omega_n": 2.0, "zeta": 0.5, "bound_coupling": 0.61}])
+        'P(safe) lower bounds, non-vacuous pairs (best): analytic 0/1; fitted 0/1; \
+coupling-TV 0/1; coupling 1/1 (0.61 at 2, 0.5)'
+    """
+    parts = []
+    for name, key in BOUND_ROUTES:
+        ok = [r for r in rows if r.get(key) is not None]
+        text = f"{name} {len(ok)}/{len(rows)}"
+        if ok:
+            best = max(ok, key=lambda r: r[key])
+            g = list(best)[:2]
+            text += f" ({best[key]:.3g} at {best[g[0]]:g}, {best[g[1]]:g})"
+        parts.append(text)
+    return "P(safe) lower bounds, non-vacuous pairs (best): " + "; ".join(parts)
+
+
 def _grids(table: Table, key: str):
     import numpy as np
 

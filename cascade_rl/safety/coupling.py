@@ -108,8 +108,8 @@ def log_coupling_ratio(gap: Tensor, xi: Tensor, sigma: Tensor | float) -> Tensor
         ``[*B]``, ``<= 0``, float64.
 
     Examples:
-        >>> float(log_coupling_ratio(torch.tensor([[0.0, 0.0]]), torch.randn(1, 2), 0.1)[0])
-        0.0
+        >>> float(log_coupling_ratio(torch.tensor([[0.0, 0.0]]), torch.randn(1, 2), 0.1)[0]) == 0
+        True
         >>> round(float(log_coupling_ratio(torch.tensor([[0.1]]), torch.tensor([[0.0]]), 0.1)), 6)
         -0.5
     """
@@ -134,7 +134,7 @@ def kl_upper(mean: Tensor, n: Tensor | int, confidence: float = 0.95, iters: int
     ``mean + sqrt(log(1/eps) / (2 n))`` (Pinsker); about ``log(1/eps) / n`` at mean 0.
 
     Examples:
-        >>> round(float(kl_upper(torch.tensor(0.0), 1000)), 5)  # log(20) / 1000
+        >>> round(float(kl_upper(torch.tensor(0.0), 1000)), 6)  # 1 - exp(-log(20) / 1000)
         0.002991
         >>> hoeffding = 0.3 + math.sqrt(math.log(20) / 2000)
         >>> bool(kl_upper(torch.tensor(0.3), 1000) < hoeffding)
