@@ -455,7 +455,8 @@ def plot_heatmap(table: Table, key: str, path: str | Path, *, title: str, label:
 
 
 def plot_bound_heatmap(table: Table, path: str | Path) -> Path:
-    """Theorem 1's lower bound on P(safe) vs the measured ``1 - p_fail``, analytic and fitted."""
+    """Lower bounds on P(safe) vs the measured ``1 - p_fail``: Theorem 1 analytic and fitted,
+    and the coupling bound (docs/certify.md)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -463,11 +464,12 @@ def plot_bound_heatmap(table: Table, path: str | Path) -> Path:
     import numpy as np
 
     ws, zs, safe, status = _grids(table, "safe_probability")
-    size = (max(10.0, 2.5 + 1.7 * len(ws)), max(3.5, 1.2 + 0.65 * len(zs)))
-    fig, axes = plt.subplots(1, 2, figsize=size,
+    size = (max(15.0, 3.7 + 2.55 * len(ws)), max(3.5, 1.2 + 0.65 * len(zs)))
+    fig, axes = plt.subplots(1, 3, figsize=size,
                              constrained_layout=True, squeeze=False)
-    for ax, key, name in zip(axes[0], ("bound", "bound_fit"),
-                             ("analytic (Lyapunov) alpha, beta", "fitted alpha, beta")):
+    for ax, key, name in zip(axes[0], ("bound", "bound_fit", "bound_coupling"),
+                             ("analytic (Lyapunov) alpha, beta", "fitted alpha, beta",
+                              "coupling (likelihood ratio, with sampling error)")):
         _, _, bound, _ = _grids(table, key)
         image = ax.imshow(np.ma.masked_invalid(bound), origin="lower", cmap="Greens",
                           vmin=0.0, vmax=1.0, aspect="auto")
@@ -491,7 +493,8 @@ def plot_bound_heatmap(table: Table, path: str | Path) -> Path:
         _frame(ax, ws, zs, f"bound B, {name}", table.labels["gains"])
         fig.colorbar(image, ax=ax, label="lower bound on P(safe)")
     n = table.settings.get("num_initial_states", "N")
-    fig.suptitle(f"Theorem 1: P(safe) >= B vs the measured safe probability 1-p ({n} episodes)")
+    fig.suptitle(f"P(safe) >= B (Theorem 1; coupling) vs the measured safe probability 1-p "
+                 f"({n} episodes)")
     atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=110))
     plt.close(fig)
     return Path(path)
