@@ -69,7 +69,7 @@ def sweep(policy: Path, sigma: str, run_dir: Path, n: int) -> dict:
     if not path.exists():
         _run([sys.executable, "-m", "cascade_rl.sweep", f"policy={policy}",
               f"env.noise_std={sigma}", f"eval.num_initial_states={n}",
-              f"hydra.run.dir={run_dir}"], run_dir.with_suffix(".log"))
+              f"hydra.run.dir={run_dir}"], run_dir.parent / f"{run_dir.name}.log")
     return json.loads(path.read_text())
 
 
