@@ -126,8 +126,8 @@ def test_transition_gap_is_the_physics_difference_and_recovers_the_noise(policy)
     seen = []
 
     def hook(td):
-        gap, xi = QUAD.transition_gap(td, env)
-        assert gap.shape == xi.shape == (2, 256, 2) and gap.dtype == torch.float64
+        gap, residual = QUAD.transition_gap(td, env)
+        assert gap.shape == residual.shape == (2, 256, 2) and gap.dtype == torch.float32
         # the gap is the difference of the two noise-free outer steps (spec §1)
         s, a = td.get("outer_state"), td.get("action")
         thrust = 9.81 + a[..., :1].clamp(-5, 5)
@@ -136,8 +136,8 @@ def test_transition_gap_is_the_physics_difference_and_recovers_the_noise(policy)
         full = quad.outer_step(s.double(), thrust.double(), td.get("inner_state")[..., :1].double(),
                                p)
         red = quad.outer_step(s.double(), thrust.double(), ref.double(), p)
-        assert torch.allclose(gap, (full - red)[..., [1, 3]], atol=1e-12)
-        seen.append(xi)
+        assert torch.allclose(gap.double(), (full - red)[..., [1, 3]], atol=1e-6)
+        seen.append(residual.double() / 0.05)
 
     ics = evaluation_initial_states(QUAD, 256, seed=1)
     rollout_records(cl, policy, ics.expand(2, 256, 4), plant=QUAD, steps=20, step_hook=hook)
@@ -214,9 +214,18 @@ def test_monitor_requires_noise_and_accumulates_float64():
         m(None)
     assert m.tv_sum.shape == (2, 3) and m.tv_sum.dtype == torch.float64 and m.steps == 4
     tv = float(gaussian_tv(torch.tensor(0.01 * math.sqrt(2)), 0.1))
-    assert float(m.tv_sum[0, 0]) == pytest.approx(4 * tv)
+    assert float(m.tv_sum[0, 0]) == pytest.approx(4 * tv, rel=1e-6)
     # xi = 0: r = exp(-|u|^2 / 2) per step
-    assert float(m.decoupling[0, 0]) == pytest.approx(1 - math.exp(-4 * 0.5 * 2 * 0.1 ** 2))
+    assert float(m.decoupling[0, 0]) == pytest.approx(1 - math.exp(-4 * 0.5 * 2 * 0.1 ** 2),
+                                                      rel=1e-5)
+    # float32 inputs give the float64 reference functions' values
+    g = torch.Generator().manual_seed(0)
+    gap, res = 0.02 * torch.randn(5, 2, generator=g), 0.1 * torch.randn(5, 2, generator=g)
+    m32 = CouplingMonitor(lambda td: (gap, res), 0.1)
+    m32(None)
+    assert torch.allclose(m32.tv_sum, gaussian_tv(gap.double().norm(dim=-1), 0.1), rtol=1e-5)
+    assert torch.allclose(m32.log_coupled, log_coupling_ratio(gap.double(), res.double() / 0.1,
+                                                              0.1), rtol=1e-4, atol=1e-7)
     off = CouplingMonitor(lambda td: None, 0.1)
     off(None)
     assert not off.available

@@ -199,12 +199,13 @@ class CascadePlant(ABC):
         and the policy's action at ``t``; ``"next"``: the post-step state), or ``None`` where
         the plant has no such model (the coupling bound is then vacuous).
 
-        Returns ``(gap, xi)``, both ``[*B, k]`` float64 over the ``k`` noisy coordinates: ``gap
+        Returns ``(gap, residual)``, both ``[*B, k]`` over the ``k`` noisy coordinates: ``gap
         = mu_full - mu_red``, the difference of the means of the full and the reduced outer
         transition from the same outer state and action (the noise having covariance
         ``env.noise_std^2 I`` in both, and the rest of the outer state following from the noisy
-        coordinates by the same map), and ``xi`` the full step's realised standardised noise
-        (``(x_{t+1} - mu_full) / noise_std``). See :mod:`cascade_rl.safety.coupling`.
+        coordinates by the same map), and ``residual = x_{t+1} - mu_full``, the full step's
+        realised noise (``noise_std`` times the standard-normal draw). See
+        :mod:`cascade_rl.safety.coupling`.
         """
         return None
 

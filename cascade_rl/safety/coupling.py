@@ -158,9 +158,15 @@ class CouplingMonitor:
     """A ``step_hook`` of :func:`~cascade_rl.evaluation.rollout.rollout_records` that sums,
     per episode, the exact TV and the log coupling ratio along a closed-loop rollout.
 
+    Per step it computes, in the inputs' dtype, :func:`gaussian_tv` of ``|gap|`` and
+    :func:`log_coupling_ratio` at ``xi = residual / sigma`` (the same formulas, without the
+    float64 copies: on the paper's grid with N = 1000 this is a few tenths of a second), and
+    adds them to float64 sums.
+
     Args:
-        gap_fn: ``td -> (gap [*B, k], xi [*B, k])`` from one step's tensordict (the plant's
-            :meth:`~cascade_rl.plants.CascadePlant.transition_gap`).
+        gap_fn: ``td -> (gap [*B, k], residual [*B, k])`` from one step's tensordict (the
+            plant's :meth:`~cascade_rl.plants.CascadePlant.transition_gap`), or ``None`` where
+            the plant has no such model (:attr:`available` then turns ``False``).
         sigma (float): the noise std (``> 0``).
 
     Attributes:
@@ -183,14 +189,16 @@ class CouplingMonitor:
         if out is None:  # the plant has no transition-gap model
             self.available = False
             return
-        gap, xi = out
-        tv = gaussian_tv(torch.linalg.vector_norm(_t(gap), dim=-1), self.sigma)
-        logr = log_coupling_ratio(gap, xi, self.sigma)
+        gap, residual = out
+        g2 = (gap * gap).sum(-1)
+        # log k_red/k_full at mu_full + residual: -(residual.gap + |gap|^2 / 2) / sigma^2
+        logr = ((residual * gap).sum(-1) + 0.5 * g2).mul_(-1.0 / self.sigma ** 2).clamp_(max=0.0)
+        tv = torch.erf(g2.sqrt_().mul_(1.0 / (2.0 * math.sqrt(2.0) * self.sigma)))
         if self.tv_sum is None:
-            self.tv_sum, self.log_coupled = tv, logr
-        else:
-            self.tv_sum = self.tv_sum + tv
-            self.log_coupled = self.log_coupled + logr
+            self.tv_sum = torch.zeros(tv.shape, dtype=torch.float64, device=tv.device)
+            self.log_coupled = torch.zeros_like(self.tv_sum)
+        self.tv_sum.add_(tv)
+        self.log_coupled.add_(logr)
         self.steps += 1
 
     @property

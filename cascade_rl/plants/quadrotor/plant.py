@@ -89,23 +89,20 @@ class QuadrotorPlant(CascadePlant):
 
     def transition_gap(self, td, env):
         # the velocity update v_{t+1} = v_t + (F/m) dt [sin p, cos p] - [0, g dt] + sigma w
-        # with p = theta_t (full) or theta*_t (reduced); positions follow from v_{t+1}
+        # with p = theta_t (full) or theta*_t (reduced); positions follow from v_{t+1}. In the
+        # env's dtype (one step's float32 rounding is ~1e-7 m/s, far below any sigma used)
         params = quad.QuadrotorParams()
         m, g, dt = float(params.mass), float(params.gravity), float(params.dt)
-        action = td.get("action").double()
-        thrust = m * g + action[..., 0].clamp(-env.dF_max, env.dF_max)
+        action = td.get("action")
+        a = (m * g + action[..., 0].clamp(-env.dF_max, env.dF_max)) * (dt / m)
         ref = action[..., 1].clamp(-env.theta_max, env.theta_max)
-        theta = td.get("inner_state")[..., 0].double()
-        a = thrust * dt / m
-        gap = torch.stack((a * (torch.sin(theta) - torch.sin(ref)),
-                           a * (torch.cos(theta) - torch.cos(ref))), -1)
-        v, v1 = td.get("outer_state").double(), td.get(("next", "outer_state")).double()
-        mean_full = torch.stack((v[..., 1] + a * torch.sin(theta),
-                                 v[..., 3] + a * torch.cos(theta) - g * dt), -1)
-        sigma = float(env.noise_std)
-        residual = torch.stack((v1[..., 1], v1[..., 3]), -1) - mean_full
-        xi = residual / sigma if sigma > 0 else torch.zeros_like(residual)
-        return gap, xi
+        theta = td.get("inner_state")[..., 0]
+        sin_t, cos_t = torch.sin(theta), torch.cos(theta)
+        gap = torch.stack((a * (sin_t - torch.sin(ref)), a * (cos_t - torch.cos(ref))), -1)
+        v, v1 = td.get("outer_state"), td.get(("next", "outer_state"))
+        residual = torch.stack((v1[..., 1] - v[..., 1] - a * sin_t,
+                                v1[..., 3] - v[..., 3] - a * cos_t + g * dt), -1)
+        return gap, residual
 
     def settings(self, env, inner_loop):
         params = quad.QuadrotorParams()
