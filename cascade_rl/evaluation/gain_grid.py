@@ -26,6 +26,13 @@ Bound terms (see ``docs/sweep.md``):
 * ``L``: :func:`~cascade_rl.safety.lipschitz_tv` with ``F_max = m g + dF_max``.
 * ``delta``: the larger of the configured tolerance and the reduced model's measured failure
   probability (the theorem needs a ``delta`` the reduced-order policy meets).
+* coupling routes (``env.noise_std > 0``, plants with a
+  :meth:`~cascade_rl.plants.CascadePlant.transition_gap`): a
+  :class:`~cascade_rl.safety.coupling.CouplingMonitor` on the closed-loop rollout sums the exact
+  per-step TV (``tv_sum``) and the coupling's log likelihood ratio (``decoupling``);
+  :func:`~cascade_rl.safety.coupling.coupling_bound` gives ``bound_coupling = 1 -
+  reduced_failure_upper - decoupling_upper`` (and route A's ``bound_tv``), valid at
+  ``confidence`` per pair (``docs/certify.md``, "The coupling bound").
 
 Every plant (``env.plant``) runs the same code path with its own envs, gains (the row keys,
 e.g. ``k_p``/``k_i`` for the motor cart; see :func:`grid_keys`), inner reference, certificate and

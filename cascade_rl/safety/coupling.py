@@ -36,7 +36,8 @@ least ``level`` (per pair),
 
     P_full(safe) >= 1 - U_red - U_dec.
 
-All computations are in float64.
+The bounds are computed in float64; :class:`CouplingMonitor` evaluates the per-step terms in the
+env's dtype and sums them in float64.
 """
 
 from __future__ import annotations
