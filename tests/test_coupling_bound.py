@@ -18,6 +18,7 @@ from cascade_rl.plants.quadrotor import QuadrotorEnvConfig, QuadrotorInnerLoopCo
 from cascade_rl.plants.quadrotor import physics as quad
 from cascade_rl.safety.confidence import clopper_pearson_lower, clopper_pearson_upper
 from cascade_rl.safety.coupling import (
+    NO_MODEL_REASON,
     NO_NOISE_REASON,
     CouplingMonitor,
     coupling_bound,
@@ -229,3 +230,18 @@ def test_monitor_requires_noise_and_accumulates_float64():
     off = CouplingMonitor(lambda td: None, 0.1)
     off(None)
     assert not off.available
+
+
+def test_a_plant_without_a_transition_gap_reports_why():
+    from cascade_rl.plants.motor_cart import MotorCartEnvConfig, MotorCartInnerLoopConfig
+
+    cart = get_plant("motor_cart")
+    low, high = cart.action_bounds(MotorCartEnvConfig())
+    with torch.random.fork_rng():
+        torch.manual_seed(0)
+        actor = make_actor(low, high, **cart.network_kwargs())
+    rows = evaluate_gain_grid(DeterministicPolicy(actor), {"k_p": [2.0], "k_i": [1.0]},
+                              evaluation_initial_states(cart, 4),
+                              env=MotorCartEnvConfig(max_steps=5, noise_std=0.1),
+                              inner_loop=MotorCartInnerLoopConfig())
+    assert rows[0]["bound_coupling_vacuous"] and rows[0]["bound_coupling_reason"] == NO_MODEL_REASON
