@@ -38,6 +38,8 @@ def format_pair(pair: dict, gain_names: tuple[str, ...], unit: str = "") -> str:
     """
 
     def bound(key: str) -> str:
+        if f"{key}_vacuous" not in pair:  # a row from before the key existed
+            return "-"
         if pair[f"{key}_vacuous"]:
             return f"vacuous ({pair[f'{key}_reason']})"
         return f"{pair[key]:.4f}"
@@ -50,7 +52,8 @@ def format_pair(pair: dict, gain_names: tuple[str, ...], unit: str = "") -> str:
         head + f"failure probability {pair['failure_probability']:.3f} (reduced model "
         f"{pair['reduced_failure_probability']:.3f}), tracking error "
         f"{pair['tracking_error']:.3e}{u}, e0 {pair['e0']:.3e}{u}, D {pair['D']:.3e}{u}\n"
-        f"  P(safe) >= bound: analytic {bound('bound')}; fitted {bound('bound_fit')}"
+        f"  P(safe) >= bound: analytic {bound('bound')}; fitted {bound('bound_fit')}; "
+        f"coupling {bound('bound_coupling')}"
     )
 
 
