@@ -47,7 +47,8 @@ def evaluation_initial_states(plant: CascadePlant, n: int = 100, seed: int = 202
 @torch.inference_mode()
 def rollout_records(env: EnvBase, policy, initial_states: torch.Tensor, *,
                     plant: CascadePlant, steps: int | None = None,
-                    gains: dict | None = None, compile: bool = False) -> dict[str, torch.Tensor]:
+                    gains: dict | None = None, compile: bool = False,
+                    step_hook=None) -> dict[str, torch.Tensor]:
     """Deterministic rollout of ``policy`` from ``initial_states``, keeping the figures' inputs.
 
     Args:
@@ -61,6 +62,11 @@ def rollout_records(env: EnvBase, policy, initial_states: torch.Tensor, *,
         steps (int, optional): defaults to the env's horizon.
         gains (dict, optional): the closed loop's gains ``[G]`` for a ``[G, N]`` batch (for the
             certificate's initial error state); ``None``: the env's own.
+        step_hook (callable, optional): called with each step's tensordict (root: state and
+            action at ``t``; ``"next"``: the post-step entries), e.g. a
+            :class:`~cascade_rl.safety.coupling.CouplingMonitor`; its return value is ignored.
+            With a hook the rollout steps through ``env.step`` (the hook reads each step's
+            tensordict).
         compile (bool): step through ``torch.compile(fullgraph=True)`` (results equal to the
             eager ones within float32 rounding, ``docs/performance.md``). Defaults to ``False``.
 
@@ -87,13 +93,14 @@ def rollout_records(env: EnvBase, policy, initial_states: torch.Tensor, *,
     td = env.reset(TensorDict({OUTER_STATE: initial_states.to(env.device)}, env.batch_size))
     closed = "tracking_error" in env.observation_spec.keys()
     keys = ["cost", "reward"] + (["tracking_error", "plant_action"] if closed else [])
-    stepper = tensor_step(env, compile=compile)
+    stepper = None if step_hook is not None else tensor_step(env, compile=compile)
     if stepper is not None:
         with set_exploration_type(ExplorationType.DETERMINISTIC):
             record, xi0, final = _fast_records(stepper, env, policy, td, steps, plant, gains,
                                                keys)
     else:
-        record, xi0, final = _env_records(env, policy, td, steps, plant, gains, keys)
+        record, xi0, final = _env_records(env, policy, td, steps, plant, gains, keys,
+                                          step_hook)
     out = {}  # one record at a time, so the peak holds one extra copy, not one of each
     for k in list(record):
         out[k] = record.pop(k).movedim(0, -1).contiguous()
@@ -160,7 +167,7 @@ def _fast_records(stepper: TensorStep, env: EnvBase, policy, td, steps: int,
 
 
 def _env_records(env: EnvBase, policy, td, steps: int, plant: CascadePlant, gains,
-                 keys: list[str]):
+                 keys: list[str], step_hook=None):
     """:func:`rollout_records`' loop through ``env.step`` (envs without a TensorStep)."""
     closed = "tracking_error" in keys
     ref_i, ctrl_i = plant.reference_index, plant.control_index
@@ -172,6 +179,8 @@ def _env_records(env: EnvBase, policy, td, steps: int, plant: CascadePlant, gain
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         for t in range(steps):
             td = env.step(policy(td))
+            if step_hook is not None:
+                step_hook(td)
             nxt = td.get("next")
             values = [td.get("action")[..., ref_i]]
             for k in keys:

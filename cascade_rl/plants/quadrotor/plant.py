@@ -87,6 +87,23 @@ class QuadrotorPlant(CascadePlant):
         return lipschitz_tv(env.noise_std, float(params.hover_thrust) + env.dF_max,
                             float(params.dt), float(params.mass))
 
+    def transition_gap(self, td, env):
+        # the velocity update v_{t+1} = v_t + (F/m) dt [sin p, cos p] - [0, g dt] + sigma w
+        # with p = theta_t (full) or theta*_t (reduced); positions follow from v_{t+1}. In the
+        # env's dtype (one step's float32 rounding is ~1e-7 m/s, far below any sigma used)
+        params = quad.QuadrotorParams()
+        m, g, dt = float(params.mass), float(params.gravity), float(params.dt)
+        action = td.get("action")
+        a = (m * g + action[..., 0].clamp(-env.dF_max, env.dF_max)) * (dt / m)
+        ref = action[..., 1].clamp(-env.theta_max, env.theta_max)
+        theta = td.get("inner_state")[..., 0]
+        sin_t, cos_t = torch.sin(theta), torch.cos(theta)
+        gap = torch.stack((a * (sin_t - torch.sin(ref)), a * (cos_t - torch.cos(ref))), -1)
+        v, v1 = td.get("outer_state"), td.get(("next", "outer_state"))
+        residual = torch.stack((v1[..., 1] - v[..., 1] - a * sin_t,
+                                v1[..., 3] - v[..., 3] - a * cos_t + g * dt), -1)
+        return gap, residual
+
     def settings(self, env, inner_loop):
         params = quad.QuadrotorParams()
         return {
