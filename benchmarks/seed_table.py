@@ -42,8 +42,13 @@ if str(ROOT) not in sys.path:
 # name -> training overrides (the default config is the empty list)
 CONFIGS: dict[str, list[str]] = {
     "default": [],
+    # the paper's values only (docs/training.md), stopped at its first "trained" iterate
     "paper": ["algo=paper", "lagrangian=dual_ascent", "env=quadrotor_paper", "actor=full_range",
-              "curriculum=none", "algo.early_stop=true", "algo.iterations=800"],
+              "curriculum=none", "shaping=none", "eval=mean_distance", "algo.early_stop=true",
+              "algo.iterations=800"],
+    # the default before the look-ahead cost, the goal pull, the braking bound and the in-goal
+    # criterion (docs/transfer.md)
+    "previous_default": ["actor=gentle", "shaping=none", "eval=mean_distance"],
 }
 IN_BALL = 0.1  # m: the goal bonus radius
 
