@@ -76,10 +76,8 @@ def _spearman(x: list[float], y: list[float]) -> float | None:
     return None if sxx == 0 or syy == 0 else sxy / math.sqrt(sxx * syy)
 
 
-def judge(policy_path: str, *, n: int, eval_seed: int, train_cfg) -> dict:
+def judge(policy_path: str, *, n: int, eval_seed: int) -> dict:
     """The reduced-model and gain-grid figures of one trained policy (see the module doc)."""
-    import torch
-
     from cascade_rl.config.settings import compose_settings
     from cascade_rl.evaluation.gain_grid import evaluate_gain_grid
     from cascade_rl.evaluation.jobs import grid_pairs
@@ -131,7 +129,6 @@ def judge(policy_path: str, *, n: int, eval_seed: int, train_cfg) -> dict:
     out["transfer_holds"] = (out["max_failure_omega_ge_6"] == 0.0
                              and out["max_failure_other_outside"] <= 0.005)
     out["task_done"] = out["reduced_failure"] <= 0.025 and out["in_ball"] >= 0.9
-    del torch
     return out
 
 
@@ -161,7 +158,7 @@ def run_seed(args: tuple) -> dict:
                "iterations": summary["iterations"], "frames": summary["frames"],
                "trained_at": summary["trained_at"], "policy": summary["policy"]}
         atomic_write_json(row, trained)
-    row.update(judge(row["policy"], n=n, eval_seed=eval_seed, train_cfg=cfg))
+    row.update(judge(row["policy"], n=n, eval_seed=eval_seed))
     return row
 
 

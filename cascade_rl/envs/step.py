@@ -132,7 +132,9 @@ class TensorStep:
         self.filters = [t for t in reversed(transforms) if isinstance(t, ReferenceRateFilter)]
         self.loop = next((t for t in transforms if isinstance(t, InnerLoop)), None)
         self.sums = [t for t in transforms if isinstance(t, CostSum)]
-        self.shapers = [t for t in transforms if isinstance(t, (LookaheadCost, GoalShaping))]
+        # (transform, shapes the cost?) in the Compose's order
+        self.shapers = [(t, isinstance(t, LookaheadCost)) for t in transforms
+                        if isinstance(t, (LookaheadCost, GoalShaping))]
         for f in self.filters:  # the filter clips to the policy-side bounds it reads from the env
             if f._bounds is None:  # (normal tensors, even when built under inference_mode)
                 with torch.inference_mode(False):
@@ -219,8 +221,8 @@ class TensorStep:
             total = total + v.sum()
         total = total + reward.sum()
         new.update(next_state)
-        for t in self.shapers:  # in the Compose's order, as env.step applies them
-            if hasattr(t, "shape_cost"):
+        for t, on_cost in self.shapers:  # in the Compose's order, as env.step applies them
+            if on_cost:
                 cost = t.shape_cost(next_state[t.state_key], cost)
             else:
                 reward = t.shape_reward(next_state[t.state_key], reward)

@@ -16,6 +16,7 @@ observation, so observation transforms do not change them; both are for the trai
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import torch
@@ -31,7 +32,7 @@ __all__ = ["LookaheadCost", "GoalShaping"]
 
 def _check_finite(name: str, value: float) -> float:
     value = float(value)
-    if not torch.isfinite(torch.tensor(value)):
+    if not math.isfinite(value):
         raise ValueError(f"{name} must be finite, got {value}")
     return value
 
