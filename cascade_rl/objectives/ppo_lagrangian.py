@@ -95,13 +95,16 @@ class PPOLagrangianLoss(LossModule):
             actor,
             critic,
             clip_epsilon=clip_epsilon,
-            # TanhNormal has no closed-form entropy: ClipPPOLoss would sample it every
+            # a tanh-squashed normal has no closed-form entropy: ClipPPOLoss would sample it every
             # minibatch; skip that when it is not in the loss (the log-std is logged instead)
             entropy_bonus=entropy_coeff > 0,
             entropy_coeff=entropy_coeff if entropy_coeff > 0 else None,
             critic_coeff=critic_coeff,
             loss_critic_type="l2",
             normalize_advantage=normalize_advantage,
+            # the actor and critic as they are: their parameters are what the optimisers step,
+            # and swapping functional copies in and out costs ~0.3 ms per minibatch
+            functional=False,
         )
         self.gae = GAE(gamma=gamma, lmbda=lmbda, value_network=critic, average_gae=False)
         self.cost_critic = cost_critic

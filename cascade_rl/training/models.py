@@ -7,7 +7,9 @@ from collections.abc import Sequence
 import torch
 from tensordict.nn import TensorDictModule
 from torch import nn
-from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
+from torchrl.modules import MLP, ProbabilisticActor, ValueOperator
+
+from cascade_rl.training.tanh_normal import ScaledTanhNormal
 
 __all__ = ["ObservationScaler", "make_actor", "make_critic", "GaussianHead"]
 
@@ -112,7 +114,7 @@ def make_actor(
     return ProbabilisticActor(
         module,
         in_keys=["loc", "scale"],
-        distribution_class=TanhNormal,
+        distribution_class=ScaledTanhNormal,  # TorchRL's TanhNormal's values, faster
         distribution_kwargs={"low": low, "high": high},
         return_log_prob=True,
         default_interaction_type="deterministic",

@@ -231,8 +231,8 @@ class PPOLagrangianTrainer:
         )
         critics = [self.critic] + ([self.cost_critic] if self.cost_critic is not None else [])
         self.critic_params = [q for c in critics for q in c.parameters()]
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=a.lr)
-        self.critic_opt = torch.optim.Adam(self.critic_params, lr=a.critic_lr)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=a.lr, foreach=True)
+        self.critic_opt = torch.optim.Adam(self.critic_params, lr=a.critic_lr, foreach=True)
         self.iteration, self.frames, self.history = 0, 0, []
         self.trained_at: int | None = None
         self.frames_per_batch = e.num_envs * e.max_steps
