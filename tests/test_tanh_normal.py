@@ -83,7 +83,7 @@ def test_bad_box_is_a_named_error():
     with pytest.raises(ValueError, match="high > low"):
         ScaledTanhNormal(torch.zeros(1, 2), torch.ones(1, 2), HIGH, LOW)
     with pytest.raises(RuntimeError, match="ExplorationType.DETERMINISTIC"):
-        ScaledTanhNormal(torch.zeros(1, 2), torch.ones(1, 2), LOW, HIGH).mode
+        _ = ScaledTanhNormal(torch.zeros(1, 2), torch.ones(1, 2), LOW, HIGH).mode
 
 
 def test_make_actor_uses_it_and_matches_tanh_normal():

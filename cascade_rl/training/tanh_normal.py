@@ -96,25 +96,25 @@ class ScaledTanhNormal(D.Distribution):
         return self.loc + eps * self.scale
 
     # ---------------------------------------------------------------------- Distribution
-    def rsample(self, sample_shape: torch.Size | tuple = torch.Size()) -> torch.Tensor:
+    def rsample(self, sample_shape: torch.Size | tuple = ()) -> torch.Tensor:
         return self._squash(self._normal(sample_shape))
 
     @torch.no_grad()
-    def sample(self, sample_shape: torch.Size | tuple = torch.Size()) -> torch.Tensor:
+    def sample(self, sample_shape: torch.Size | tuple = ()) -> torch.Tensor:
         return self.rsample(sample_shape)
 
     def log_prob(self, value: torch.Tensor) -> torch.Tensor:
         normal, jacobian = self._terms(self._unsquash(value))
         return -jacobian + normal
 
-    def rsample_and_log_prob(self, sample_shape: torch.Size | tuple = torch.Size()
+    def rsample_and_log_prob(self, sample_shape: torch.Size | tuple = ()
                              ) -> tuple[torch.Tensor, torch.Tensor]:
         """A sample and the log-prob of the very normal draw it came from (no inverse)."""
         u = self._normal(sample_shape)
         normal, jacobian = self._terms(u)
         return self._squash(u), normal - jacobian
 
-    def sample_and_log_prob(self, sample_shape: torch.Size | tuple = torch.Size()
+    def sample_and_log_prob(self, sample_shape: torch.Size | tuple = ()
                             ) -> tuple[torch.Tensor, torch.Tensor]:
         """As :meth:`rsample_and_log_prob`, the sample detached."""
         with torch.no_grad():
