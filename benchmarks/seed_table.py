@@ -31,6 +31,7 @@ import math
 import multiprocessing as mp
 import os
 import shutil
+import signal
 import sys
 import time
 from pathlib import Path
@@ -132,6 +133,18 @@ def judge(policy_path: str, *, n: int, eval_seed: int) -> dict:
     return out
 
 
+def die_with_parent() -> None:
+    """Pool initializer: the worker is sent SIGTERM when the process that started it dies, even
+    by SIGKILL (Linux ``prctl(PR_SET_PDEATHSIG)``; elsewhere a no-op), so a killed table leaves
+    no training running."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # 1 = PR_SET_PDEATHSIG
+        if os.getppid() == 1:  # the parent died before the call
+            os._exit(1)
+
+
 def run_seed(args: tuple) -> dict:
     """Trains one seed (timed) and judges it; runs in a worker process."""
     name, overrides, seed, n, eval_seed, workdir, rejudge = args
@@ -200,8 +213,10 @@ def main(argv=None) -> None:
     work = args.runs or out.parent / name  # one training run dir per seed, kept
     jobs = [(name, overrides, s, args.n, args.eval_seed, str(work), args.rejudge)
             for s in args.seeds]
+    # SIGTERM ends the pool's with-block, which terminates the workers (SIGKILL: die_with_parent)
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(128 + signal.SIGTERM))
     if args.jobs > 1:
-        with mp.get_context("spawn").Pool(args.jobs) as pool:
+        with mp.get_context("spawn").Pool(args.jobs, initializer=die_with_parent) as pool:
             rows = pool.map(run_seed, jobs, chunksize=1)
     else:
         rows = [run_seed(j) for j in jobs]
