@@ -18,20 +18,32 @@ import time
 import torch
 from torch import nn
 from torchrl.collectors import Collector
+from torchrl.modules import TanhNormal
+from torchrl.objectives import ClipPPOLoss
 
 from cascade_rl.config import TrainConfig
 from cascade_rl.config.settings import compose_settings
 from cascade_rl.plants.quadrotor import physics as quad
+from cascade_rl.training.collect import episode_collector
 from cascade_rl.training.trainer import PPOLagrangianTrainer, actor_spec
 
 
-def torchrl_fps(cfg: TrainConfig, iterations: int, torchrl_collector: bool = False) -> float:
+def torchrl_fps(cfg: TrainConfig, iterations: int, torchrl_collector: bool = False,
+                previous_loss: bool = False) -> float:
     with tempfile.TemporaryDirectory() as d:
         trainer = PPOLagrangianTrainer(cfg, d)
         if torchrl_collector:  # the previous collection path (same batches, bit for bit)
             trainer.collector = Collector(
                 trainer.env, trainer.actor, frames_per_batch=trainer.frames_per_batch,
                 total_frames=-1, reset_at_each_iter=True, auto_register_policy_transforms=False)
+        if previous_loss:  # TorchRL's TanhNormal and a functional ClipPPOLoss (same values)
+            trainer.actor.module[1].distribution_class = TanhNormal
+            a = cfg.algo
+            trainer.loss.ppo = ClipPPOLoss(
+                trainer.actor, trainer.critic, clip_epsilon=a.clip_epsilon, entropy_bonus=False,
+                critic_coeff=a.critic_coeff, loss_critic_type="l2",
+                normalize_advantage=a.normalize_advantage)
+            trainer.collector = episode_collector(trainer.env, trainer.actor)
         trainer.step()  # warm-up
         t0 = time.perf_counter()
         for _ in range(iterations):
@@ -131,6 +143,8 @@ def main() -> None:
     cfg.algo.iterations = 10**9
     cases = {"pure-torch PPO (baseline)": lambda: pure_torch_fps(cfg, args.iterations),
              "cascade_rl (EpisodeCollector)": lambda: torchrl_fps(cfg, args.iterations),
+             "cascade_rl, TanhNormal + functional loss": lambda: torchrl_fps(
+                 cfg, args.iterations, previous_loss=True),
              "cascade_rl, TorchRL Collector": lambda: torchrl_fps(cfg, args.iterations, True)}
     if args.compile:
         compiled = copy.deepcopy(cfg)

@@ -9,6 +9,7 @@ defaults:
   - curriculum: goal_anchor
   - shaping: gentle_approach
   - optional shaping_plant: ${shaping}_${env}  # a plant's own take (shaping_plant/)
+  - exploration: none
   - logger: wandb
   - eval: default
   - optional eval_plant: ${eval}_${env}  # a plant's own take (eval_plant/)

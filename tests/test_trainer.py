@@ -161,3 +161,28 @@ def test_same_seed_same_metrics_different_seed_differs(tmp_path):
     a, b, c = history(0, "a"), history(0, "b"), history(1, "c")
     assert a == b
     assert a != c
+
+
+def test_exploration_schedule_caps_the_log_std(tmp_path):
+    # ceiling -0.5 at iterations 0-1, then -1.0 at 2 and -1.5 from 3 on; without a schedule the
+    # learnt log-std stays near its initial -0.5 over four iterations
+    cfg = small_train_cfg(**{"algo.iterations": 5, "exploration.final_log_std": -1.5,
+                             "exploration.start": 1, "exploration.end": 3})
+    trainer = PPOLagrangianTrainer(cfg, tmp_path)
+    stds = [trainer.step()["train/policy_log_std"] for _ in range(5)]
+    assert stds[0] > -0.6 and stds[1] <= -0.5 + 1e-6
+    assert stds[2] == pytest.approx(-1.0) and stds[3] == pytest.approx(-1.5)
+    assert stds[4] <= -1.5 + 1e-6
+    policy = trainer.actor.module[0].module[-1].log_std.detach()
+    assert bool((policy <= -1.5 + 1e-6).all())  # the policy's own parameter, what is saved
+    free = PPOLagrangianTrainer(small_train_cfg(**{"algo.iterations": 5}), tmp_path / "free")
+    assert [free.step()["train/policy_log_std"] for _ in range(5)][-1] > -0.7
+
+
+def test_exploration_schedule_is_validated():
+    from cascade_rl.config import ConfigError
+
+    with pytest.raises(ConfigError, match="exploration.final_log_std=0.0.*<= actor.init_log_std"):
+        small_train_cfg(**{"exploration.final_log_std": 0.0})
+    with pytest.raises(ConfigError, match="exploration.end=3"):
+        small_train_cfg(**{"exploration.start": 5, "exploration.end": 3})

@@ -11,6 +11,7 @@ from cascade_rl.config.schema import (
     ConstraintConfig,
     CurriculumConfig,
     EvalConfig,
+    ExplorationConfig,
     LagrangianConfig,
     LoggerConfig,
     PolicyConfig,
@@ -24,5 +25,5 @@ from cascade_rl.config.schema import (
 __all__ = [
     "ConfigError", "PolicyConfig", "AlgoConfig", "LagrangianConfig", "CurriculumConfig",
     "LoggerConfig", "EvalConfig", "TrainConfig", "TransferConfig", "SweepConfig",
-    "ConstraintConfig", "SafetyConfig", "CertifyConfig", "ShapingConfig",
+    "ConstraintConfig", "SafetyConfig", "CertifyConfig", "ShapingConfig", "ExplorationConfig",
 ]

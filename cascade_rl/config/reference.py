@@ -77,6 +77,10 @@ DESCRIPTIONS: dict[str, str] = {
     "curriculum.anchor": "outer state to pull toward (inside the safe part of the goal ball; one entry per outer-state entry); null: the plant's own (quadrotor `[8.925, 0, 9, 0]`, motor_cart `[0.8, 0]`)",
     "curriculum.start_weight": "initial pull weight in [0, 1]",
     "curriculum.decay_iterations": "iterations over which the weight decays linearly to 0",
+    # exploration schedule (docs/transfer.md)
+    "exploration.final_log_std": "the policy's log-std is capped, after each iteration, at a ceiling falling linearly from actor.init_log_std (at `start`) to this (at `end`); null: no cap",
+    "exploration.start": "iteration at which the log-std ceiling starts to fall",
+    "exploration.end": "iteration at which it reaches final_log_std (> start)",
     # shaping (training-only, docs/transfer.md)
     "shaping.lookahead": "s; the training cost also counts a step whose position this far ahead at the current velocity crosses the tightened wall (0: off)",
     "shaping.goal_coeff": "training reward -goal_coeff ||p - goal_target|| per step, linear in the distance (0: off)",

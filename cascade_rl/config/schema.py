@@ -18,7 +18,7 @@ from cascade_rl.config.checks import fail as _fail
 
 __all__ = [
     "PolicyConfig", "AlgoConfig", "LagrangianConfig", "CurriculumConfig", "ShapingConfig",
-    "LoggerConfig",
+    "ExplorationConfig", "LoggerConfig",
     "EvalConfig", "TrainConfig", "TransferConfig", "SweepConfig", "ConstraintConfig",
     "SafetyConfig", "CertifyConfig", "EvaluationCommandConfig", "ConfidenceConfig",
     "CONSTRAINT_KINDS",
@@ -181,6 +181,37 @@ class ShapingConfig:
 
 
 @dataclass
+class ExplorationConfig:
+    """An exploration schedule (``conf/exploration/``): after each iteration ``k`` the policy's
+    log-std (pre-tanh) is capped at a ceiling that stays at ``actor.init_log_std`` until
+    iteration ``start``, falls linearly to ``final_log_std`` at iteration ``end`` and stays
+    there; the learnt log-std may sit below it. ``final_log_std`` null: no ceiling."""
+
+    final_log_std: float | None = None
+    start: int = 0
+    end: int = 1
+
+    def check(self, p: str) -> None:
+        if self.final_log_std is not None:
+            _range(f"{p}.final_log_std", self.final_log_std, -5, 2)
+        _range(f"{p}.start", self.start, 0, None)
+        _range(f"{p}.end", self.end, self.start + 1, None)
+
+    def ceiling(self, k: int, init_log_std: float) -> float | None:
+        """The log-std ceiling after iteration ``k`` (None: none).
+
+        Examples:
+            >>> e = ExplorationConfig(final_log_std=-1.5, start=10, end=20)
+            >>> [e.ceiling(k, -0.5) for k in (0, 10, 15, 20, 99)]
+            [-0.5, -0.5, -1.0, -1.5, -1.5]
+        """
+        if self.final_log_std is None:
+            return None
+        w = min(1.0, max(0.0, (k - self.start) / (self.end - self.start)))
+        return init_log_std + w * (self.final_log_std - init_log_std)
+
+
+@dataclass
 class LoggerConfig:
     """Experiment tracking. wandb runs offline unless ``mode=online`` (or ``WANDB_MODE``)."""
 
@@ -333,6 +364,7 @@ class TrainConfig:
     lagrangian: LagrangianConfig = field(default_factory=LagrangianConfig)
     curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
     shaping: ShapingConfig = field(default_factory=ShapingConfig)
+    exploration: ExplorationConfig = field(default_factory=ExplorationConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
     seed: int = 0
@@ -359,6 +391,11 @@ class TrainConfig:
         _range("threads", self.threads, 1, 1024)
         _range("checkpoint_every", self.checkpoint_every, 1, None)
         _check_device(self.device)
+        fin = self.exploration.final_log_std
+        if fin is not None and fin > self.actor.init_log_std:
+            _fail("exploration.final_log_std", fin,
+                  f"null or a number <= actor.init_log_std={self.actor.init_log_std} (the "
+                  "schedule only lowers the exploration noise)")
         if self.constraint.kind == "lagrangian" and self.algo.loss_mode != "penalized_reward":
             _fail("constraint.kind", self.constraint.kind,
                   "'none' or 'penalty' with algo.loss_mode=cost_critic (a second constraint "

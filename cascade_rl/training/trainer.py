@@ -443,8 +443,18 @@ class PPOLagrangianTrainer:
         return (cur - prev).abs().mean() * self.cfg.env.max_steps
 
     def _log_std(self) -> torch.Tensor:
-        head = next(m for m in self.actor.modules() if isinstance(m, GaussianHead))
-        return head.log_std.detach()
+        return self._head().log_std.detach()
+
+    def _head(self) -> GaussianHead:
+        return next(m for m in self.actor.modules() if isinstance(m, GaussianHead))
+
+    def _cap_log_std(self, k: int) -> None:
+        """The exploration schedule (``cfg.exploration``): after iteration ``k``'s update the
+        log-std is capped at the schedule's ceiling."""
+        ceiling = self.cfg.exploration.ceiling(k, self.cfg.actor.init_log_std)
+        if ceiling is not None:
+            with torch.no_grad():
+                self._head().log_std.clamp_(max=ceiling)
 
     def step(self) -> dict:
         """One iteration: collect, update the policy, update the multiplier; returns metrics."""
@@ -471,6 +481,7 @@ class PPOLagrangianTrainer:
         metrics.update(self._reference_costs(batch, cost))
         d_est = metrics.pop("_reference_estimate", None)
         metrics.update(self._update(batch))
+        self._cap_log_std(k)
         metrics["train/policy_log_std"] = self._log_std().mean().item()
         self.multiplier.update(c_est if d_est is None else torch.tensor([c_est, d_est]))
         self.frames += batch.numel()
