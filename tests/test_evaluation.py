@@ -213,3 +213,45 @@ def test_sweep_rows_have_exactly_the_plants_grid_keys(swept):
     grid = _grid(plant)
     assert [(r[first], r[second]) for r in doc["grid"]] == [
         (a, b) for a in grid[first] for b in grid[second]]
+
+
+# ------------------------------------------------------- the policy on tensors, bit for bit
+@pytest.mark.parametrize("name", PLANTS)
+def test_rollout_policy_on_tensors_equals_the_module(name):
+    """``rollout_records`` runs a make_actor policy (bare or in a policy file's wrapper) on
+    tensors: the same records as the module path (an opaque wrapper), bit for bit."""
+    from tensordict.nn import TensorDictSequential
+
+    from cascade_rl.evaluation.rollout import _deterministic_action
+
+    plant = get_plant(name)
+    torch.manual_seed(1)
+    actor = make_actor(*plant.policy_bounds(plant.env_config(), None), **plant.network_kwargs())
+    with torch.no_grad():  # a policy that is not the near-hover init: actions reach the bounds
+        for q in actor.parameters():
+            q.add_(0.5 * torch.randn_like(q))
+    ics = evaluation_initial_states(plant, N)
+    gains = {k: torch.tensor(v) for k, v in jobs.grid_pairs(_grid(plant)).items()}
+    g = len(next(iter(gains.values())))
+    env_cfg = plant.env_config(max_steps=STEPS)
+    opaque = TensorDictSequential(actor)
+    assert _deterministic_action(opaque) is None
+    assert _deterministic_action(actor) is not None
+    assert _deterministic_action(DeterministicPolicy(actor)) is not None
+    for closed in (False, True):
+        out = []
+        for policy in (opaque, actor, DeterministicPolicy(actor)):
+            if closed:
+                env = plant.make_closed_loop_env(
+                    env_cfg, plant.inner_loop_config(), (g, N),
+                    {k: v[:, None].expand(g, N) for k, v in gains.items()}, seed=0)
+                out.append(rollout_records(env, policy, ics.expand(g, N, -1), plant=plant,
+                                           gains=gains))
+            else:
+                env = plant.make_reduced_env(env_cfg, N, cost_margin=0.0, seed=0)
+                out.append(rollout_records(env, policy, ics, plant=plant))
+        ref = out[0]
+        for rec in out[1:]:
+            assert set(rec) == set(ref)
+            for k in ref:
+                assert torch.equal(rec[k], ref[k]), (closed, k)

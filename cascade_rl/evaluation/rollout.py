@@ -18,6 +18,8 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from cascade_rl.envs.base import OUTER_STATE
 from cascade_rl.envs.step import TensorStep, tensor_step
 from cascade_rl.plants import CascadePlant
+from cascade_rl.training.checkpoint import DeterministicPolicy
+from cascade_rl.training.models import actor_parts
 
 __all__ = ["evaluation_initial_states", "rollout_records", "episode_figures", "is_trained"]
 
@@ -121,6 +123,32 @@ def _record(record: dict, shape, t: int, values) -> None:
         record[k][t].copy_(v)
 
 
+def _deterministic_action(policy):
+    """``obs -> action`` of a :func:`~cascade_rl.training.models.make_actor` policy (or a policy
+    file's :class:`~cascade_rl.training.checkpoint.DeterministicPolicy` of one) under
+    ``ExplorationType.DETERMINISTIC`` on tensors — its network, then its distribution's
+    deterministic sample, the value the module writes to ``"action"`` bit for bit, without the
+    TensorDict plumbing and the log-prob it also computes — or ``None`` for another policy."""
+    if isinstance(policy, DeterministicPolicy):  # a policy file's module: the actor it wraps
+        policy = policy.module.actor
+    parts = actor_parts(policy)
+    if parts is None:
+        return None
+    net, prob = parts
+    dist = None
+
+    def act(obs: torch.Tensor) -> torch.Tensor:
+        nonlocal dist
+        loc, scale = net(obs)
+        if dist is None or not hasattr(dist, "update"):
+            dist = prob.get_dist(TensorDict({"loc": loc, "scale": scale}, loc.shape[:-1]))
+        else:
+            dist.update(loc, scale)
+        return dist.deterministic_sample
+
+    return act
+
+
 def _fast_records(stepper: TensorStep, env: EnvBase, policy, td, steps: int,
                   plant: CascadePlant, gains, keys: list[str]):
     """:func:`rollout_records`' loop on the env's :class:`TensorStep`: no TensorDict per step
@@ -133,14 +161,18 @@ def _fast_records(stepper: TensorStep, env: EnvBase, policy, td, steps: int,
     only_obs = in_keys == ["observation"]
     rng = stepper.base.rng.get_state()
     carry0, obs0 = stepper.carry(td), td.get("observation")
+    act = _deterministic_action(policy) if only_obs else None
 
     def run(checked: bool):
         record = {k: None for k in ["reference", *keys]}
         carry, obs, xi0 = carry0, obs0, None
         bad = torch.zeros((), dtype=torch.bool, device=env.device)
         for t in range(steps):
-            inputs = {"observation": obs} if only_obs else {**carry, "observation": obs}
-            action = policy(TensorDict(inputs, batch)).get("action")
+            if act is not None:
+                action = act(obs)
+            else:
+                inputs = {"observation": obs} if only_obs else {**carry, "observation": obs}
+                action = policy(TensorDict(inputs, batch)).get("action")
             action = stepper.checked_action(action)
             new, out, flag = stepper(carry, action)
             if checked:

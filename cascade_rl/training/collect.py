@@ -19,25 +19,9 @@ from torchrl.envs import EnvBase
 from torchrl.modules.distributions.utils import sample_and_log_prob
 
 from cascade_rl.envs.step import TensorStep, tensor_step
+from cascade_rl.training.models import actor_parts
 
 __all__ = ["EpisodeCollector", "episode_collector"]
-
-
-def _actor_parts(actor):
-    """``(net, probabilistic module)`` of a :func:`~cascade_rl.training.models.make_actor`
-    actor (``observation -> (loc, scale)`` and the distribution), or ``None``."""
-    from tensordict.nn import TensorDictModule
-    from torchrl.modules import ProbabilisticActor
-
-    if not isinstance(actor, ProbabilisticActor) or len(actor.module) != 2:
-        return None
-    head, prob = actor.module
-    if not isinstance(head, TensorDictModule) or list(head.in_keys) != ["observation"] or \
-            list(head.out_keys) != ["loc", "scale"] or list(prob.in_keys) != ["loc", "scale"]:
-        return None
-    if list(prob.out_keys) != ["action", "action_log_prob"] or prob.num_samples is not None:
-        return None
-    return head.module, prob
 
 
 def _no_validation(dist) -> None:
@@ -67,7 +51,7 @@ class EpisodeCollector:
 
     def __init__(self, env: EnvBase, actor, *, compile: bool = False):
         stepper = tensor_step(env, compile=compile)
-        parts = _actor_parts(actor)
+        parts = actor_parts(actor)
         if stepper is None or parts is None or len(env.batch_size) != 1:
             raise ValueError("EpisodeCollector needs a one-dim batch env with a TensorStep and "
                              "a make_actor policy: use torchrl's Collector")

@@ -5,13 +5,13 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import torch
-from tensordict.nn import TensorDictModule
+from tensordict.nn import ProbabilisticTensorDictModule, TensorDictModule
 from torch import nn
 from torchrl.modules import MLP, ProbabilisticActor, ValueOperator
 
 from cascade_rl.training.tanh_normal import ScaledTanhNormal
 
-__all__ = ["ObservationScaler", "make_actor", "make_critic", "GaussianHead"]
+__all__ = ["ObservationScaler", "make_actor", "make_critic", "GaussianHead", "actor_parts"]
 
 #: Default affine scaling: the quadrotor's outer state (centre of the arena, typical spread). The
 #: plants pass their own (``CascadePlant.obs_loc``/``obs_scale``, saved in the policy file's spec);
@@ -140,3 +140,19 @@ def make_critic(
     net = nn.Sequential(ObservationScaler(obs_loc, obs_scale),
                         _mlp(obs_dim, 1, hidden, activation))
     return ValueOperator(net, in_keys=["observation"], out_keys=[out_key])
+
+
+def actor_parts(actor) -> tuple[nn.Module, ProbabilisticTensorDictModule] | None:
+    """``(net, distribution module)`` of a :func:`make_actor` policy — the network
+    ``observation -> (loc, scale)`` and the module that builds its distribution — for loops
+    that run the policy on tensors (the collector, the evaluation rollout); ``None`` for any
+    other policy (they run it as a module)."""
+    if not isinstance(actor, ProbabilisticActor) or len(actor.module) != 2:
+        return None
+    head, prob = actor.module
+    if not isinstance(head, TensorDictModule) or list(head.in_keys) != ["observation"] or \
+            list(head.out_keys) != ["loc", "scale"] or list(prob.in_keys) != ["loc", "scale"]:
+        return None
+    if list(prob.out_keys) != ["action", "action_log_prob"] or prob.num_samples is not None:
+        return None
+    return head.module, prob
