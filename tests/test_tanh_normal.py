@@ -100,3 +100,20 @@ def test_make_actor_uses_it_and_matches_tanh_normal():
     assert torch.equal(td["action"], a_ref) and torch.equal(td["action_log_prob"], lp_ref)
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         assert torch.equal(actor(obs.clone())["action"], ref.deterministic_sample)
+
+
+def test_tensor_actor_gives_the_modules_values_and_refuses_other_policies():
+    from cascade_rl.training.models import TensorActor
+
+    actor = make_actor(LOW.tolist(), HIGH.tolist())
+    obs = 4 * torch.randn(16, 4)
+    run = TensorActor(actor)
+    for _ in range(2):  # the first call builds the distribution, the second updates it
+        loc, scale, dist = run(obs)
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            ref = actor(TensorDict({"observation": obs}, [16]))
+        assert torch.equal(dist.deterministic_sample, ref["action"])
+        assert torch.equal(loc, ref["loc"]) and torch.equal(scale, ref["scale"])
+        obs = obs + 1.0
+    with pytest.raises(ValueError, match="TensorActor needs a make_actor policy, got Linear"):
+        TensorActor(torch.nn.Linear(4, 2))

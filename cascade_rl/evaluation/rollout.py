@@ -19,7 +19,7 @@ from cascade_rl.envs.base import OUTER_STATE
 from cascade_rl.envs.step import TensorStep, tensor_step
 from cascade_rl.plants import CascadePlant
 from cascade_rl.training.checkpoint import DeterministicPolicy
-from cascade_rl.training.models import actor_parts
+from cascade_rl.training.models import TensorActor, actor_parts
 
 __all__ = ["evaluation_initial_states", "rollout_records", "episode_figures", "is_trained"]
 
@@ -130,23 +130,11 @@ def _deterministic_action(policy):
     deterministic sample, the value the module writes to ``"action"`` bit for bit, without the
     TensorDict plumbing and the log-prob it also computes — or ``None`` for another policy."""
     if isinstance(policy, DeterministicPolicy):  # a policy file's module: the actor it wraps
-        policy = policy.module.actor
-    parts = actor_parts(policy)
-    if parts is None:
+        policy = policy.actor
+    if actor_parts(policy) is None:
         return None
-    net, prob = parts
-    dist = None
-
-    def act(obs: torch.Tensor) -> torch.Tensor:
-        nonlocal dist
-        loc, scale = net(obs)
-        if dist is None or not hasattr(dist, "update"):
-            dist = prob.get_dist(TensorDict({"loc": loc, "scale": scale}, loc.shape[:-1]))
-        else:
-            dist.update(loc, scale)
-        return dist.deterministic_sample
-
-    return act
+    actor = TensorActor(policy)
+    return lambda obs: actor(obs)[2].deterministic_sample
 
 
 def _fast_records(stepper: TensorStep, env: EnvBase, policy, td, steps: int,

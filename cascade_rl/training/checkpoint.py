@@ -169,6 +169,11 @@ class DeterministicPolicy(TensorDictModule):
     def __init__(self, actor):
         super().__init__(_ActorMean(actor), in_keys=["observation"], out_keys=["action"])
 
+    @property
+    def actor(self):
+        """The probabilistic actor it wraps."""
+        return self.module.actor
+
 
 class _ActorMean(torch.nn.Module):
     def __init__(self, actor):

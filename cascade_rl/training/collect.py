@@ -3,7 +3,7 @@
 :class:`EpisodeCollector` yields what ``torchrl.collectors.Collector(env, actor,
 frames_per_batch=N * T, reset_at_each_iter=True)`` yields for a batch of ``N`` envs with a
 fixed horizon ``T`` — one whole episode per env, the same keys, shapes, dtypes and values, bit
-for bit (``tests/test_collect.py``) — by stepping the env's
+for bit (``tests/test_compile.py``) — by stepping the env's
 :class:`~cascade_rl.envs.TensorStep` and sampling the actor's own distribution on tensors, into
 storage allocated once. The same random draws are made in the same order (the env's reset, the
 policy's normal draws from the global generator), so a run's metrics do not change.
@@ -19,18 +19,9 @@ from torchrl.envs import EnvBase
 from torchrl.modules.distributions.utils import sample_and_log_prob
 
 from cascade_rl.envs.step import TensorStep, tensor_step
-from cascade_rl.training.models import actor_parts
+from cascade_rl.training.models import TensorActor, actor_parts
 
 __all__ = ["EpisodeCollector", "episode_collector"]
-
-
-def _no_validation(dist) -> None:
-    """Turns off ``torch.distributions``' argument validation along a distribution's chain
-    (``TanhNormal -> Independent -> Normal``): checks only, no value changes; a NaN policy
-    output then reaches the deferred finite check of the action instead."""
-    while dist is not None:
-        dist._validate_args = False
-        dist = getattr(dist, "base_dist", None)
 
 
 class EpisodeCollector:
@@ -56,10 +47,9 @@ class EpisodeCollector:
             raise ValueError("EpisodeCollector needs a one-dim batch env with a TensorStep and "
                              "a make_actor policy: use torchrl's Collector")
         self.env, self.actor, self.stepper = env, actor, stepper
-        self.net, self.prob = parts
+        self.policy = TensorActor(actor)
         self.steps = int(stepper.base.max_steps)
         self.batches = 0
-        self._dist = None
 
     def __iter__(self) -> Iterator[TensorDict]:
         while True:
@@ -72,14 +62,8 @@ class EpisodeCollector:
     def _sample(self, obs: torch.Tensor):
         """The actor's forward under ``ExplorationType.RANDOM`` on tensors: ``(loc, scale,
         action, log_prob)``, the same draws as ``actor(td)``."""
-        loc, scale = self.net(obs)
-        if self._dist is None:
-            self._dist = self.prob.get_dist(TensorDict({"loc": loc, "scale": scale},
-                                                       loc.shape[:-1]))
-            _no_validation(self._dist)
-        else:  # the same distribution object, given the new parameters (its own update path)
-            self._dist.update(loc, scale)
-        action, log_prob = sample_and_log_prob(self._dist, reparameterize=self._dist.has_rsample)
+        loc, scale, dist = self.policy(obs)
+        action, log_prob = sample_and_log_prob(dist, reparameterize=dist.has_rsample)
         return loc, scale, action, log_prob
 
     # ---------------------------------------------------------------------------- batch

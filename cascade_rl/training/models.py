@@ -5,13 +5,15 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import torch
+from tensordict import TensorDict
 from tensordict.nn import ProbabilisticTensorDictModule, TensorDictModule
 from torch import nn
 from torchrl.modules import MLP, ProbabilisticActor, ValueOperator
 
 from cascade_rl.training.tanh_normal import ScaledTanhNormal
 
-__all__ = ["ObservationScaler", "make_actor", "make_critic", "GaussianHead", "actor_parts"]
+__all__ = ["ObservationScaler", "make_actor", "make_critic", "GaussianHead", "actor_parts",
+           "TensorActor"]
 
 #: Default affine scaling: the quadrotor's outer state (centre of the arena, typical spread). The
 #: plants pass their own (``CascadePlant.obs_loc``/``obs_scale``, saved in the policy file's spec);
@@ -156,3 +158,40 @@ def actor_parts(actor) -> tuple[nn.Module, ProbabilisticTensorDictModule] | None
     if list(prob.out_keys) != ["action", "action_log_prob"] or prob.num_samples is not None:
         return None
     return head.module, prob
+
+
+class TensorActor:
+    """A :func:`make_actor` policy run on tensors: ``obs -> (loc, scale, distribution)``.
+
+    The network, then one distribution object built on the first call and given the new
+    parameters on each later one (its own ``update``), with ``torch.distributions``' argument
+    checks off (checks only, no value changes: a NaN output reaches the caller's finite check
+    of the action). Its samples and deterministic sample are the actor module's, bit for bit,
+    without the TensorDict plumbing per call.
+
+    Args:
+        actor: a :func:`make_actor` policy.
+
+    Raises:
+        ValueError: ``actor`` is not one (:func:`actor_parts` gives ``None``).
+    """
+
+    def __init__(self, actor):
+        parts = actor_parts(actor)
+        if parts is None:
+            raise ValueError(f"TensorActor needs a make_actor policy, got {type(actor).__name__}")
+        self.net, self.prob = parts
+        self._dist = None
+
+    def __call__(self, obs: torch.Tensor):
+        loc, scale = self.net(obs)
+        if self._dist is None or not hasattr(self._dist, "update"):
+            self._dist = self.prob.get_dist(TensorDict({"loc": loc, "scale": scale},
+                                                       loc.shape[:-1]))
+            d = self._dist
+            while d is not None:  # along a chain (TanhNormal -> Independent -> Normal)
+                d._validate_args = False
+                d = getattr(d, "base_dist", None)
+        else:
+            self._dist.update(loc, scale)
+        return loc, scale, self._dist

@@ -105,7 +105,7 @@ class ScaledTanhNormal(D.Distribution):
 
     def log_prob(self, value: torch.Tensor) -> torch.Tensor:
         normal, jacobian = self._terms(self._unsquash(value))
-        return -jacobian + normal
+        return normal - jacobian
 
     def rsample_and_log_prob(self, sample_shape: torch.Size | tuple = ()
                              ) -> tuple[torch.Tensor, torch.Tensor]:
