@@ -1,4 +1,6 @@
-# Two commands do everything on a fresh machine: `make run` (the main job) and `make test`.
+# Two commands do everything on a fresh machine: `make run` (the main job) and `make test` (the
+# fast tier; `make test-all` adds the slow one: subprocess, compile, launcher, dashboard, kill,
+# wheel and training tests, `@pytest.mark.slow`).
 PY      ?= python3
 VENV    ?= .venv
 PYTHON  := $(VENV)/bin/python
@@ -16,7 +18,12 @@ comma   := ,
 space   := $(subst ,, )
 LOGDIR_SPEC = $(subst $(space),$(comma),$(strip $(foreach d,$(LOGDIRS),$(notdir $(patsubst %/,%,$(d))):$(d))))
 
-.PHONY: venv run test lint bench demo clean dashboard
+# pytest in parallel (pytest-xdist, one worker per core), each test file on one worker (its
+# module fixtures built once)
+PYTEST   = $(PYTHON) -m pytest -n auto --dist loadfile
+DOCTESTS = --doctest-modules cascade_rl
+
+.PHONY: venv run test test-slow test-all lint bench demo clean dashboard
 
 venv: $(STAMP)
 
@@ -31,7 +38,13 @@ run: $(STAMP)
 	$(PYTHON) -m cascade_rl.main
 
 test: $(STAMP)
-	$(PYTHON) -m pytest tests --doctest-modules cascade_rl
+	$(PYTEST) -m "not slow" tests $(DOCTESTS)
+
+# exit 5 (no test collected) is no failure here: a suite may have no slow test
+test-slow: $(STAMP)
+	$(PYTEST) -m slow tests || test $$? -eq 5
+
+test-all: test test-slow
 
 lint: $(STAMP)
 	$(PYTHON) -m ruff check cascade_rl tests benchmarks examples docs/figures
@@ -43,4 +56,4 @@ bench: $(STAMP)
 	$(PYTHON) benchmarks/env_throughput.py
 
 clean:
-	rm -rf $(VENV) outputs multirun results
+	rm -rf $(VENV) outputs multirun results build dist

@@ -1,4 +1,4 @@
-"""Outputs are written atomically with normal permissions (issue 12, item 2).
+"""Outputs are written atomically with normal permissions.
 
 ``cascade_rl.io`` writes a hidden temporary file beside the target, fsyncs it and renames it
 over the target: a reader, or a run killed at any moment, sees the old file or the new one,
@@ -143,6 +143,7 @@ def test_a_failed_write_leaves_the_old_file_and_no_temp_file(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out.txt"]
 
 
+@pytest.mark.slow
 def test_the_report_writes_its_heatmaps_atomically(tmp_path, monkeypatch):
     """Every PNG of the report goes through ``cascade_rl.io.atomic_write`` (not a direct
     ``savefig(path)``)."""
@@ -232,6 +233,7 @@ def _kill_runs(module: str, args: list[str], folder: Path, names: tuple[str, ...
     return seen
 
 
+@pytest.mark.slow
 def test_a_killed_report_or_sweep_leaves_old_or_new_files_never_partial(tmp_path):
     policy = save_test_policy(tmp_path / "policy.pt")
     base = tmp_path / "sweep_a"

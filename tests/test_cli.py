@@ -56,6 +56,7 @@ def results(tmp_path_factory) -> dict:
     return done
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", list(CASES))
 def test_bad_input_is_one_error_line_and_exit_2(case, results):
     proc, out = results[case]
@@ -68,6 +69,7 @@ def test_bad_input_is_one_error_line_and_exit_2(case, results):
     assert not out.exists() or not any(out.iterdir()), sorted(out.rglob("*"))
 
 
+@pytest.mark.slow
 def test_a_missing_policy_is_one_error_line_and_exit_2(tmp_path):
     """A bad file (not a config value) is reported the same way, before any rollout."""
     proc = subprocess.run(

@@ -1,5 +1,5 @@
-"""Every bad input gets one ``error:`` line naming it and exit code 2, before any work
-(issue 12, items 4, 5, 6 and 7 and the smaller cases).
+"""Every bad input gets one ``error:`` line naming it and exit code 2, before any work:
+the command line, the grid, the env's gaps and the smaller cases.
 
 The command-line cases run as ``python -m cascade_rl.<cmd>`` subprocesses, a few at once (a
 module fixture); the same checks are repeated in process (``Command.precheck``, ``main``) for
@@ -65,7 +65,8 @@ def cli(tmp_path_factory):
     return run_many(cases, root, workers=3), root, good, a_file
 
 
-# ------------------------------------------------------------------------ item 4: the CLI
+# ------------------------------------------------------------------------------------ the CLI
+@pytest.mark.slow
 def test_every_multirun_value_is_checked_before_any_job(cli):
     results, root, *_ = cli
     assert_one_error(results["multirun_bad_value"], "inner_loop.omega_n=0.0", "allowed")
@@ -107,6 +108,7 @@ def test_make_run_refuses_a_sweep_of_another_plant(tmp_path, capsys):
     assert not (tmp_path / "R").exists()
 
 
+@pytest.mark.slow
 def test_a_multirun_lists_every_failed_job_and_the_report_says_why(cli, capsys):
     from cascade_rl import report
 
@@ -143,6 +145,7 @@ def test_a_bad_curriculum_anchor_is_one_line(tmp_path, capsys):
     assert not (tmp_path / "checkpoint.pt").exists()
 
 
+@pytest.mark.slow
 def test_an_unwritable_output_is_refused_before_any_work(cli, tmp_path, capsys):
     results, root, _, a_file = cli
     assert_one_error(results["run_dir_under_a_file"], "hydra.run.dir", str(a_file / "x"),
@@ -238,7 +241,7 @@ def test_a_malformed_multirun_result_is_skipped_with_a_warning(sweep_doc, tmp_pa
     assert "warning: malformed transfer result skipped (omega_n='bad'" in out.out + out.err
 
 
-# ---------------------------------------------------------------------- item 7: the grid
+# ----------------------------------------------------------------------------------- the grid
 def _grid_inputs(n=6):
     import tempfile
 
@@ -281,7 +284,7 @@ def test_a_grid_too_large_is_refused_before_the_rollouts(monkeypatch):
                                      max_bytes=1000)
 
 
-# -------------------------------------------------------------------- item 6: env gaps
+# ---------------------------------------------------------------------------------- env gaps
 ENVS = {
     "quadrotor reduced": lambda: quadrotor.ReducedQuadrotorEnv(batch_size=[3], seed=0),
     "quadrotor full": lambda: quadrotor.FullQuadrotorEnv(batch_size=[3], seed=0),

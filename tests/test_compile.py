@@ -1,5 +1,5 @@
 """The tensor step (``TensorStep``), its compiled form, the deferred finite checks, the
-preallocated training collector and the ``compile`` config switch (issue 14 items 2 and 4).
+preallocated training collector and the ``compile`` config switch.
 
 Compiled steps equal the eager ones within float32 rounding (``ATOL``/``RTOL`` below, stated in
 ``docs/performance.md``); the eager tensor step and the collector are bit-identical to
@@ -76,6 +76,7 @@ def test_eager_tensor_step_is_bit_identical_to_env_step(make):
             assert torch.equal(v, td.get(k)), k
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("make", [lambda: closed(0.3), reduced], ids=["closed_noise", "reduced"])
 def test_compiled_step_equals_eager_within_tolerance(make):
     env = make()
@@ -118,6 +119,7 @@ class NaNWhenClimbing(nn.Module):
         return a
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("compile", [False, True], ids=["eager", "compiled"])
 def test_deferred_check_names_the_first_bad_env_and_step(compile):
     env = reduced(n=3)
@@ -138,6 +140,7 @@ def test_deferred_check_names_a_diverging_state():
         rollout_records(env, policy, evaluation_initial_states(QUAD, 2), plant=QUAD)
 
 
+@pytest.mark.slow
 def test_compiled_rollout_records_equal_eager():
     n = 6
     env = closed(n=n)
@@ -171,6 +174,7 @@ def test_episode_collector_is_bit_identical_to_torchrl_collector(over, tmp_path)
             assert x.dtype == y.dtype and torch.equal(x, y), key
 
 
+@pytest.mark.slow
 def test_compile_switch_is_typed_and_trains(tmp_path):
     for name in ("train", "sweep", "transfer", "certify"):
         assert compose_settings(name, []).compile is False

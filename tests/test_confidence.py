@@ -2,6 +2,7 @@
 
 import math
 
+import pytest
 import torch
 
 from cascade_rl.config.settings import compose_settings
@@ -31,6 +32,7 @@ def test_closed_forms_and_the_defining_tail():
     assert bool((lo <= k / 200).all() and (k / 200 <= u).all())
 
 
+@pytest.mark.slow
 def test_the_upper_bound_covers_the_true_probability():
     """Over many seeded binomial draws, p <= u at least as often as the confidence says."""
     g = torch.Generator().manual_seed(0)

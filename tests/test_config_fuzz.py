@@ -1,4 +1,4 @@
-"""Property test of the config layer (issue 12, item 7): whatever a command line holds, the
+"""Property test of the config layer: whatever a command line holds, the
 config layer returns valid settings or raises ``ConfigError`` (which every entry point turns into
 one ``error:`` line and exit code 2), never another exception (a traceback).
 
@@ -137,6 +137,7 @@ def check_command_line(name: str, overrides: list[str]) -> str:
     return "ok"
 
 
+@pytest.mark.slow
 @settings(max_examples=60, deadline=None,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 @given(command_line())

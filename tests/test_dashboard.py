@@ -85,6 +85,7 @@ def _json(url: str, path: str, **query):
 needs_make = pytest.mark.skipif(shutil.which("make") is None, reason="make is not installed")
 
 
+@pytest.mark.slow
 @needs_make
 def test_make_dashboard_serves_the_runs_on_loopback(tmp_path):
     runs = tmp_path / "outputs"
@@ -110,6 +111,7 @@ def _png_size(data: bytes) -> tuple[int, int]:
     return struct.unpack(">II", data[16:24])  # IHDR width, height
 
 
+@pytest.mark.slow
 @needs_make
 def test_main_job_on_the_dashboard(tmp_path, capsys):
     """Two tiny ``make run`` s (seeds 0, 1): ``make dashboard`` shows two runs named by their

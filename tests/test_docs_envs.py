@@ -21,6 +21,7 @@ def test_doc_has_code():
     assert len(python_blocks()) >= 8
 
 
+@pytest.mark.slow
 def test_doc_code_blocks_run():
     namespace: dict = {"__name__": "docs_envs"}
     for line, source in python_blocks():

@@ -31,6 +31,7 @@ def test_check_env_specs_serial(kind):
     env.close()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["reduced", "closed_loop"])
 def test_check_env_specs_parallel(kind):
     env = ParallelEnv(2, lambda: ENV_MAKERS[kind](batch_size=[3], seed=0), mp_start_method="fork")

@@ -138,6 +138,7 @@ print(json.dumps({{"repo": sorted(ConfigStore.instance().repo),
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
+@pytest.mark.slow
 def test_importing_the_package_registers_nothing_in_hydra(imported_everything):
     from cascade_rl.config.settings import SCHEMAS
 

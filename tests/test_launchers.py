@@ -22,6 +22,7 @@ from cascade_rl.tracking import sweep_group, wandb_offline_runs
 
 ROOT = Path(__file__).resolve().parents[1]
 OMEGA, ZETA = (2.0, 6.0), (0.3, 0.5)
+pytestmark = pytest.mark.slow  # subprocess multiruns on each launcher
 GAINS = [f"inner_loop.omega_n={','.join(map(str, OMEGA))}",
          f"inner_loop.zeta={','.join(map(str, ZETA))}"]  # 4 jobs
 

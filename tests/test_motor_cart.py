@@ -272,6 +272,7 @@ def test_docs_motor_cart_code_runs():
         exec(compile("\n" * (line - 1) + source, str(doc), "exec"), namespace)
 
 
+@pytest.mark.slow
 def test_closed_loop_inside_parallel_env_matches_single():
     """The integrator travels through ParallelEnv: the same trajectory as a single env."""
     from functools import partial

@@ -89,6 +89,7 @@ def test_curriculum_anchor_of_the_wrong_plant_is_a_config_error(tmp_path):
         PPOLagrangianTrainer(cfg, tmp_path)
 
 
+@pytest.mark.slow
 def test_transfer_at_the_default_cart_gains(tmp_path, policy_file, capsys):
     assert transfer_main(compose_eval("transfer", SMALL + [f"policy={policy_file}"]),
                          tmp_path) == 0
@@ -104,6 +105,7 @@ def test_transfer_at_the_default_cart_gains(tmp_path, policy_file, capsys):
     assert "transfer k_p=1 k_i=8:" in out and "true cost 1{x > 1}" in out
 
 
+@pytest.mark.slow
 def test_sweep_and_report_with_the_cart_gain_names(tmp_path, policy_file, capsys):
     cfg = compose_eval("sweep", SMALL + [f"policy={policy_file}", "grid.k_p=[0,2]",
                                          "grid.k_i=[1,8]", "report=true"])
@@ -130,6 +132,7 @@ def test_sweep_and_report_with_the_cart_gain_names(tmp_path, policy_file, capsys
         assert swept == {k: row[k] for k in grid_keys(CART)}
 
 
+@pytest.mark.slow
 def test_report_of_a_cart_multirun_matches_the_sweep(tmp_path, policy_file):
     """Two transfer jobs (one dir each, as a multirun writes them) aggregate to the sweep's rows."""
     for i, (kp, ki) in enumerate([(0.0, 1.0), (2.0, 1.0)]):

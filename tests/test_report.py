@@ -58,6 +58,7 @@ def _grid(path: Path) -> list[dict]:
     return json.loads(path.read_text())["grid"]
 
 
+@pytest.mark.slow
 def test_report_on_a_sweep_writes_table_and_heatmaps(sweep_dir, tmp_path):
     assert report_cmd.main([str(sweep_dir), "--output", str(tmp_path)]) == 0
     for name in (*PNGS, "table.csv", "table.json"):
@@ -74,6 +75,7 @@ def test_report_on_a_sweep_writes_table_and_heatmaps(sweep_dir, tmp_path):
     assert float(rows[0]["failure_probability"]) == table["grid"][0]["failure_probability"]
 
 
+@pytest.mark.slow
 def test_multirun_aggregates_the_same_numbers_as_the_sweep(multirun_dir, sweep_dir, tmp_path):
     assert report_cmd.main([str(multirun_dir), "-o", str(tmp_path)]) == 0
     table = json.loads((tmp_path / "table.json").read_text())
@@ -91,6 +93,7 @@ def test_multirun_aggregates_the_same_numbers_as_the_sweep(multirun_dir, sweep_d
     assert table["settings"]["num_initial_states"] == 16
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("how", ["job dir deleted", "result deleted, no multirun.yaml"])
 def test_multirun_missing_pair_is_named(multirun_dir, tmp_path, capsys, how):
     runs = tmp_path / "runs"
@@ -118,6 +121,7 @@ def test_empty_or_absent_dir_is_a_clear_error(tmp_path, capsys):
     assert not list(tmp_path.iterdir())
 
 
+@pytest.mark.slow
 def test_heatmaps_with_diverged_missing_and_vacuous_cells(tmp_path):
     kw = {"env": QuadrotorEnvConfig(), "inner_loop": QuadrotorInnerLoopConfig(), "delta": 0.025,
           "margin": 0.2}
@@ -146,6 +150,7 @@ class _Recorder:
         return lambda *args, **kwargs: self.calls.append((name, args, kwargs))
 
 
+@pytest.mark.slow
 def test_log_report_tensorboard_calls(sweep_dir, tmp_path):
     from torchrl.record.loggers import TensorboardLogger
 
@@ -160,6 +165,7 @@ def test_log_report_tensorboard_calls(sweep_dir, tmp_path):
     assert image[1][1].ndim == 3 and image[1][1].shape[-1] == 3
 
 
+@pytest.mark.slow
 def test_wandb_offline_run_gets_table_and_images(sweep_dir, tmp_path, monkeypatch):
     monkeypatch.setenv("WANDB_MODE", "offline")
     report.build_report(sweep_dir, tmp_path, logger_cfg=LoggerConfig(backend="wandb"))
@@ -172,12 +178,14 @@ def test_wandb_offline_run_gets_table_and_images(sweep_dir, tmp_path, monkeypatc
     assert table["columns"] == list(GRID_KEYS) and len(table["data"]) == 2
 
 
+@pytest.mark.slow
 def test_csv_logger_backend(sweep_dir, tmp_path):
     report.build_report(sweep_dir, tmp_path, logger_cfg=LoggerConfig(backend="csv"))
     scalars = tmp_path / "csv" / "report" / "scalars" / "report"
     assert (scalars / "num_pairs.csv").read_text().strip().endswith("2.0")
 
 
+@pytest.mark.slow
 def test_sweep_with_report_true(policy_file, tmp_path):
     cfg = compose_eval("sweep", SMALL + [f"policy={policy_file}", "grid.omega_n=[3]",
                                          "grid.zeta=[0.4]", "report=true", "logger.backend=csv"])
@@ -186,6 +194,7 @@ def test_sweep_with_report_true(policy_file, tmp_path):
     assert (tmp_path / "csv" / "report" / "scalars" / "report" / "num_pairs.csv").exists()
 
 
+@pytest.mark.slow
 def test_a_failing_job_does_not_stop_the_multirun(policy_file, tmp_path, capsys):
     """A bad gain in a multirun is refused before any job runs (exit 2, nothing written). A job
     that fails anyway (here: the command line has a Hydra flag besides ``-m``, so the values are

@@ -1,4 +1,4 @@
-"""One run per run dir, and ``resume=true`` continues only the same run (issue 12, items 3, 6).
+"""One run per run dir, and ``resume=true`` continues only the same run.
 
 ``cascade_rl.training.run_lock.RunLock`` keeps ``RUN/.lock`` with the owner's pid: a second
 training in the same ``hydra.run.dir`` while the first is alive exits 2 naming the dir and the
@@ -29,6 +29,7 @@ from cascade_rl.training.run_lock import RunDirBusy, RunLock
 
 
 # ---------------------------------------------------------------------------------- the lock
+@pytest.mark.slow
 def test_a_live_owner_keeps_the_dir_and_a_dead_one_does_not(tmp_path):
     other = subprocess.Popen(["sleep", "30"])
     try:
@@ -79,6 +80,7 @@ def test_resume_refuses_a_changed_config_listing_the_keys(finished_run, capsys, 
     assert not (finished_run / ".lock").exists(), "a refused resume leaves the dir free"
 
 
+@pytest.mark.slow
 def test_resume_allow_changes_continues(finished_run, tmp_path, capsys):
     run_dir = tmp_path / "copy"
     run_dir.mkdir()
@@ -94,6 +96,7 @@ def test_resume_allow_changes_continues(finished_run, tmp_path, capsys):
     assert code == 2 and len(errors) == 1 and "does not fit this run" in errors[0], errors
 
 
+@pytest.mark.slow
 def test_checkpoint_must_be_a_checkpoint_file(finished_run, tmp_path, capsys):
     code, errors = _train_in_process(tmp_path / "a", [f"checkpoint={finished_run / 'policy.pt'}"],
                                      capsys)
@@ -117,6 +120,7 @@ def _steps(run_dir: Path) -> dict[str, list[int]]:
     return out
 
 
+@pytest.mark.slow
 def test_one_run_per_dir_and_a_killed_run_resumes_logging_each_step_once(tmp_path):
     run_dir = tmp_path / "run"
     every = 5

@@ -1,4 +1,4 @@
-"""A policy or checkpoint file is data (issue 12, items 1 and 5).
+"""A policy or checkpoint file is data.
 
 A file holding a pickled object whose ``__reduce__`` runs a shell command is refused with a
 ``ValueError`` naming the file, and the command never runs — in the library
@@ -77,6 +77,7 @@ def test_a_pickled_object_is_refused_and_never_runs(tmp_path, kind, loader):
     assert not marker.exists(), "the pickled command ran"
 
 
+@pytest.mark.slow
 def test_every_entry_point_refuses_a_hostile_file_before_any_work(tmp_path):
     marker, files = hostile_files(tmp_path)
     bad = str(files["policy"])
@@ -124,7 +125,7 @@ def test_the_projects_own_files_still_load(tmp_path):
     again.shutdown()
 
 
-# ------------------------------------------------------------------ item 5: policy contents
+# ------------------------------------------------------------------------- policy contents
 def _weight_key(path):
     return next(k for k, v in torch.load(path)["state_dict"].items()
                 if torch.is_floating_point(v) and v.ndim == 2)

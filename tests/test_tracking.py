@@ -83,6 +83,7 @@ def test_wandb_mode_offline_by_default_and_one_setting_makes_it_live():
     assert wandb_mode("disabled", {"WANDB_MODE": "online"}) == "disabled"
 
 
+@pytest.mark.slow
 def test_train_wandb_offline_run_holds_config_and_metrics_history(wandb_train_run):
     (run,) = wandb_offline_runs(wandb_train_run)
     assert run.project == "cascade_rl" and run.job_type == "train" and run.exit_code == 0
@@ -131,6 +132,7 @@ def test_tensorboard_event_files_hold_the_same_scalars(tmp_path):
     assert asdict(cfg)["algo"]["iterations"] == 2 and "iterations: 2" in text
 
 
+@pytest.mark.slow
 def test_wandb_report_run_holds_heatmap_images_and_grid_table(sweep_dir, tmp_path, monkeypatch):
     monkeypatch.setenv("WANDB_MODE", "offline")
     report.build_report(sweep_dir, tmp_path, logger_cfg=LoggerConfig(backend="wandb"))
@@ -154,6 +156,7 @@ def test_wandb_report_run_holds_heatmap_images_and_grid_table(sweep_dir, tmp_pat
     assert scalars["report/num_pairs"] == 2
 
 
+@pytest.mark.slow
 def test_sweep_report_logs_its_full_config(policy_file, tmp_path, monkeypatch):
     monkeypatch.setenv("WANDB_MODE", "offline")
     cfg = compose_eval("sweep", SMALL + [f"policy={policy_file}", "grid.omega_n=[3]",
@@ -166,6 +169,7 @@ def test_sweep_report_logs_its_full_config(policy_file, tmp_path, monkeypatch):
     assert all(any(k in r for r in run.history) for k in IMAGES)
 
 
+@pytest.mark.slow
 def test_tensorboard_report_holds_heatmap_images(sweep_dir, tmp_path):
     report.build_report(sweep_dir, tmp_path, logger_cfg=LoggerConfig(backend="tensorboard"))
     acc = EventAccumulator(str(tmp_path / "tensorboard" / "report"),

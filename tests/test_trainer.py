@@ -103,6 +103,7 @@ def test_resume_without_checkpoint_fails_clearly(tmp_path):
         run(small_cfg(resume=True), tmp_path)
 
 
+@pytest.mark.slow
 def test_cli_rejects_invalid_value_before_work(tmp_path):
     out = subprocess.run(
         [sys.executable, "-m", "cascade_rl.train", "algo.lr=-1", f"hydra.run.dir={tmp_path}"],
@@ -113,6 +114,7 @@ def test_cli_rejects_invalid_value_before_work(tmp_path):
     assert not (tmp_path / "checkpoint.pt").exists()
 
 
+@pytest.mark.slow
 def test_cli_two_iterations(tmp_path):
     out = subprocess.run(
         [sys.executable, "-m", "cascade_rl.train", "algo.iterations=1", "env.num_envs=4",
@@ -124,6 +126,7 @@ def test_cli_two_iterations(tmp_path):
     assert (tmp_path / "policy.pt").is_file() and "train summary" in out.stdout
 
 
+@pytest.mark.slow
 def test_sigkill_then_resume_finishes_with_clean_history(tmp_path):
     import json
     import os
@@ -151,6 +154,7 @@ def test_sigkill_then_resume_finishes_with_clean_history(tmp_path):
     assert not list(tmp_path.glob(".checkpoint.pt.*"))  # no temporary file left behind
 
 
+@pytest.mark.slow
 def test_same_seed_same_metrics_different_seed_differs(tmp_path):
     def history(seed, sub):
         trainer = PPOLagrangianTrainer(small_cfg(seed=seed), tmp_path / sub)
@@ -163,6 +167,7 @@ def test_same_seed_same_metrics_different_seed_differs(tmp_path):
     assert a != c
 
 
+@pytest.mark.slow
 def test_exploration_schedule_caps_the_log_std(tmp_path):
     # ceiling -0.5 at iterations 0-1, then -1.0 at 2 and -1.5 from 3 on; without a schedule the
     # learnt log-std stays near its initial -0.5 over four iterations

@@ -61,6 +61,7 @@ def test_noise_std_makes_L_finite(tmp_path, policy_file):
     assert doc["settings"]["noise_std"] == 0.05
 
 
+@pytest.mark.slow
 def test_cost_margin_of_the_env_is_ignored(tmp_path, policy_file):
     base = [f"policy={policy_file}", "inner_loop.omega_n=3", "inner_loop.zeta=0.3"]
     _, plain = _transfer(tmp_path / "a", base)
@@ -100,6 +101,7 @@ def test_out_of_range_value_is_a_clear_error(tmp_path, policy_file, capsys, over
     assert f"invalid config value {key}=" in err and "allowed" in err
 
 
+@pytest.mark.slow
 def test_cli_exit_code_and_nothing_partial(tmp_path):
     run_dir = tmp_path / "run"
     proc = subprocess.run(

@@ -34,6 +34,7 @@ def near_wall(batch=16, seed=0):
                         2 * s[:, 3] - 1], -1)
 
 
+@pytest.mark.slow
 def test_specs_and_parallel_env():
     check_env_specs(shaped())
     penv = ParallelEnv(2, lambda: shaped(batch=3))

@@ -152,6 +152,7 @@ def test_transform_outside_serial_env():
     env.close()
 
 
+@pytest.mark.slow
 def test_closed_loop_inside_parallel_env_matches_single():
     env = ParallelEnv(2, lambda: make_closed_loop_env(1, omega_n=3.0, zeta=0.3, seed=0),
                       mp_start_method="fork")
