@@ -27,7 +27,7 @@ DOCTESTS = --doctest-modules cascade_rl
 
 venv: $(STAMP)
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml setup.py
 	test -x $(PYTHON) || $(PY) -m venv $(VENV)
 	$(PYTHON) -m pip install -q --upgrade pip
 	$(PYTHON) -m pip install -q $(TORCH)
@@ -47,7 +47,7 @@ test-slow: $(STAMP)
 test-all: test test-slow
 
 lint: $(STAMP)
-	$(PYTHON) -m ruff check cascade_rl tests benchmarks examples docs/figures
+	$(PYTHON) -m ruff check cascade_rl tests benchmarks examples docs/figures setup.py
 
 dashboard: $(STAMP)
 	$(VENV)/bin/tensorboard --logdir_spec "$(LOGDIR_SPEC)" --host 127.0.0.1 --port $(PORT)

@@ -127,5 +127,10 @@ def main(argv: list[str] | None = None) -> dict:
     return {"train": summary, "sweep": doc, "dashboard": board}
 
 
+def console_main() -> None:
+    """The ``cascade-run`` console script (:func:`main`, its summary not used as exit status)."""
+    main()
+
+
 if __name__ == "__main__":
     main()

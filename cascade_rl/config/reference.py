@@ -296,5 +296,11 @@ def render() -> str:
     return "\n".join(lines)
 
 
-if __name__ == "__main__":
+def main() -> None:
+    """``python -m cascade_rl.config.reference`` (``cascade-config-reference``): prints the
+    reference."""
     sys.stdout.write(render())
+
+
+if __name__ == "__main__":
+    main()

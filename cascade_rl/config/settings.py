@@ -183,8 +183,17 @@ def to_settings(cfg: DictConfig, schema: type):
     return obj
 
 
-#: The repository's Hydra config folder (``conf/``).
-CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
+def _conf_dir() -> Path:
+    """The Hydra config folder: the repository's top-level ``conf/`` in a checkout (or an
+    editable install), else the copy an installed wheel ships as ``cascade_rl/conf``
+    (``setup.py``)."""
+    package = Path(__file__).resolve().parents[1]
+    shipped = package / "conf"
+    return shipped if shipped.is_dir() else package.parent / "conf"
+
+
+#: The Hydra config folder (``conf/``; :func:`_conf_dir`).
+CONF_DIR = _conf_dir()
 #: Each command's config (``conf/<name>.yaml``) -> its schema.
 COMMANDS = {"train": TrainConfig, "transfer": TransferConfig, "sweep": SweepConfig,
             "certify": CertifyConfig}
