@@ -1,11 +1,16 @@
-"""``python -m cascade_rl.report DIR``: table and heatmaps of a sweep or of a transfer multirun.
+"""``python -m cascade_rl.report DIR``: table and heatmaps of a sweep or of a transfer multirun,
+or the per-seed table of a training multirun.
 
     python -m cascade_rl.report outputs/sweep/2025-01-01_12-00-00
     python -m cascade_rl.report multirun/transfer/2025-01-01_12-00-00 --logger wandb
+    python -m cascade_rl.report multirun/train/2025-01-01_12-00-00 --n 1000
 
 ``DIR`` holds ``sweep.json`` or ``*/transfer.json`` (or is one of those files); writes
 ``table.csv``, ``table.json`` and the heatmaps (:func:`cascade_rl.reporting.report.build_report`).
 ``--logger wandb|csv|tensorboard`` also logs them (wandb offline unless ``--mode online``).
+A training multirun (``python -m cascade_rl.train -m seed=0,1,2``) gets the per-seed table
+instead (``seeds.json``, ``seeds.md``; :mod:`cascade_rl.reporting.seeds`), each seed judged on
+``--n`` initial conditions drawn with ``--eval-seed`` on the sweep config (``--sweep OVERRIDE``).
 """
 
 from __future__ import annotations
@@ -14,7 +19,9 @@ import argparse
 import sys
 
 from cascade_rl import cli
+from cascade_rl.config.checks import ConfigError
 from cascade_rl.config.schema import LoggerConfig
+from cascade_rl.reporting import seeds
 from cascade_rl.reporting.report import build_report
 
 
@@ -36,12 +43,28 @@ def main(argv: list[str] | None = None) -> int:
                         help="wandb mode (default offline; WANDB_MODE=online also makes it live)")
     parser.add_argument("--group", default=None,
                         help="wandb group (default: a multirun's own group, see docs/tracking.md)")
+    table = parser.add_argument_group("a training multirun's per-seed table")
+    table.add_argument("--n", type=int, default=1000,
+                       help="initial conditions per judgement (default 1000)")
+    table.add_argument("--eval-seed", type=int, default=99991,
+                       help="seed of their draw, one no training uses (default 99991)")
+    table.add_argument("--sweep", action="append", default=[], metavar="OVERRIDE",
+                       help="Hydra override of the sweep config of the judgement (repeatable)")
     args = parser.parse_args(argv)
     cfg = LoggerConfig(backend=args.logger, project=args.project, mode=args.mode,
                        group=args.group)
     try:
         with cli.error_boundary():
-            build_report(args.source, args.output, logger_cfg=cfg)
+            if seeds.is_training_multirun(args.source):
+                if args.logger != "none":
+                    raise ConfigError(f"invalid value --logger={args.logger}: a training "
+                                      "multirun's per-seed table is written to files only "
+                                      "(allowed: none)")
+                cli.check_writable("--output", args.output or args.source, is_dir=True)
+                seeds.report_seeds(args.source, args.output, n=args.n, eval_seed=args.eval_seed,
+                                   sweep_overrides=args.sweep)
+            else:
+                build_report(args.source, args.output, logger_cfg=cfg)
     except cli.BadInput:
         return cli.EXIT_BAD_INPUT
     return 0

@@ -15,6 +15,7 @@ defaults:
   - optional eval_plant: ${eval}_${env}  # a plant's own take (eval_plant/)
   - constraint: none
   - _self_
+  - experiment: null  # a preset of the above (experiment/: paper, previous_default)
 
 seed: 0
 device: cpu

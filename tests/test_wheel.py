@@ -58,6 +58,7 @@ def test_the_wheel_holds_every_module_and_config(wheel):
     configs = {"cascade_rl/conf/" + p.relative_to(ROOT / "conf").as_posix()
                for p in (ROOT / "conf").rglob("*.yaml")}
     assert modules <= names and configs <= names, sorted((modules | configs) - names)
+    assert "cascade_rl/conf/experiment/paper.yaml" in configs
     entry = next(n for n in names if n.endswith(".dist-info/entry_points.txt"))
     text = zipfile.ZipFile(wheel).read(entry).decode()
     assert all(f"{s} = " in text for s in SCRIPTS), text
