@@ -90,6 +90,7 @@ def test_compiled_step_equals_eager_within_tolerance(make):
             torch.testing.assert_close(v, td.get(k), atol=ATOL, rtol=RTOL)
 
 
+@pytest.mark.slow
 def test_closed_loop_step_traces_without_graph_breaks():
     env = closed(0.3)
     step = TensorStep(env)
