@@ -8,11 +8,22 @@ file — is reported by :func:`error_boundary` as one line ``error: ...`` naming
 code 2, before any work (the whole command line, every value of a multirun, is checked before
 Hydra starts); a multirun job that still fails records why in its job dir and
 :class:`FailedJobs` lists every failed job at the end (exit code 2).
+
+A refused command writes nothing: the config, the inputs (the command's ``check``: policy and
+checkpoint files, memory estimates), the outputs and whether another process holds the run
+dir are all checked before Hydra creates the run dir. Hydra's own ``.hydra/`` record is
+switched off (``hydra.output_subdir=null``) and written by the command once it holds the run
+dir's lock (:class:`~cascade_rl.training.run_lock.RunLock`), so a refused second run never
+rewrites the record of the live one. A file error during the work (a full disk, a read-only
+folder) is one line naming the file; every output is written atomically, so the previous
+outputs are intact. Hydra flags that load a pickle (``--experimental-rerun``) are refused:
+nothing is ever unpickled or imported from a file (``docs/bad_input.md``).
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import os
 import sys
@@ -25,16 +36,23 @@ from omegaconf import DictConfig, OmegaConf
 
 from cascade_rl.config.checks import ConfigError, fail
 from cascade_rl.config.settings import COMMANDS, CONF_DIR, compose, register_configs, to_settings
-from cascade_rl.io import atomic_write_json
+from cascade_rl.io import atomic_write_json, atomic_write_text
 from cascade_rl.plants import get_plant
+from cascade_rl.training.run_lock import RunLock, check_run_dir_free
 
 __all__ = ["BadInput", "Command", "FailedJobs", "error_boundary", "gains_dirname",
-           "check_writable", "EXIT_BAD_INPUT", "FAILED_JOB_FILE"]
+           "check_writable", "check_policy_input", "os_error_line", "refuse_empty_grids",
+           "refuse_pickle_flags", "EXIT_BAD_INPUT",
+           "FAILED_JOB_FILE", "PICKLE_FLAGS"]
 
 #: Exit code of a bad input.
 EXIT_BAD_INPUT = 2
 #: What a failed multirun job leaves in its job dir (read by :class:`FailedJobs` and the report).
 FAILED_JOB_FILE = "job_failed.json"
+#: Hydra flags refused by every command: each loads a pickle (which runs code when loaded).
+PICKLE_FLAGS = ("--experimental-rerun",)
+#: Where each run's Hydra record goes (written by the command, see :meth:`Command.main`).
+RECORD_DIR = ".hydra"
 
 
 class BadInput(Exception):
@@ -46,14 +64,50 @@ def error_boundary() -> Iterator[None]:
     """Turns a bad input into one printed line ``error: ...`` and :class:`BadInput`.
 
     Bad inputs are :class:`~cascade_rl.config.ConfigError` (any config value),
-    ``FileNotFoundError`` and ``ValueError`` raised while reading the inputs (a missing or
-    corrupt policy or checkpoint file).
+    ``ValueError`` raised while reading the inputs (a corrupt policy or checkpoint file, a busy
+    run dir) and ``OSError`` (a missing input, a full disk, a read-only folder, an output that
+    is a folder: :func:`os_error_line` names the file).
     """
     try:
         yield
-    except (ConfigError, FileNotFoundError, ValueError) as err:
+    except (ConfigError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         raise BadInput(str(err)) from None
+    except OSError as err:
+        line = os_error_line(err)
+        print(f"error: {line}", file=sys.stderr)
+        raise BadInput(line) from None
+
+
+def os_error_line(err: OSError) -> str:
+    """One line for a file error: the file, the reason and its errno name (a project error
+    with its own message, e.g. a missing policy file, is its message).
+
+    Examples:
+        >>> os_error_line(OSError(errno.ENOSPC, "No space left on device", "out/sweep.json"))
+        'cannot write or read out/sweep.json: No space left on device (ENOSPC); outputs are \
+written atomically, the previous ones are intact'
+    """
+    if not err.strerror:
+        return str(err)
+    name = errno.errorcode.get(err.errno, "")
+    where = f" {err.filename}" if err.filename else ""
+    return (f"cannot write or read{where}: {err.strerror}{f' ({name})' if name else ''}; "
+            "outputs are written atomically, the previous ones are intact")
+
+
+def refuse_pickle_flags(argv: list[str]) -> None:
+    """Refuses a Hydra flag that loads a pickle (:data:`PICKLE_FLAGS`).
+
+    Raises:
+        ConfigError: naming the flag.
+    """
+    for a in argv:
+        flag = a.split("=", 1)[0]
+        if flag in PICKLE_FLAGS:
+            raise ConfigError(f"{flag} is refused: it unpickles its file, and a pickle runs "
+                              "code when loaded; rerun with the overrides of the run's "
+                              f"{RECORD_DIR}/overrides.yaml instead")
 
 
 def check_writable(key: str, path: str | os.PathLike, *, is_dir: bool = False) -> None:
@@ -78,6 +132,9 @@ def check_writable(key: str, path: str | os.PathLike, *, is_dir: bool = False) -
     folder = path if is_dir else path.parent
     existing = folder
     while not existing.exists() and existing != existing.parent:
+        if existing.is_symlink():  # exists() follows links: this one points nowhere
+            fail(key, str(path), f"{allowed} ({existing} is a dangling symlink, to "
+                                 f"{os.readlink(existing)})")
         existing = existing.parent
     if not existing.is_dir():
         fail(key, str(path), f"{allowed} ({existing} is a file, not a folder)")
@@ -88,6 +145,44 @@ def check_writable(key: str, path: str | os.PathLike, *, is_dir: bool = False) -
     except OSError as err:
         fail(key, str(path), f"{allowed} (cannot create a file in {existing}: "
                              f"{err.strerror or type(err).__name__})")
+
+
+def check_policy_input(settings, run_dir: Path | None = None) -> None:
+    """The default input check of a command: its ``policy`` file (where its settings have one)
+    loads as plain data and fits ``env`` (:func:`~cascade_rl.training.checkpoint.
+    load_eval_policy`; the plant it names is compared as a string, never imported)."""
+    policy = getattr(settings, "policy", None)
+    if policy:
+        from cascade_rl.training.checkpoint import load_eval_policy
+
+        load_eval_policy(policy, "cpu", env=settings.env)
+
+
+#: Gain-grid keys an override may not set to an empty mapping (Hydra would merge ``{}`` into the
+#: default grid and run it without a word).
+GRID_KEYS = ("grid", "gains", "safety.gains")
+
+
+def refuse_empty_grids(argv: list[str]) -> None:
+    """Refuses an override that sets a gain grid (:data:`GRID_KEYS`) to ``{}`` or ``[]``.
+
+    Raises:
+        ConfigError: naming the key.
+
+    Examples:
+        >>> refuse_empty_grids(["policy=p.pt", "grid={}"])
+        Traceback (most recent call last):
+        ...
+        cascade_rl.config.checks.ConfigError: invalid config value grid={}: allowed a mapping \
+gain name -> non-empty list of values, e.g. 'grid.omega_n=[2,6]' (an empty grid would run the \
+default one)
+    """
+    for a in argv:
+        key, sep, value = a.lstrip("+~").partition("=")
+        if sep and key in GRID_KEYS and "".join(value.split()) in ("{}", "[]"):
+            raise ConfigError(f"invalid config value {key}={value}: allowed a mapping gain name "
+                              f"-> non-empty list of values, e.g. '{key}.omega_n=[2,6]' (an "
+                              "empty grid would run the default one)")
 
 
 def _check_outputs(settings, run_dir: Path) -> None:
@@ -176,20 +271,39 @@ class Command:
         name (str): ``train``, ``transfer``, ``sweep`` or ``certify``.
         body (callable): ``body(settings, run_dir)``; it reads its other inputs (policy,
             checkpoint) first, inside :func:`error_boundary`.
+        check (callable, optional): ``check(settings, run_dir)`` (``run_dir`` ``None`` for
+            the jobs of a multirun checked before Hydra starts): checks the inputs ``body``
+            will read (raising ``ValueError``/``ConfigError``/``OSError``) without writing
+            anything; run before Hydra creates the run dir and again before ``body``. Default:
+            :func:`check_policy_input`.
     """
 
-    def __init__(self, name: str, body: Callable[[object, Path], None]):
+    def __init__(self, name: str, body: Callable[[object, Path], None],
+                 check: Callable[[object, Path | None], None] | None = None):
         self.name, self.body, self.schema = name, body, COMMANDS[name]
+        self.check = check or check_policy_input
+        self._record: Callable[[Path], None] | None = None
 
     def run_from_config(self, cfg: DictConfig, run_dir: str | Path) -> int:
         """Runs on an already composed config; returns the exit code (2 on a bad input, after
-        one ``error: ...`` line, nothing written)."""
+        one ``error: ...`` line, nothing written). The run holds ``run_dir``'s lock."""
         self.last_error = None
+        run_dir = Path(run_dir)
         try:
             with error_boundary():
                 settings = to_settings(cfg, self.schema)
-                _check_outputs(settings, Path(run_dir))
-            self.body(settings, Path(run_dir))
+                _check_outputs(settings, run_dir)
+                check_run_dir_free(run_dir)
+                self.check(settings, run_dir)
+                lock = RunLock(run_dir)
+                lock.acquire()
+            try:
+                with error_boundary():
+                    if self._record is not None:
+                        self._record(run_dir)
+                    self.body(settings, run_dir)
+            finally:
+                lock.release()
         except BadInput as err:
             self.last_error = str(err)
             return EXIT_BAD_INPUT
@@ -197,25 +311,41 @@ class Command:
 
     def precheck(self, argv: list[str]) -> None:
         """Composes and validates the command line's configs before Hydra starts (every value
-        of a multirun, :func:`jobs_to_check`) and that Hydra's run dir (``hydra.sweep.dir`` of a
-        multirun) can be written, so a bad override is one line and exit 2 before any work.
-        Command lines with Hydra flags other than ``-m`` are left to Hydra.
+        of a multirun, :func:`jobs_to_check`), the inputs (``check``), that Hydra's run dir
+        (``hydra.sweep.dir`` of a multirun) can be written and that no other process holds it,
+        so a bad input is one line and exit 2 before anything is written. Hydra flags that
+        load a pickle are refused; command lines with other Hydra flags besides ``-m`` are
+        left to Hydra (and checked by :meth:`run_from_config`).
 
         Raises:
             BadInput: after printing ``error: ...``.
         """
+        with error_boundary():
+            refuse_pickle_flags(argv)
         if any(a.startswith("-") and a not in ("-m", "--multirun") for a in argv):
             return
         with error_boundary():
+            refuse_empty_grids(argv)
             jobs = jobs_to_check(argv)
-            for overrides in jobs:
-                to_settings(compose(self.name, overrides), self.schema)
-            key = "hydra.sweep.dir" if {"-m", "--multirun"} & set(argv) else "hydra.run.dir"
+            multirun = bool({"-m", "--multirun"} & set(argv))
+            key = "hydra.sweep.dir" if multirun else "hydra.run.dir"
             hydra_cfg = compose(self.name, jobs[0], hydra_config=True)
-            check_writable(key, OmegaConf.select(hydra_cfg, key), is_dir=True)
+            run_dir = Path(OmegaConf.select(hydra_cfg, key))
+            for overrides in jobs:
+                settings = to_settings(compose(self.name, overrides), self.schema)
+                self.check(settings, None if multirun else run_dir)
+            check_writable(key, run_dir, is_dir=True)
+            if not multirun:
+                _check_outputs(settings, run_dir)
+                check_run_dir_free(run_dir)
 
     def main(self) -> None:
-        """``python -m cascade_rl.<name> [overrides]`` through Hydra (also ``-m`` multiruns)."""
+        """``python -m cascade_rl.<name> [overrides]`` through Hydra (also ``-m`` multiruns).
+
+        Hydra's ``.hydra/`` record (``config.yaml``, ``hydra.yaml``, ``overrides.yaml``) is
+        written by the command instead of Hydra: in a run, once the checks pass and the run
+        holds its dir; in a multirun job, first (its ``job_failed.json`` sits beside it).
+        """
         import hydra
         from hydra.core.hydra_config import HydraConfig
         from hydra.types import RunMode
@@ -224,11 +354,32 @@ class Command:
             self.precheck(sys.argv[1:])
         except BadInput:
             sys.exit(EXIT_BAD_INPUT)
+        user_subdir = any(a.lstrip("+").startswith("hydra.output_subdir=") for a in sys.argv)
+        if not user_subdir:  # the command writes the record (below), after its checks
+            sys.argv += ["hydra.output_subdir=null", "++hydra.job_logging.handlers.file.delay=true"]
+
+        def record(run_dir: Path) -> None:
+            hc = HydraConfig.get()
+            hydra_node = OmegaConf.create({"hydra": OmegaConf.to_container(hc)})
+            hydra_node.hydra.output_subdir = RECORD_DIR
+            folder = Path(run_dir) / RECORD_DIR
+            atomic_write_text(OmegaConf.to_yaml(task_cfg), folder / "config.yaml")
+            atomic_write_text(OmegaConf.to_yaml(hydra_node), folder / "hydra.yaml")
+            atomic_write_text(OmegaConf.to_yaml(hc.overrides.task), folder / "overrides.yaml")
+
+        task_cfg = None
 
         def task(cfg: DictConfig) -> None:
+            nonlocal task_cfg
+            task_cfg = cfg
             hc = HydraConfig.get()
+            multirun = hc.mode == RunMode.MULTIRUN
+            self._record = None if user_subdir or multirun else record
+            if multirun and not user_subdir:
+                with contextlib.suppress(OSError):  # a job dir that cannot be written fails
+                    record(Path(hc.runtime.output_dir))  # below, with its reason
             code = self.run_from_config(cfg, hc.runtime.output_dir)
-            if code and hc.mode == RunMode.MULTIRUN:  # FailedJobs lists every failed job
+            if code and multirun:  # FailedJobs lists every failed job
                 atomic_write_json({"job": hc.job.num, "overrides": list(hc.overrides.task),
                                    "error": self.last_error},
                                   Path(hc.runtime.output_dir) / FAILED_JOB_FILE)

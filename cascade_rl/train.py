@@ -13,7 +13,7 @@ from pathlib import Path
 from cascade_rl import cli
 from cascade_rl.config.schema import TrainConfig
 from cascade_rl.training.certified import check_certifiable
-from cascade_rl.training.run import run, start
+from cascade_rl.training.run import check_inputs, run, start
 
 
 def _train(settings: TrainConfig, run_dir: Path) -> None:
@@ -23,7 +23,12 @@ def _train(settings: TrainConfig, run_dir: Path) -> None:
     run(settings, run_dir, trainer)
 
 
-command = cli.Command("train", _train)
+def _check(settings: TrainConfig, run_dir: Path | None) -> None:
+    check_certifiable(settings)
+    check_inputs(settings, run_dir)
+
+
+command = cli.Command("train", _train, _check)
 main, run_from_config = command.main, command.run_from_config
 
 if __name__ == "__main__":

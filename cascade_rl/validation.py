@@ -2,10 +2,86 @@
 
 from __future__ import annotations
 
+import math
+import os
+
 import torch
 
 __all__ = ["check_positive", "check_finite", "check_broadcasts", "all_finite_sum",
-           "as_float_tensor"]
+           "as_float_tensor", "check_memory", "machine_memory", "check_policy_tensors",
+           "check_probability", "MAX_WEIGHT", "MIN_OBS_SCALE"]
+
+#: The largest magnitude a policy weight may have (trained ones are O(1)-O(10)).
+MAX_WEIGHT = 1e6
+#: The smallest observation scale of a policy (``(obs - loc) / scale``; 0 divides by zero).
+MIN_OBS_SCALE = 1e-6
+
+
+def machine_memory() -> int:
+    """This machine's physical memory in bytes (``SC_PHYS_PAGES x SC_PAGE_SIZE``)."""
+    try:
+        return int(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):  # not POSIX: no estimate, no refusal
+        return 2**62
+
+
+def check_memory(need: int, max_bytes: int, what: str, fix: str, per: str = "") -> None:
+    """Refuses ``need`` bytes (an estimate) above ``max_bytes``.
+
+    Raises:
+        ValueError: ``"{what} need about X GiB{per} (allowed Y GiB): {fix}"``.
+
+    Examples:
+        >>> check_memory(3 * 2**30, 2**30, "these envs", "use fewer")
+        Traceback (most recent call last):
+        ...
+        ValueError: these envs need about 3.0 GiB (allowed 1.0 GiB): use fewer
+    """
+    if need > max_bytes:
+        raise ValueError(f"{what} need about {need / 2**30:.1f} GiB{per} (allowed "
+                         f"{max_bytes / 2**30:.1f} GiB): {fix}")
+
+
+def check_policy_tensors(state_dict: dict, path) -> None:
+    """Refuses a policy's weights that are not finite, that exceed :data:`MAX_WEIGHT` in
+    magnitude, or an observation scale (a ``*.scale`` buffer) below :data:`MIN_OBS_SCALE`.
+
+    Raises:
+        ValueError: naming the file and the tensor.
+    """
+    for name, value in state_dict.items():
+        if not isinstance(value, torch.Tensor) or not value.is_floating_point():
+            continue
+        if not bool(torch.isfinite(value).all()):
+            raise ValueError(f"policy file {path} has non-finite weights (NaN or inf) in "
+                             f"{name!r}: refusing to load it")
+        big = value.abs().max().item() if value.numel() else 0.0
+        if big > MAX_WEIGHT:
+            raise ValueError(f"policy file {path} has a weight of magnitude {big:.3g} in "
+                             f"{name!r} (allowed <= {MAX_WEIGHT:g}): refusing a degenerate "
+                             "policy")
+        if name.split(".")[-1] == "scale" and value.numel() and (
+                value.min().item() < MIN_OBS_SCALE):
+            raise ValueError(f"policy file {path} has an observation scale "
+                             f"{value.min().item():g} in {name!r} (allowed >= {MIN_OBS_SCALE:g}: "
+                             "observations are divided by it)")
+
+
+def check_probability(name: str, value) -> None:
+    """Refuses a value that is not ``None`` or a number in [0, 1] (NaN refused).
+
+    Examples:
+        >>> check_probability("failure_probability", 7.5)
+        Traceback (most recent call last):
+        ...
+        ValueError: failure_probability=7.5: a probability in [0, 1] or null is needed
+    """
+    if value is None:
+        return
+    ok = (not isinstance(value, bool) and isinstance(value, (int, float))
+          and math.isfinite(value) and 0.0 <= value <= 1.0)
+    if not ok:
+        raise ValueError(f"{name}={value!r}: a probability in [0, 1] or null is needed")
 
 
 def as_float_tensor(value, device=None, name: str = "value") -> torch.Tensor:

@@ -1,19 +1,25 @@
-"""One run per run dir, and ``resume=true`` continues only the same run (issue 12, items 3, 6).
+"""One run per run dir, and ``resume=true`` continues only the same run.
 
-``cascade_rl.training.run_lock.RunLock`` keeps ``RUN/.lock`` with the owner's pid: a second
-training in the same ``hydra.run.dir`` while the first is alive exits 2 naming the dir and the
-pid; a lock whose process is gone (a killed run) is taken over. ``resume=true`` compares the
-checkpoint's config with the new one and refuses a changed seed, network, plant or env,
-listing the keys, unless ``resume_allow_changes=true``; ``checkpoint=`` naming a policy file or
-a directory is refused. After a kill and a resume the CSV log has each step once.
+``cascade_rl.training.run_lock.RunLock`` holds an exclusive ``flock`` on ``RUN/.lock`` for the
+run's life (the file holds the owner's pid, for the message): a second training in the same
+``hydra.run.dir`` while the first is alive exits 2 naming the dir and the pid, and leaves the
+first run's ``.hydra`` record as it was; the lock of a killed process is gone with it, so its
+file is taken over, whatever it holds. Two processes racing for one dir: exactly one wins, every
+time. A lock path that is a directory, a symlink or too big to be a lock file is a named error.
+``resume=true`` compares the checkpoint's config with the new one and refuses a changed seed,
+network, plant or env, listing the keys, unless ``resume_allow_changes=true``; ``checkpoint=``
+naming a policy file or a directory is refused. After a kill and a resume the CSV log has each
+step once.
 """
 
 from __future__ import annotations
 
 import csv
+import multiprocessing
 import os
 import signal
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -25,28 +31,81 @@ from cascade_rl import train
 from cascade_rl.config.settings import compose
 from cascade_rl.training.checkpoint import load_checkpoint
 from cascade_rl.training.run import run
-from cascade_rl.training.run_lock import RunDirBusy, RunLock
+from cascade_rl.training.run_lock import RunDirBusy, RunLock, check_run_dir_free
+
+_HOLD = ("import sys, time\nfrom cascade_rl.training.run_lock import RunLock\n"
+         "RunLock(sys.argv[1]).acquire()\nprint('held', flush=True)\ntime.sleep(60)\n")
 
 
 # ---------------------------------------------------------------------------------- the lock
 def test_a_live_owner_keeps_the_dir_and_a_dead_one_does_not(tmp_path):
-    other = subprocess.Popen(["sleep", "30"])
+    other = subprocess.Popen([sys.executable, "-c", _HOLD, str(tmp_path)],
+                             stdout=subprocess.PIPE, text=True)
     try:
-        (tmp_path / ".lock").write_text(str(other.pid))
-        with pytest.raises(RunDirBusy) as info:
-            RunLock(tmp_path).acquire()
-        assert str(tmp_path) in str(info.value) and str(other.pid) in str(info.value)
+        assert other.stdout.readline().strip() == "held"
+        for attempt in (lambda: RunLock(tmp_path).acquire(),
+                        lambda: check_run_dir_free(tmp_path)):
+            with pytest.raises(RunDirBusy) as info:
+                attempt()
+            assert str(tmp_path) in str(info.value) and str(other.pid) in str(info.value)
         assert (tmp_path / ".lock").read_text() == str(other.pid)  # left alone
     finally:
         other.kill()
         other.wait()
-    # the owner is gone now: a stale lock, taken over
+    # the owner is gone, and its lock with it: the file is taken over
+    check_run_dir_free(tmp_path)
     with RunLock(tmp_path):
         assert (tmp_path / ".lock").read_text() == str(os.getpid())
+        with RunLock(tmp_path):  # re-entrant within a process
+            pass
+        assert (tmp_path / ".lock").exists()
     assert not (tmp_path / ".lock").exists()
-    (tmp_path / ".lock").write_text("garbage")  # unreadable: stale too
-    with RunLock(tmp_path):
-        assert (tmp_path / ".lock").read_text() == str(os.getpid())
+    for content in ("garbage", "99999999999999999999", "-5", ""):  # no flock on it: free
+        (tmp_path / ".lock").write_text(content)
+        with RunLock(tmp_path):
+            assert (tmp_path / ".lock").read_text() == str(os.getpid())
+
+
+@pytest.mark.parametrize("make, what", [
+    (lambda p: p.mkdir(), "is a directory"),
+    (lambda p: p.symlink_to("/dev/null"), "is a symlink"),
+    (lambda p: os.mkfifo(p), "not a regular file"),
+    (lambda p: p.write_text("1" * 1000), "1000-byte file"),
+])
+def test_a_lock_path_that_is_not_a_lock_file_is_a_named_error(tmp_path, make, what):
+    make(tmp_path / ".lock")
+    for attempt in (lambda: RunLock(tmp_path).acquire(), lambda: check_run_dir_free(tmp_path)):
+        with pytest.raises(RunDirBusy) as info:
+            attempt()
+        assert str(tmp_path / ".lock") in str(info.value) and what in str(info.value)
+
+
+def _race(run_dir, barrier, results):
+    barrier.wait()
+    try:
+        RunLock(run_dir).acquire()
+        results.put("won")
+    except RunDirBusy:
+        results.put("busy")
+    barrier.wait()  # hold until both have tried
+
+
+@pytest.mark.slow
+def test_two_processes_racing_for_a_dir_exactly_one_wins_every_time(tmp_path):
+    ctx = multiprocessing.get_context("fork")
+    for trial in range(100):
+        run_dir = tmp_path / str(trial)
+        if trial % 2:
+            (run_dir).mkdir()
+            (run_dir / ".lock").write_text("12345")  # a stale file to take over, half the time
+        barrier, results = ctx.Barrier(2), ctx.Queue()
+        procs = [ctx.Process(target=_race, args=(run_dir, barrier, results)) for _ in range(2)]
+        for p in procs:
+            p.start()
+        outcome = sorted(results.get(timeout=30) for _ in procs)
+        for p in procs:
+            p.join(timeout=30)
+        assert outcome == ["busy", "won"], (trial, outcome)
 
 
 # -------------------------------------------------------------------------- resume config
@@ -117,6 +176,7 @@ def _steps(run_dir: Path) -> dict[str, list[int]]:
     return out
 
 
+@pytest.mark.slow
 def test_one_run_per_dir_and_a_killed_run_resumes_logging_each_step_once(tmp_path):
     run_dir = tmp_path / "run"
     every = 5
@@ -138,16 +198,20 @@ def test_one_run_per_dir_and_a_killed_run_resumes_logging_each_step_once(tmp_pat
 
     try:
         wait_for(lambda: (run_dir / "checkpoint.pt").exists(), "a checkpoint")
-        second = run_cli("cascade_rl.train", base, tmp_path)
+        record = {n: (run_dir / ".hydra" / n).read_bytes()
+                  for n in ("config.yaml", "overrides.yaml", "hydra.yaml")}
+        second = run_cli("cascade_rl.train", [*base, "seed=7"], tmp_path)
         assert_one_error(second, str(run_dir), str(first.pid), "in use")
         assert first.poll() is None, "the refused run must not disturb the first"
+        assert record == {n: (run_dir / ".hydra" / n).read_bytes() for n in record}, \
+            "the refused run rewrote the live run's record"
         # kill it just after it logged the step of its last checkpoint (iteration k * every;
         # the next checkpoint is every - 1 iterations away): the log has a step past it
         wait_for(lambda: last_step() >= every and last_step() % every == 0, "a step to kill at")
     finally:
         first.send_signal(signal.SIGKILL)
         first.communicate()
-    assert (run_dir / ".lock").read_text() == str(first.pid)  # left behind by the kill
+    assert (run_dir / ".lock").read_text() == str(first.pid)  # the file outlives the kill
     done = load_checkpoint(run_dir / "checkpoint.pt")["iteration"]
     logged = _steps(run_dir)
     assert any(max(v) >= done for v in logged.values()), "steps past the checkpoint were logged"

@@ -95,7 +95,7 @@ class AlgoConfig:
         _range(f"{p}.entropy_coeff", self.entropy_coeff, 0, None)
         _range(f"{p}.critic_coeff", self.critic_coeff, 0, None, lo_open=True)
         _range(f"{p}.max_grad_norm", self.max_grad_norm, 0, None, lo_open=True)
-        _range(f"{p}.reward_scale", self.reward_scale, 0, None, lo_open=True)
+        _range(f"{p}.reward_scale", self.reward_scale, 0, 1000, lo_open=True)  # 1e38: inf
 
 
 def _check_dual_ascent(p: str, cfg) -> None:

@@ -73,6 +73,7 @@ from cascade_rl.safety.coupling import (
     CouplingMonitor,
     coupling_bound,
 )
+from cascade_rl.validation import check_memory
 
 __all__ = [
     "PAIR_KEYS", "GRID_KEYS", "REDUCED_KEYS", "DIVERGED_REASON",
@@ -122,11 +123,9 @@ def check_grid_memory(n: int, steps: int, max_bytes: int = MAX_BYTES) -> None:
         ValueError: 1000000 initial conditions x 200 steps need about 29.8 GiB per gain pair \
 (allowed 8.0 GiB): lower eval.num_initial_states or env.max_steps
     """
-    need = int(n) * int(steps) * BYTES_PER_ENV_STEP
-    if need > max_bytes:
-        raise ValueError(f"{n} initial conditions x {steps} steps need about "
-                         f"{need / 2**30:.1f} GiB per gain pair (allowed {max_bytes / 2**30:.1f} "
-                         "GiB): lower eval.num_initial_states or env.max_steps")
+    check_memory(int(n) * int(steps) * BYTES_PER_ENV_STEP, max_bytes,
+                 f"{n} initial conditions x {steps} steps", "lower eval.num_initial_states or "
+                 "env.max_steps", per=" per gain pair")
 
 
 def grid_keys(plant: CascadePlant) -> tuple[str, ...]:

@@ -6,7 +6,7 @@ other plant is a :class:`CascadePlant` subclass named by its import path in ``en
 """
 
 from cascade_rl.plants.base import CascadePlant, EnvConfig, GainAxis, InnerLoopConfig, PlantLabels
-from cascade_rl.plants.registry import BUILTIN, get_plant
+from cascade_rl.plants.registry import BUILTIN, get_plant, same_plant
 
 __all__ = ["CascadePlant", "EnvConfig", "InnerLoopConfig", "GainAxis", "PlantLabels", "BUILTIN",
-           "get_plant"]
+           "get_plant", "same_plant"]

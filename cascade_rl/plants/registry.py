@@ -4,11 +4,20 @@
 of a plant class, ``package.module.ClassName`` or ``package.module:ClassName``; the class is
 imported when it is first asked for. Nothing is registered at import time.
 
+Only a plant the user selects (the command line, a config file the user composes) is ever
+imported. A plant *named in a file* (a policy's metadata, a checkpoint, a stored run config, a
+``sweep.json``) is data: it is compared as a string with the selected plant by
+:func:`same_plant` and never imported, so a file cannot make the project run a module it names.
+
 Examples:
     >>> get_plant("motor_cart").gain_names
     ('k_p', 'k_i')
     >>> get_plant("cascade_rl.plants.quadrotor.QuadrotorPlant").name
     'quadrotor'
+    >>> same_plant("quadrotor", "cascade_rl.plants.quadrotor:QuadrotorPlant")
+    True
+    >>> same_plant("evilplant.EvilPlant", "quadrotor")  # compared, never imported
+    False
 """
 
 from __future__ import annotations
@@ -18,7 +27,7 @@ import importlib
 
 from cascade_rl.plants.base import CascadePlant
 
-__all__ = ["BUILTIN", "get_plant"]
+__all__ = ["BUILTIN", "get_plant", "plant_path", "same_plant"]
 
 #: The plants that ship with cascade_rl: short name -> import path.
 BUILTIN = {
@@ -27,10 +36,29 @@ BUILTIN = {
 }
 
 
+def plant_path(plant: str) -> str:
+    """The canonical import path ``package.module.ClassName`` of a plant name (a built-in short
+    name or either import-path form), by string rewriting only: nothing is imported."""
+    path = BUILTIN.get(plant, plant)
+    return path.replace(":", ".")
+
+
+def same_plant(named: object, selected: str, selected_name: str | None = None) -> bool:
+    """Whether ``named`` (a plant name read from a file: any value) is the plant ``selected``
+    (``env.plant`` of the config) — a string comparison of canonical paths
+    (:func:`plant_path`), or of ``named`` with ``selected_name`` (the selected plant's
+    :attr:`~cascade_rl.plants.CascadePlant.name`). ``named`` is never imported."""
+    if not isinstance(named, str):
+        return False
+    return (plant_path(named) == plant_path(selected)
+            or (selected_name is not None and named == selected_name))
+
+
 @functools.cache
 def get_plant(plant: str) -> CascadePlant:
     """The plant named by ``plant`` (a built-in short name or an import path), one instance
-    per name.
+    per name. Call it only on a plant the user selected (``env.plant`` of the composed
+    config), never on a name read from a file: use :func:`same_plant` for those.
 
     Raises:
         ValueError: the name does not import, or is not a :class:`CascadePlant` subclass.

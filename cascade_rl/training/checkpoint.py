@@ -11,8 +11,9 @@ import torch
 from tensordict.nn import TensorDictModule
 
 from cascade_rl.io import atomic_save
+from cascade_rl.validation import check_policy_tensors
 
-__all__ = ["load_checkpoint", "save_policy", "load_policy", "load_eval_policy",
+__all__ = ["load_checkpoint", "load_resume_state", "save_policy", "load_policy", "load_eval_policy",
            "check_policy_fits", "DeterministicPolicy"]
 
 POLICY_FORMAT = "cascade_rl.policy/1"
@@ -44,6 +45,85 @@ def load_checkpoint(path: str | os.PathLike) -> dict:
         lines = str(err).strip().splitlines()
         raise ValueError(f"cannot read checkpoint {path}: corrupt or not a torch file "
                          f"({lines[0] if lines else type(err).__name__})") from err
+
+
+#: What a training checkpoint holds: key -> (types allowed, what it is).
+_RESUME_KEYS = {"iteration": (int, "an int >= 0"), "frames": (int, "an int >= 0"),
+                "history": (list, "a list"), "actor": (dict, "a state dict"),
+                "critic": (dict, "a state dict"), "actor_opt": (dict, "an optimiser state"),
+                "critic_opt": (dict, "an optimiser state"), "multiplier": (dict, "a state dict")}
+
+
+#: The multiplier's state (not its hyperparameters, where ``lambda_max`` may be inf).
+_MULTIPLIER_STATE = ("multiplier", "integral", "p_ema", "c_ema", "c_hist")
+
+
+def _first_non_finite(value, name: str, allow_inf: bool = False) -> str | None:
+    """The dotted name of the first float tensor or float in ``value`` (nested dicts, lists)
+    holding a NaN or inf (only a NaN with ``allow_inf``), or ``None``."""
+    if isinstance(value, (float, torch.Tensor)):
+        t = torch.as_tensor(value)
+        if not (t.is_floating_point() or t.is_complex()):
+            return None
+        ok = ~torch.isnan(t) if allow_inf else torch.isfinite(t)
+        return None if bool(ok.all()) else name
+    if isinstance(value, dict):
+        items = value.items()
+    elif isinstance(value, (list, tuple)):
+        items = enumerate(value)
+    else:
+        return None
+    for k, v in items:
+        bad = _first_non_finite(v, f"{name}.{k}", allow_inf)
+        if bad is not None:
+            return bad
+    return None
+
+
+def load_resume_state(path: str | os.PathLike) -> dict:
+    """Loads a training checkpoint for ``resume=true`` and checks it is one, whole and sane:
+    each key of :data:`_RESUME_KEYS` of the right type, ``iteration``/``frames`` ints >= 0
+    (not bools or strings), ``trained_at`` an int or null, and every weight, optimiser moment
+    and the multiplier finite. Plain data only (:func:`load_checkpoint`); a plant named in its
+    stored config is compared as a string, never imported.
+
+    Raises:
+        FileNotFoundError: no such file.
+        ValueError: naming the file and the first bad key.
+    """
+    state = load_checkpoint(path)
+    if not isinstance(state, dict):
+        raise ValueError(f"checkpoint {path} is not a training checkpoint (a "
+                         f"{type(state).__name__}, not a mapping): give the run's checkpoint.pt")
+    missing = [k for k in _RESUME_KEYS if k not in state]
+    if missing:
+        what = "a policy file" if "spec" in state else "not a training checkpoint"
+        raise ValueError(f"checkpoint {path} is {what} (no {missing}): give the run's "
+                         "checkpoint.pt")
+    for key, (kind, allowed) in _RESUME_KEYS.items():
+        v = state[key]
+        if isinstance(v, bool) or not isinstance(v, kind) or (kind is int and v < 0):
+            raise ValueError(f"checkpoint {path} is corrupt: {key}={v!r:.80} ({allowed} is "
+                             "needed)")
+    t = state.get("trained_at")
+    if t is not None and (isinstance(t, bool) or not isinstance(t, int) or t < 0):
+        raise ValueError(f"checkpoint {path} is corrupt: trained_at={t!r:.80} (an int >= 0 or "
+                         "null is needed)")
+    multiplier = state["multiplier"]
+    for key in ("actor", "critic", "cost_critic", "actor_opt", "critic_opt", "multiplier"):
+        bad = _first_non_finite(state.get(key), key, allow_inf=key == "multiplier")
+        for k in _MULTIPLIER_STATE if key == "multiplier" and bad is None else ():
+            bad = _first_non_finite(multiplier.get(k), f"multiplier.{k}")
+            if bad is not None:
+                break
+        if bad is not None:
+            raise ValueError(f"checkpoint {path} has non-finite values (NaN or inf) in {bad}: "
+                             "refusing to resume from it")
+    config = state.get("config")
+    if config is not None and not isinstance(config, dict):
+        raise ValueError(f"checkpoint {path} is corrupt: config is a {type(config).__name__}, "
+                         "not a mapping")
+    return state
 
 
 def save_policy(actor, path: str | os.PathLike, *, spec: dict, meta: dict | None = None) -> None:
@@ -83,11 +163,7 @@ def load_policy(path: str | os.PathLike, device: str | torch.device = "cpu") -> 
         raise ValueError(f"{path} is not a cascade_rl policy file (format {POLICY_FORMAT})")
     if not isinstance(data.get("spec"), dict) or not isinstance(data.get("state_dict"), dict):
         raise ValueError(f"{path} is not a cascade_rl policy file: no 'spec'/'state_dict'")
-    for name, value in data["state_dict"].items():
-        if isinstance(value, torch.Tensor) and value.is_floating_point() and not bool(
-                torch.isfinite(value).all()):
-            raise ValueError(f"policy file {path} has non-finite weights (NaN or inf) in "
-                             f"{name!r}: refusing to load it")
+    check_policy_tensors(data["state_dict"], path)
     try:
         actor = make_actor(**data["spec"])
         actor.load_state_dict(data["state_dict"])
@@ -113,20 +189,16 @@ def check_policy_fits(policy, path, env) -> None:
     Raises:
         ValueError: naming the file, what it was made for and what the env needs.
     """
-    from cascade_rl.plants import get_plant
+    from cascade_rl.plants import get_plant, same_plant
 
-    plant = get_plant(env.plant)
+    plant = get_plant(env.plant)  # the plant the config selects (imported by the config)
     spec = getattr(policy, "spec", {}) or {}
-    trained_on = ((policy.meta or {}).get("config") or {}).get("env") or {}
-    made_for = trained_on.get("plant", trained_on.get("name"))
-    if made_for is not None and made_for != env.plant:
-        try:
-            made_for_name = get_plant(made_for).name
-        except ValueError:  # a plant that does not import here is another plant
-            made_for_name = made_for
-    else:
-        made_for_name = plant.name
-    if made_for_name != plant.name:
+    meta = policy.meta if isinstance(getattr(policy, "meta", None), dict) else {}
+    config = meta.get("config") if isinstance(meta.get("config"), dict) else {}
+    trained_on = config.get("env") if isinstance(config.get("env"), dict) else {}
+    made_for = trained_on.get("plant", trained_on.get("name"))  # ``name``: older files
+    # data, never imported: a string compared with the selected plant
+    if made_for is not None and not same_plant(made_for, env.plant, plant.name):
         raise ValueError(f"policy file {path} was trained on the plant {made_for!r}, not on "
                          f"env.plant={env.plant!r}")
     obs_dim = int(spec.get("obs_dim", 4))

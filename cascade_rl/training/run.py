@@ -8,13 +8,72 @@ from pathlib import Path
 import torch
 from tqdm import tqdm
 
+from cascade_rl.config.checks import ConfigError
 from cascade_rl.config.schema import TrainConfig
 from cascade_rl.io import atomic_write_json
 from cascade_rl.tracking import finish, log_metrics, log_summary, make_logger, truncate_csv_log
+from cascade_rl.training.checkpoint import load_resume_state
 from cascade_rl.training.run_lock import RunLock
-from cascade_rl.training.trainer import PPOLagrangianTrainer
+from cascade_rl.training.trainer import PPOLagrangianTrainer, check_resume_config
+from cascade_rl.validation import check_memory, machine_memory
 
-__all__ = ["run", "start"]
+__all__ = ["run", "start", "check_inputs", "train_memory_bytes"]
+
+
+def train_memory_bytes(cfg: TrainConfig) -> dict[str, int]:
+    """A generous estimate of what training ``cfg`` needs, in bytes: ``"rollout"`` (one
+    iteration's ``num_envs x max_steps`` frames and the evaluation's
+    ``eval.num_initial_states x max_steps``, at the sweep's
+    :data:`~cascade_rl.evaluation.gain_grid.BYTES_PER_ENV_STEP`) and ``"networks"`` (actor,
+    critic and cost critic of ``actor.hidden``: weights, gradients and two Adam moments, plus a
+    minibatch's activations).
+
+    Examples:
+        >>> from cascade_rl.config.settings import compose_settings
+        >>> m = train_memory_bytes(compose_settings("train"))
+        >>> m["rollout"] < 2**30 and m["networks"] < 2**30
+        True
+    """
+    from cascade_rl.evaluation.gain_grid import BYTES_PER_ENV_STEP
+    from cascade_rl.plants import get_plant
+
+    e, hidden = cfg.env, [int(h) for h in cfg.actor.hidden]
+    sizes = [get_plant(e.plant).obs_dim, *hidden, 4]
+    params = sum((a + 1) * b for a, b in zip(sizes, sizes[1:]))
+    networks = 3 * 4 * 4 * params + 3 * 4 * 3 * cfg.algo.minibatch_size * sum(hidden)
+    rollout = (e.num_envs + cfg.eval.num_initial_states) * e.max_steps * BYTES_PER_ENV_STEP
+    return {"rollout": rollout, "networks": networks}
+
+
+def check_inputs(cfg: TrainConfig, run_dir: str | Path | None) -> None:
+    """What training reads, checked without writing anything: the memory estimate
+    (:func:`train_memory_bytes`) against this machine's memory and, with ``resume`` or
+    ``checkpoint``, the checkpoint (``run_dir/checkpoint.pt`` by default: skipped when
+    ``run_dir`` is ``None``): plain data, whole, finite, of this run's config.
+
+    Raises:
+        ConfigError, FileNotFoundError, ValueError: naming the key or the file.
+    """
+    need = train_memory_bytes(cfg)
+    key = ("actor.hidden", list(cfg.actor.hidden)) if need["networks"] > need["rollout"] else (
+        "env.num_envs", cfg.env.num_envs)
+    try:
+        check_memory(sum(need.values()), machine_memory(), "training with "
+                     f"env.num_envs={cfg.env.num_envs}, env.max_steps={cfg.env.max_steps}, "
+                     f"actor.hidden={list(cfg.actor.hidden)}", "lower env.num_envs, "
+                     "env.max_steps, eval.num_initial_states or actor.hidden",
+                     per=" (this machine's memory)")
+    except ValueError as err:
+        raise ConfigError(f"invalid config value {key[0]}={key[1]!r}: {err}") from None
+    if cfg.resume or cfg.checkpoint:
+        if cfg.checkpoint:
+            ckpt = Path(cfg.checkpoint)
+        elif run_dir is not None:
+            ckpt = Path(run_dir) / "checkpoint.pt"
+        else:
+            return
+        check_resume_config(load_resume_state(ckpt), cfg, ckpt,
+                            allow_changes=cfg.resume_allow_changes)
 
 
 def start(cfg: TrainConfig, run_dir: str | Path) -> PPOLagrangianTrainer:
@@ -25,6 +84,7 @@ def start(cfg: TrainConfig, run_dir: str | Path) -> PPOLagrangianTrainer:
         ConfigError, FileNotFoundError, ValueError: a bad config value or checkpoint file.
     """
     run_dir = Path(run_dir)
+    check_inputs(cfg, run_dir)
     torch.set_num_threads(cfg.threads)
     lock = RunLock(run_dir)
     lock.acquire()  # refuse a run dir another live run owns, before any work
@@ -37,6 +97,7 @@ def start(cfg: TrainConfig, run_dir: str | Path) -> PPOLagrangianTrainer:
     except BaseException:  # a refused input leaves the run dir free
         lock.release()
         raise
+    trainer.run_lock = lock  # held until run() ends
     return trainer
 
 
@@ -55,7 +116,12 @@ def run(cfg: TrainConfig, run_dir: str | Path,
         return run_certified(cfg, run_dir)
     run_dir = Path(run_dir)
     with RunLock(run_dir):
-        return _run(cfg, run_dir, trainer if trainer is not None else start(cfg, run_dir))
+        trainer = trainer if trainer is not None else start(cfg, run_dir)
+        try:
+            return _run(cfg, run_dir, trainer)
+        finally:
+            if getattr(trainer, "run_lock", None) is not None:  # start()'s hold
+                trainer.run_lock.release()
 
 
 def _run(cfg: TrainConfig, run_dir: Path, trainer: PPOLagrangianTrainer) -> dict:

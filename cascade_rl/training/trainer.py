@@ -26,7 +26,7 @@ from cascade_rl.objectives.lagrangian import LagrangeMultiplier
 from cascade_rl.objectives.ppo_lagrangian import PPOLagrangianLoss
 from cascade_rl.plants import get_plant
 from cascade_rl.tracking import flatten_config
-from cascade_rl.training.checkpoint import load_checkpoint, save_policy
+from cascade_rl.training.checkpoint import load_resume_state, save_policy
 from cascade_rl.training.collect import episode_collector
 from cascade_rl.training.models import GaussianHead, make_actor, make_critic
 from cascade_rl.transforms import CostSum, GoalShaping, InitialStateCurriculum, LookaheadCost
@@ -179,6 +179,22 @@ def discounted_cost_estimate(cost: torch.Tensor, gamma: float) -> torch.Tensor:
     return (cost * weights).sum(-1).mean() / t
 
 
+def check_resume_config(state: dict, cfg: TrainConfig, path, *, allow_changes: bool) -> dict:
+    """The :func:`config_changes` of a checkpoint ``state`` (from
+    :func:`~cascade_rl.training.checkpoint.load_resume_state`) against ``cfg``.
+
+    Raises:
+        ConfigError: a change that alters the run, listing the keys, unless ``allow_changes``.
+    """
+    diff = config_changes(state.get("config") or {}, asdict(cfg))
+    if diff and not allow_changes:
+        shown = "; ".join(f"{k}: {a!r} -> {b!r}" for k, (a, b) in list(diff.items())[:8])
+        raise ConfigError(f"invalid config value resume=true: the checkpoint {path} was made "
+                          f"with another config ({shown}); resume with the same config, or "
+                          "set resume_allow_changes=true if that is intended")
+    return diff
+
+
 class PPOLagrangianTrainer:
     """Owns the env, models, loss, optimisers and multiplier of one training run.
 
@@ -285,20 +301,8 @@ class PPOLagrangianTrainer:
             ValueError: with ``allow_changes``, a checkpoint whose networks or optimiser state
                 do not fit this run's (e.g. another ``actor.hidden``).
         """
-        state = load_checkpoint(path)
-        missing = [k for k in ("iteration", "actor", "actor_opt", "multiplier", "history")
-                   if not isinstance(state, dict) or k not in state]
-        if missing:
-            what = ("a policy file" if isinstance(state, dict) and "spec" in state
-                    else "not a training checkpoint")
-            raise ValueError(f"checkpoint {path} is {what} (no {missing}): give the run's "
-                             "checkpoint.pt")
-        diff = config_changes(state.get("config") or {}, asdict(self.cfg))
-        if diff and not allow_changes:
-            shown = "; ".join(f"{k}: {a!r} -> {b!r}" for k, (a, b) in list(diff.items())[:8])
-            raise ConfigError(f"invalid config value resume=true: the checkpoint {path} was made "
-                              f"with another config ({shown}); resume with the same config, or "
-                              "set resume_allow_changes=true if that is intended")
+        state = load_resume_state(path)
+        diff = check_resume_config(state, self.cfg, path, allow_changes=allow_changes)
         try:
             self.load_state_dict(state)
         except (RuntimeError, KeyError, ValueError, TypeError) as err:  # e.g. another network
