@@ -42,7 +42,7 @@ from cascade_rl.training.run_lock import RunLock, check_run_dir_free
 
 __all__ = ["BadInput", "Command", "FailedJobs", "error_boundary", "gains_dirname",
            "check_writable", "check_policy_input", "os_error_line", "refuse_empty_grids",
-           "refuse_pickle_flags", "EXIT_BAD_INPUT",
+           "refuse_pickle_flags", "EXIT_BAD_INPUT", "REPORT_FILES", "TRAIN_FILES",
            "FAILED_JOB_FILE", "PICKLE_FLAGS"]
 
 #: Exit code of a bad input.
@@ -185,8 +185,16 @@ default one)
                               "empty grid would run the default one)")
 
 
+#: The files a report writes in its output folder (``report``, ``sweep report=true``).
+REPORT_FILES = ("table.csv", "table.json", "failure_heatmap.png", "tracking_error_heatmap.png",
+                "bound_heatmap.png", "certified_heatmap.png")
+#: The files training writes in its run dir besides ``output``.
+TRAIN_FILES = ("checkpoint.pt", "metrics.json")
+
+
 def _check_outputs(settings, run_dir: Path) -> None:
-    """:func:`check_writable` on the run dir and each output file of ``settings``."""
+    """:func:`check_writable` on the run dir and each output file of ``settings``: ``output``,
+    ``table``, training's :data:`TRAIN_FILES`, a sweep report's :data:`REPORT_FILES`."""
     check_writable("run dir", run_dir, is_dir=True)
     for key in ("output", "table"):
         value = getattr(settings, key, None)
@@ -195,6 +203,12 @@ def _check_outputs(settings, run_dir: Path) -> None:
                 fail(key, value, "a file name (relative to the run dir) or a file path, not the "
                                  "run dir itself")
             check_writable(key, run_dir / value)
+    names = TRAIN_FILES if hasattr(settings, "resume") else ()
+    if getattr(settings, "report", False):
+        names = REPORT_FILES
+        run_dir = (run_dir / settings.output).parent
+    for name in names:
+        check_writable("run dir", run_dir / name)
 
 
 def jobs_to_check(argv: list[str]) -> list[list[str]]:

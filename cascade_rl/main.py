@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import shutil
 import sys
 import time
 from pathlib import Path
@@ -23,6 +22,7 @@ from cascade_rl import cli
 from cascade_rl import sweep as sweep_cmd
 from cascade_rl.config.checks import ConfigError
 from cascade_rl.config.settings import compose_settings
+from cascade_rl.io import atomic_write
 from cascade_rl.reporting import dashboard
 from cascade_rl.reporting.report import build_report, format_grid
 from cascade_rl.training.checkpoint import load_eval_policy
@@ -72,6 +72,7 @@ def main(argv: list[str] | None = None) -> dict:
     results = Path(args.results)
     try:
         with cli.error_boundary():  # every input before any work
+            cli.refuse_empty_grids(args.sweep)
             train_cfg = compose_settings("train", args.overrides)
             train_cfg.progress = False
             sweep_cfg = compose_settings("sweep", [f"policy={results / 'policy.pt'}",
@@ -86,11 +87,21 @@ def main(argv: list[str] | None = None) -> dict:
             trainer = start(train_cfg, results / "train")
     except cli.BadInput:
         sys.exit(cli.EXIT_BAD_INPUT)
+    try:
+        with cli.error_boundary():  # a full disk or a folder in the way: one line, exit 2
+            return _main_job(args, results, train_cfg, sweep_cfg, trainer)
+    except cli.BadInput:
+        sys.exit(cli.EXIT_BAD_INPUT)
+
+
+def _main_job(args, results: Path, train_cfg, sweep_cfg, trainer) -> dict:
+    """Train, sweep, report and the summary (the inputs are checked)."""
     results.mkdir(parents=True, exist_ok=True)
 
     t0 = time.perf_counter()
     summary = train(train_cfg, results / "train", trainer)
-    shutil.copyfile(results / "train" / train_cfg.output, results / "policy.pt")
+    policy_bytes = (results / "train" / train_cfg.output).read_bytes()
+    atomic_write(results / "policy.pt", lambda f: f.write(policy_bytes))
     t_train = time.perf_counter() - t0
 
     policy = load_eval_policy(results / "policy.pt", sweep_cfg.device)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from cascade_rl import cli
 from cascade_rl.config.schema import LoggerConfig
@@ -41,6 +42,11 @@ def main(argv: list[str] | None = None) -> int:
                        group=args.group)
     try:
         with cli.error_boundary():
+            src = Path(args.source)
+            out = Path(args.output) if args.output else (src if src.is_dir() else src.parent)
+            cli.check_writable("--output", out, is_dir=True)
+            for name in cli.REPORT_FILES:  # refused before any is written
+                cli.check_writable("--output", out / name)
             build_report(args.source, args.output, logger_cfg=cfg)
     except cli.BadInput:
         return cli.EXIT_BAD_INPUT

@@ -9,7 +9,13 @@ import torch
 
 __all__ = ["check_positive", "check_finite", "check_broadcasts", "all_finite_sum",
            "as_float_tensor", "check_memory", "machine_memory", "check_policy_tensors",
-           "check_probability", "MAX_WEIGHT", "MIN_OBS_SCALE"]
+           "check_probability", "check_action", "result_number_problem", "PROBABILITY_KEYS",
+           "MAX_WEIGHT", "MIN_OBS_SCALE"]
+
+#: Keys of a result row (``sweep.json`` grid rows, ``transfer.json`` results) that are
+#: probabilities.
+PROBABILITY_KEYS = ("failure_probability", "safe_probability", "failure_upper",
+                    "reduced_failure_upper")
 
 #: The largest magnitude a policy weight may have (trained ones are O(1)-O(10)).
 MAX_WEIGHT = 1e6
@@ -123,6 +129,32 @@ def check_positive(name: str, value, *, allow_zero: bool = False) -> torch.Tenso
     return t
 
 
+def check_action(action, shape: torch.Size, device: torch.device) -> None:
+    """Refuses a step's action that is missing, not a real floating-point tensor (complex, int
+    or bool), on another device than the env's or not of ``shape``; cheap (no host sync).
+
+    Raises:
+        ValueError: naming what is wrong.
+
+    Examples:
+        >>> check_action(torch.zeros(2, 1, dtype=torch.complex64), torch.Size([2, 1]), "cpu")
+        Traceback (most recent call last):
+        ...
+        ValueError: action must be a real floating-point tensor, got torch.complex64
+    """
+    if not isinstance(action, torch.Tensor):
+        raise ValueError(f"the step needs an \"action\" tensor {tuple(shape)}, got "
+                         f"{type(action).__name__}")
+    if not action.is_floating_point():
+        raise ValueError(f"action must be a real floating-point tensor, got {action.dtype}")
+    if action.device != device and action.device != torch.device(device):
+        raise ValueError(f"action is on device {action.device}, the env runs on "
+                         f"{torch.device(device)}")
+    if action.shape != shape:
+        raise ValueError(f"action must have shape {tuple(shape)} (the action spec's), got "
+                         f"{tuple(action.shape)}")
+
+
 def check_broadcasts(name: str, shape, batch: torch.Size) -> None:
     """Raise ``ValueError`` naming ``name`` unless ``shape`` broadcasts to ``batch`` (and
     stays ``batch``): a per-env parameter or gain is a scalar or ``[*B]``-shaped.
@@ -167,3 +199,29 @@ def all_finite_sum(*values: torch.Tensor) -> bool:
     for v in values[1:]:
         total = total + v.sum()
     return bool(torch.isfinite(total))
+
+
+def result_number_problem(row: dict) -> str | None:
+    """What is wrong with the numbers of a result row read from a file (``None``: nothing):
+    a NaN or inf (the project writes ``null`` for those), a probability
+    (:data:`PROBABILITY_KEYS`) outside [0, 1], a ``failure_count`` that is not an int >= 0.
+
+    Examples:
+        >>> result_number_problem({"failure_probability": 7.5})
+        'failure_probability=7.5: a probability in [0, 1] or null is needed'
+        >>> result_number_problem({"return": float("nan")})
+        'return=nan: a finite number or null is needed (NaN and inf are written as null)'
+    """
+    for k, v in row.items():
+        if isinstance(v, float) and not math.isfinite(v):
+            return (f"{k}={v!r}: a finite number or null is needed (NaN and inf are written "
+                    "as null)")
+    for k in PROBABILITY_KEYS:
+        try:
+            check_probability(k, row.get(k))
+        except ValueError as err:
+            return str(err)
+    n = row.get("failure_count")
+    if n is not None and (isinstance(n, bool) or not isinstance(n, int) or n < 0):
+        return f"failure_count={n!r}: an int >= 0 or null is needed"
+    return None

@@ -1,4 +1,13 @@
-"""A policy or checkpoint file is data (issue 12, items 1 and 5).
+"""A policy or checkpoint file is data: nothing is unpickled or imported from a file.
+
+A plant named in a file (a policy's metadata, in the ``env.plant`` or the legacy ``env.name``
+key, as ``package.module.Class`` or ``package.module:Class``; a checkpoint's or a sweep.json's
+stored config) is compared as a string with the plant the config selects and never imported:
+with a marker-writing module of that name beside the file and in the working directory (on
+``sys.path``), ``transfer``, ``sweep``, ``certify``, ``train resume=true``, ``report`` and the
+console scripts refuse the file in one line and the marker is never written (naming the stdlib
+module ``this`` does not print the Zen). Hydra's ``--experimental-rerun`` (it unpickles its
+file) is refused by every command in one line.
 
 A file holding a pickled object whose ``__reduce__`` runs a shell command is refused with a
 ``ValueError`` naming the file, and the command never runs — in the library
@@ -11,12 +20,14 @@ observation/action sizes is refused at load, naming the file.
 
 from __future__ import annotations
 
+import functools
 import os
 import pickle
+import subprocess
 
 import pytest
 import torch
-from cli_helpers import assert_one_error, run_many
+from cli_helpers import ENV, assert_one_error, run_many
 from policy_helpers import save_test_policy, small_train_cfg
 
 import cascade_rl
@@ -30,6 +41,13 @@ from cascade_rl.training.checkpoint import (
     save_policy,
 )
 from cascade_rl.training.models import make_actor
+
+#: What a module named by a file would do if it were imported: write MARKER beside itself.
+EVIL_MODULE = ("import pathlib\npathlib.Path(__file__).with_name('MARKER').write_text('ran')\n"
+               "class EvilPlant:\n    pass\n")
+#: Plant names a policy or checkpoint may carry: (key under config.env, value).
+NAMED_PLANTS = [("plant", "evilplant.EvilPlant"), ("plant", "evilplant:EvilPlant"),
+                ("name", "evilplant.EvilPlant"), ("plant", "this.Zen")]
 
 
 class _RunsACommand:
@@ -77,6 +95,7 @@ def test_a_pickled_object_is_refused_and_never_runs(tmp_path, kind, loader):
     assert not marker.exists(), "the pickled command ran"
 
 
+@pytest.mark.slow
 def test_every_entry_point_refuses_a_hostile_file_before_any_work(tmp_path):
     marker, files = hostile_files(tmp_path)
     bad = str(files["policy"])
@@ -184,3 +203,154 @@ def test_a_policy_with_a_bad_spec_is_a_value_error(tmp_path):
         load_policy(tmp_path / "not_torch.pt")
     with pytest.raises(FileNotFoundError, match="is a directory"):
         load_policy(tmp_path)
+
+
+
+# ------------------------------------------------------- a plant named in a file is data
+@functools.cache
+def _checkpoint_state() -> dict:
+    """A fresh run's checkpoint state (built once)."""
+    import tempfile
+
+    from cascade_rl.training.trainer import PPOLagrangianTrainer
+
+    with tempfile.TemporaryDirectory() as d:
+        trainer = PPOLagrangianTrainer(small_train_cfg(), d)
+        state = trainer.state_dict()
+        trainer.shutdown()
+    return state
+
+
+def _files_naming(folder, key, plant):
+    """In ``folder``: ``evilplant.py`` (writes MARKER when imported), a policy and a training
+    checkpoint whose stored config names ``plant`` under ``env.<key>``, a sweep.json naming it.
+
+    Returns:
+        (marker, policy, run dir holding checkpoint.pt, sweep dir)
+    """
+    import copy
+    import json
+
+    (folder / "evilplant.py").write_text(EVIL_MODULE)
+    policy = save_test_policy(folder / "named.pt")
+    data = torch.load(policy, weights_only=True)
+    data["meta"] = {"config": {"env": {key: plant}}}
+    torch.save(data, policy)
+    run_dir = folder / "run"
+    state = copy.deepcopy(_checkpoint_state())
+    state["config"]["env"] = {key: plant}
+    run_dir.mkdir()
+    torch.save(state, run_dir / "checkpoint.pt")
+    sweep_dir = folder / "sweep"
+    sweep_dir.mkdir()
+    (sweep_dir / "sweep.json").write_text(json.dumps({
+        "settings": {"plant": plant, "env": {key: plant}, "gain_names": ["omega_n", "zeta"]},
+        "grid": [{"omega_n": 2.0, "zeta": 0.5, "failure_probability": 0.0}]}))
+    return folder / "MARKER", policy, run_dir, sweep_dir
+
+
+@pytest.mark.parametrize("key, plant", NAMED_PLANTS)
+def test_a_plant_named_in_a_file_is_compared_never_imported(tmp_path, monkeypatch, capsys,
+                                                             key, plant):
+    from policy_helpers import SMALL, SMALL_TRAIN
+
+    from cascade_rl import certify, sweep, train, transfer
+    from cascade_rl.config.settings import compose
+    from cascade_rl.reporting.report import collect
+
+    marker, policy, run_dir, sweep_dir = _files_naming(tmp_path, key, plant)
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    for command in (transfer.command, sweep.command, certify.command):
+        argv = [f"policy={policy}", *SMALL, "grid.omega_n=[2]", "grid.zeta=[0.5]"][
+            : 3 if command is not sweep.command else 5]
+        out = tmp_path / "out" / command.name
+        code = command.run_from_config(compose(command.name, argv), out)
+        assert code == 2 and f"trained on the plant {plant!r}" in command.last_error
+        assert not out.exists()
+    code = train.command.run_from_config(compose("train", [*SMALL_TRAIN, "resume=true"]),
+                                         run_dir)
+    assert code == 2 and f"env.{key}" in train.command.last_error
+    assert len(collect(sweep_dir).rows) == 1  # a report reads no plant code at all
+    assert not marker.exists(), "a module named by a file was imported"
+    assert "Beautiful is better than ugly" not in capsys.readouterr().out
+
+
+def test_the_selected_plant_matches_its_other_spellings_without_importing(tmp_path):
+    from cascade_rl.plants import same_plant
+
+    path = save_test_policy(tmp_path / "p.pt")
+    for name in ("quadrotor", "cascade_rl.plants.quadrotor.QuadrotorPlant",
+                 "cascade_rl.plants.quadrotor:QuadrotorPlant"):
+        data = torch.load(path, weights_only=True)
+        data["meta"] = {"config": {"env": {"plant": name}}}
+        torch.save(data, tmp_path / "q.pt")
+        load_eval_policy(tmp_path / "q.pt", env=QuadrotorEnvConfig())
+        assert same_plant(name, "quadrotor")
+    assert not same_plant("evilplant.EvilPlant", "quadrotor", "quadrotor")
+    assert not same_plant(["quadrotor"], "quadrotor")  # not a string: another plant
+
+
+@pytest.mark.slow
+def test_every_command_and_console_script_runs_no_code_named_by_a_file(tmp_path):
+    import shutil
+    import sys
+    from pathlib import Path
+
+    marker, policy, run_dir, sweep_dir = _files_naming(tmp_path, "plant", "evilplant.EvilPlant")
+    small = ["env.max_steps=20", "eval.num_initial_states=4"]
+    train = [*small, "env.num_envs=4", "algo.iterations=1", "logger=none", "progress=false"]
+    cases = {
+        "transfer": ("cascade_rl.transfer", [f"policy={policy}", *small,
+                                             f"hydra.run.dir={tmp_path / 't'}"]),
+        "sweep": ("cascade_rl.sweep", [f"policy={policy}", *small,
+                                       f"hydra.run.dir={tmp_path / 's'}"]),
+        "certify": ("cascade_rl.certify", [f"policy={policy}", *small,
+                                           f"hydra.run.dir={tmp_path / 'c'}"]),
+        "train_resume": ("cascade_rl.train", ["resume=true", *train, f"hydra.run.dir={run_dir}"]),
+    }
+    results = run_many(cases, tmp_path, workers=3)  # cwd: beside evilplant.py
+    for result in results.values():
+        assert_one_error(result, "evilplant.EvilPlant")
+    bin_dir = Path(sys.executable).parent
+    for script, args in (("cascade-transfer", cases["transfer"][1]),
+                         ("cascade-sweep", cases["sweep"][1]),
+                         ("cascade-train", cases["train_resume"][1])):
+        exe = shutil.which(script, path=str(bin_dir))
+        if exe is None:
+            pytest.skip(f"{script} is not installed in {bin_dir}")
+        proc = subprocess.run([exe, *args], cwd=tmp_path, env=ENV, capture_output=True,
+                              text=True, timeout=240)
+        assert proc.returncode == 2 and "evilplant.EvilPlant" in proc.stderr, proc.stderr
+    exe = shutil.which("cascade-report", path=str(bin_dir))
+    proc = subprocess.run([exe, str(sweep_dir)], cwd=tmp_path, env=ENV, capture_output=True,
+                          text=True, timeout=240)
+    assert proc.returncode == 0, proc.stderr
+    assert not marker.exists(), "a module named by a file was imported"
+
+
+@pytest.mark.parametrize("flag", [["--experimental-rerun", "evil.pickle"],
+                                  ["--experimental-rerun=evil.pickle"]])
+def test_a_flag_that_unpickles_is_refused_by_every_command(tmp_path, flag, capsys):
+    from cascade_rl import certify, sweep, train, transfer
+    from cascade_rl.cli import BadInput
+
+    with open(tmp_path / "evil.pickle", "wb") as f:
+        pickle.dump(_RunsACommand(tmp_path / "MARKER"), f)
+    for command in (train.command, transfer.command, sweep.command, certify.command):
+        with pytest.raises(BadInput):
+            command.precheck(flag)
+        errors = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("error:")]
+        assert len(errors) == 1 and "--experimental-rerun is refused" in errors[0], errors
+    assert not (tmp_path / "MARKER").exists()
+
+
+@pytest.mark.slow
+def test_experimental_rerun_never_unpickles(tmp_path):
+    with open(tmp_path / "evil.pickle", "wb") as f:
+        pickle.dump(_RunsACommand(tmp_path / "MARKER"), f)
+    results = run_many({name: (f"cascade_rl.{name}", ["--experimental-rerun", "evil.pickle"])
+                        for name in ("transfer", "train")}, tmp_path, workers=2)
+    for result in results.values():
+        assert_one_error(result, "--experimental-rerun is refused")
+    assert not (tmp_path / "MARKER").exists(), "the pickle ran"

@@ -22,7 +22,13 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from cascade_rl.validation import all_finite_sum, check_broadcasts, check_finite, check_positive
+from cascade_rl.validation import (
+    all_finite_sum,
+    check_action,
+    check_broadcasts,
+    check_finite,
+    check_positive,
+)
 
 __all__ = ["CascadeEnvBase", "OUTER_STATE", "INNER_STATE"]
 
@@ -195,17 +201,30 @@ class CascadeEnvBase(EnvBase):
         self._action_low, self._action_high = low, high
         self._action_shape = torch.Size((*b, low.shape[-1]))
 
-    def _checked_action(self, action: torch.Tensor) -> torch.Tensor:
-        """The action as the spec's dtype (a float64 action is cast), after shape and finite
-        checks (``ValueError`` naming the shape or the env rows)."""
-        want = self._action_shape
-        if action.shape != want:
-            raise ValueError(f"action must have shape {tuple(want)} (the action spec's), got "
-                             f"{tuple(action.shape)}")
+    def _checked_action(self, action: torch.Tensor | None) -> torch.Tensor:
+        """The action as the spec's dtype (a float64 action is cast), after presence, dtype
+        (real floating point: not complex, int or bool), device, shape and finite checks
+        (``ValueError`` naming what is wrong, or the env rows)."""
+        check_action(action, self._action_shape, self.device)
         if action.dtype != self._action_low.dtype:
             action = action.to(self._action_low.dtype)
         check_finite("action", action)
         return action
+
+    def _checked_mask(self, reset) -> torch.Tensor:
+        """The ``"_reset"`` mask as ``[*B, 1]`` after dtype (bool), shape (``[*B]`` or
+        ``[*B, 1]``) and device checks (``ValueError`` naming what is wrong)."""
+        b = self.batch_size
+        if not isinstance(reset, torch.Tensor) or reset.dtype != torch.bool:
+            what = reset.dtype if isinstance(reset, torch.Tensor) else type(reset).__name__
+            raise ValueError(f"the \"_reset\" mask must be a bool tensor {(*b, 1)}, got {what}")
+        if reset.shape not in (b, torch.Size((*b, 1))):
+            raise ValueError(f"the \"_reset\" mask must have shape {(*b, 1)} (or {tuple(b)}), "
+                             f"got {tuple(reset.shape)}")
+        if reset.device != self.device:
+            raise ValueError(f"the \"_reset\" mask is on device {reset.device}, the env runs on "
+                             f"{self.device}")
+        return reset.reshape(*b, 1)
 
     # ----------------------------------------------------------------------------- seeding
     def _set_seed(self, seed: int | None) -> None:
@@ -220,7 +239,7 @@ class CascadeEnvBase(EnvBase):
         step_count = torch.zeros((*b, 1), dtype=torch.int64, device=self.device)
         reset = None if tensordict is None else tensordict.get("_reset", None)
         if reset is not None:
-            mask = reset.reshape(*b, 1)
+            mask = self._checked_mask(reset)
             for key in state:
                 current = tensordict.get(key, None)
                 if current is not None:
@@ -276,7 +295,7 @@ class CascadeEnvBase(EnvBase):
         return next_state, reward, cost
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action = self._checked_action(tensordict.get("action"))
+        action = self._checked_action(tensordict.get("action", None))
         state = {k: tensordict.get(k) for k in self.state_dims}
         next_state, reward, cost = self.step_tensors(state, action)
         if not all_finite_sum(*next_state.values(), reward):  # one test; on failure, name it

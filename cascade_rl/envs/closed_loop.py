@@ -9,7 +9,7 @@ from torchrl.envs import Compose, EnvBase, Transform, TransformedEnv
 
 from cascade_rl.transforms.inner_loop import InnerLoop
 from cascade_rl.transforms.reference_rate import ReferenceRateFilter
-from cascade_rl.validation import as_float_tensor, check_broadcasts
+from cascade_rl.validation import as_float_tensor, check_action, check_broadcasts
 
 __all__ = ["ClosedLoopEnv", "check_gain_shapes"]
 
@@ -39,6 +39,12 @@ class ClosedLoopEnv(TransformedEnv):
                  reference_filter: ReferenceRateFilter | None = None, **kwargs):
         parts = [inner_loop] + ([reference_filter] if reference_filter is not None else [])
         super().__init__(base_env, Compose(*parts), **kwargs)
+
+    def _step(self, tensordict):
+        """Checks the policy's action (dtype, device, shape: :func:`~cascade_rl.validation.
+        check_action`) before the transforms read it, then steps."""
+        check_action(tensordict.get("action", None), self.action_spec.shape, self.device)
+        return super()._step(tensordict)
 
     def _find(self, kind: type) -> Transform | None:
         transforms = self.transform if isinstance(self.transform, Compose) else [self.transform]

@@ -31,7 +31,7 @@ import torch
 from torchrl.envs import Compose, EnvBase, TransformedEnv
 
 from cascade_rl.envs.base import CascadeEnvBase
-from cascade_rl.validation import check_finite
+from cascade_rl.validation import check_action, check_finite
 
 __all__ = ["TensorStep", "tensor_step"]
 
@@ -166,9 +166,7 @@ class TensorStep:
     def checked_action(self, action: torch.Tensor) -> torch.Tensor:
         """The action in the spec's dtype after the shape check ``env.step`` makes (no finite
         check: that one is deferred)."""
-        if action.shape != self.action_shape:
-            raise ValueError(f"action must have shape {tuple(self.action_shape)} (the action "
-                             f"spec's), got {tuple(action.shape)}")
+        check_action(action, self.action_shape, self.base.device)
         return action if action.dtype == self.action_dtype else action.to(self.action_dtype)
 
     # ------------------------------------------------------------------------------- step

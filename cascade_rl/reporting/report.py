@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,7 +30,8 @@ from omegaconf import OmegaConf
 from cascade_rl.config.schema import LoggerConfig
 from cascade_rl.evaluation.gain_grid import GRID_KEYS, REDUCED_KEYS
 from cascade_rl.evaluation.jobs import reduced_block
-from cascade_rl.io import atomic_write, atomic_write_json, atomic_write_text
+from cascade_rl.io import atomic_write, atomic_write_json, atomic_write_text, read_json_file
+from cascade_rl.validation import result_number_problem
 
 __all__ = [
     "ReportError", "Table", "collect", "write_table", "format_grid", "plot_heatmap",
@@ -124,7 +124,7 @@ def _row_problem(row, gains) -> str | None:
         if v is not None and not isinstance(v, (bool, int, float)) and not (
                 isinstance(v, str) and k.endswith("_reason")):
             return f"{k}={v!r}: a number, a boolean or null is needed"
-    return None
+    return result_number_problem(row)
 
 
 def _sorted(rows: list[dict], gains: tuple[str, str]) -> list[dict]:
@@ -145,15 +145,15 @@ def collect(source: str | Path) -> Table:
     source = Path(source)
     if not source.exists():
         raise ReportError(f"no such file or directory: {source}")
-    if source.is_file():
-        doc = _read_json(source)
+    if not source.is_dir():
+        doc = _read_json(source, strict=True)
         if doc is None or not ("grid" in doc or "result" in doc):
             raise ReportError(f"{source} is not a sweep.json or transfer.json")
         if "grid" in doc:
             return _from_sweep(doc, source)
         return _from_multirun(source.parent, [source])
-    if (source / "sweep.json").is_file():
-        doc = _read_json(source / "sweep.json")
+    if (source / "sweep.json").exists() or (source / "sweep.json").is_symlink():
+        doc = _read_json(source / "sweep.json", strict=True)
         if doc is None or "grid" not in doc:
             raise ReportError(f"{source / 'sweep.json'} is unreadable or has no 'grid'")
         return _from_sweep(doc, source / "sweep.json")
@@ -164,10 +164,15 @@ def collect(source: str | Path) -> Table:
     return _from_multirun(source, files)
 
 
-def _read_json(path: Path) -> dict | None:
+def _read_json(path: Path, strict: bool = False) -> dict | None:
+    """A JSON mapping read with bounds (:func:`cascade_rl.io.read_json_file`), or ``None``;
+    ``strict``: a file that cannot be read raises :class:`ReportError` saying why."""
     try:
-        doc = json.loads(path.read_text())
-    except (OSError, ValueError):
+        doc = read_json_file(path)
+    except (OSError, ValueError) as err:
+        if strict:
+            raise ReportError(str(err) if isinstance(err, ValueError) else
+                              f"cannot read {path}: {err.strerror or err}") from None
         return None
     return doc if isinstance(doc, dict) else None
 
@@ -180,6 +185,9 @@ def _from_sweep(doc: dict, path: Path | str = "sweep.json") -> Table:
     rows = [r for r in grid if isinstance(r, dict)]
     if not rows:
         raise ReportError(f"the 'grid' of {path} holds no rows")
+    problem = result_number_problem(table.reduced)
+    if problem:
+        raise ReportError(f"{path}: the 'reduced' block is malformed ({problem})")
     names = table.settings.get("gain_names")
     if names and (not isinstance(names, list) or len(names) != 2
                   or not all(isinstance(n, str) for n in names)):
