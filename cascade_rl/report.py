@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from cascade_rl import cli
 from cascade_rl.config.checks import ConfigError
@@ -55,15 +56,19 @@ def main(argv: list[str] | None = None) -> int:
                        group=args.group)
     try:
         with cli.error_boundary():
+            src = Path(args.source)
+            out = Path(args.output) if args.output else (src if src.is_dir() else src.parent)
+            cli.check_writable("--output", out, is_dir=True)
             if seeds.is_training_multirun(args.source):
                 if args.logger != "none":
                     raise ConfigError(f"invalid value --logger={args.logger}: a training "
                                       "multirun's per-seed table is written to files only "
                                       "(allowed: none)")
-                cli.check_writable("--output", args.output or args.source, is_dir=True)
                 seeds.report_seeds(args.source, args.output, n=args.n, eval_seed=args.eval_seed,
                                    sweep_overrides=args.sweep)
             else:
+                for name in cli.REPORT_FILES:  # refused before any is written
+                    cli.check_writable("--output", out / name)
                 build_report(args.source, args.output, logger_cfg=cfg)
     except cli.BadInput:
         return cli.EXIT_BAD_INPUT
