@@ -19,8 +19,8 @@ from cascade_rl.envs import TensorStep
 from cascade_rl.evaluation.rollout import evaluation_initial_states, rollout_records
 from cascade_rl.plants import get_plant
 from cascade_rl.plants.quadrotor import make_closed_loop_env
-from cascade_rl.training.checkpoint import DeterministicPolicy
-from cascade_rl.training.models import make_actor
+from cascade_rl.policy.file import DeterministicPolicy
+from cascade_rl.policy.network import make_actor
 
 
 @torch.inference_mode()

@@ -86,7 +86,7 @@ def one_sweep(n: int, pairs: int, steps: int, policy: str) -> dict:
     from cascade_rl.evaluation.gain_grid import evaluate_gain_grid
     from cascade_rl.evaluation.rollout import evaluation_initial_states
     from cascade_rl.plants import get_plant
-    from cascade_rl.training.checkpoint import load_eval_policy
+    from cascade_rl.policy.file import load_eval_policy
 
     torch.set_num_threads(1)
     sweep_bench = _load("sweep_throughput")

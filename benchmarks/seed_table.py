@@ -88,7 +88,7 @@ def judge(policy_path: str, *, n: int, eval_seed: int) -> dict:
         rollout_records,
     )
     from cascade_rl.plants import get_plant
-    from cascade_rl.training.checkpoint import load_eval_policy
+    from cascade_rl.policy.file import load_eval_policy
 
     sweep = compose_settings("sweep", [f"policy={policy_path}"])
     env = sweep.env

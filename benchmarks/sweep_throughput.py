@@ -44,8 +44,8 @@ from cascade_rl.evaluation import jobs
 from cascade_rl.evaluation.gain_grid import evaluate_gain_grid
 from cascade_rl.evaluation.rollout import evaluation_initial_states
 from cascade_rl.plants import get_plant
-from cascade_rl.training.checkpoint import load_eval_policy, save_policy
-from cascade_rl.training.models import make_actor
+from cascade_rl.policy.file import load_eval_policy, save_policy
+from cascade_rl.policy.network import make_actor
 
 ROOT = Path(__file__).resolve().parents[1]
 OMEGA_N = [float(w) for w in range(2, 13)]

@@ -7,7 +7,7 @@ commands ``train``, ``transfer``, ``sweep``, ``certify``, ``report`` and ``main`
 modules at the top level over them.
 """
 
-from cascade_rl.training.checkpoint import load_policy
+from cascade_rl.policy.file import load_policy
 
 __version__ = "0.1.0"
 __all__ = ["load_policy", "__version__"]

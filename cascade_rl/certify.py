@@ -19,9 +19,9 @@ from cascade_rl import cli
 from cascade_rl.config.schema import CertifyConfig
 from cascade_rl.evaluation import jobs
 from cascade_rl.plants import get_plant
+from cascade_rl.policy.file import load_eval_policy
 from cascade_rl.reporting.console import format_certify_table
 from cascade_rl.tracking import finish, log_metrics, make_logger
-from cascade_rl.training.checkpoint import load_eval_policy
 
 
 def _certify(settings: CertifyConfig, run_dir: Path) -> None:

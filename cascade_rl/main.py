@@ -23,9 +23,9 @@ from cascade_rl import cli
 from cascade_rl import sweep as sweep_cmd
 from cascade_rl.config.checks import ConfigError
 from cascade_rl.config.settings import compose_settings
+from cascade_rl.policy.file import load_eval_policy
 from cascade_rl.reporting import dashboard
 from cascade_rl.reporting.report import build_report, format_grid
-from cascade_rl.training.checkpoint import load_eval_policy
 from cascade_rl.training.run import run as train
 from cascade_rl.training.run import start
 

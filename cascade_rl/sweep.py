@@ -21,9 +21,9 @@ from cascade_rl import cli
 from cascade_rl.config.schema import SweepConfig
 from cascade_rl.evaluation import jobs
 from cascade_rl.plants import get_plant
+from cascade_rl.policy.file import load_eval_policy
 from cascade_rl.reporting.console import cost_margin_note
 from cascade_rl.reporting.report import bound_summary, build_report, format_grid
-from cascade_rl.training.checkpoint import load_eval_policy
 
 
 def _sweep(settings: SweepConfig, run_dir: Path) -> None:

@@ -20,9 +20,9 @@ from cascade_rl import cli
 from cascade_rl.config.schema import TransferConfig
 from cascade_rl.evaluation import jobs
 from cascade_rl.plants import get_plant
+from cascade_rl.policy.file import load_eval_policy
 from cascade_rl.reporting.console import cost_margin_note, format_pair
 from cascade_rl.tracking import finish, log_metrics, log_summary, make_logger
-from cascade_rl.training.checkpoint import load_eval_policy
 
 
 def _transfer(settings: TransferConfig, run_dir: Path) -> None:

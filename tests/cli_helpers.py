@@ -73,7 +73,7 @@ def tiny_sweep_doc() -> dict:
 
     from cascade_rl.config.settings import compose_settings
     from cascade_rl.evaluation import jobs
-    from cascade_rl.training.checkpoint import load_eval_policy
+    from cascade_rl.policy.file import load_eval_policy
 
     with tempfile.TemporaryDirectory() as d:
         policy = save_test_policy(Path(d) / "p.pt")

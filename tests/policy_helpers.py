@@ -8,8 +8,8 @@ import torch
 from omegaconf import DictConfig
 
 from cascade_rl.config.settings import CONF_DIR
-from cascade_rl.training.checkpoint import save_policy
-from cascade_rl.training.models import make_actor
+from cascade_rl.policy.file import save_policy
+from cascade_rl.policy.network import make_actor
 
 EVAL_CONF = CONF_DIR
 BOUNDS = {"action_low": [-5.0, -0.1], "action_high": [5.0, 0.1]}

@@ -245,7 +245,7 @@ def _grid_inputs(n=6):
     from cascade_rl.evaluation.rollout import evaluation_initial_states
     from cascade_rl.plants import get_plant
     from cascade_rl.plants.quadrotor import QuadrotorEnvConfig, QuadrotorInnerLoopConfig
-    from cascade_rl.training.checkpoint import load_eval_policy
+    from cascade_rl.policy.file import load_eval_policy
     with tempfile.TemporaryDirectory() as d:
         policy = load_eval_policy(save_test_policy(f"{d}/p.pt"))
     ics = evaluation_initial_states(get_plant("quadrotor"), n, 0)

@@ -8,13 +8,13 @@ from cascade_rl.config.settings import compose_settings
 from cascade_rl.evaluation.gain_grid import evaluate_gain_grid
 from cascade_rl.evaluation.rollout import evaluation_initial_states
 from cascade_rl.plants import get_plant
+from cascade_rl.policy.file import DeterministicPolicy
+from cascade_rl.policy.network import make_actor
 from cascade_rl.safety.confidence import (
     binomial_cdf,
     clopper_pearson_lower,
     clopper_pearson_upper,
 )
-from cascade_rl.training.checkpoint import DeterministicPolicy
-from cascade_rl.training.models import make_actor
 
 
 def test_closed_forms_and_the_defining_tail():

@@ -16,6 +16,8 @@ from cascade_rl.evaluation.rollout import evaluation_initial_states, rollout_rec
 from cascade_rl.plants import get_plant
 from cascade_rl.plants.quadrotor import QuadrotorEnvConfig, QuadrotorInnerLoopConfig
 from cascade_rl.plants.quadrotor import physics as quad
+from cascade_rl.policy.file import DeterministicPolicy
+from cascade_rl.policy.network import make_actor
 from cascade_rl.safety.confidence import clopper_pearson_lower, clopper_pearson_upper
 from cascade_rl.safety.coupling import (
     NO_MODEL_REASON,
@@ -26,8 +28,6 @@ from cascade_rl.safety.coupling import (
     kl_upper,
     log_coupling_ratio,
 )
-from cascade_rl.training.checkpoint import DeterministicPolicy
-from cascade_rl.training.models import make_actor
 
 QUAD = get_plant("quadrotor")
 GAINS = {"omega_n": [2.0, 3.0, 6.0, 12.0], "zeta": [0.2, 0.5, 0.7, 1.0]}

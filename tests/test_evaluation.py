@@ -30,8 +30,8 @@ from cascade_rl.evaluation.gain_grid import (
 )
 from cascade_rl.evaluation.rollout import evaluation_initial_states, rollout_records
 from cascade_rl.plants import BUILTIN, get_plant
-from cascade_rl.training.checkpoint import DeterministicPolicy, save_policy
-from cascade_rl.training.models import make_actor
+from cascade_rl.policy.file import DeterministicPolicy, save_policy
+from cascade_rl.policy.network import make_actor
 from cascade_rl.training.trainer import PPOLagrangianTrainer
 
 PLANTS = sorted(BUILTIN)

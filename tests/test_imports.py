@@ -1,6 +1,8 @@
 """The package's import structure: importing cascade_rl (every module of it) registers nothing
-in Hydra (the commands do that when they start), and no module of cascade_rl imports itself back
-through others at import time (the module-level import graph is acyclic)."""
+in Hydra (the commands do that when they start), no module of cascade_rl imports itself back
+through others at import time (the module-level import graph is acyclic), and the layers run one
+way: no import, function-local ones included, reaches a layer above its module's
+(``docs/concepts.md``, "Layers")."""
 
 from __future__ import annotations
 
@@ -50,12 +52,15 @@ def _import_time_statements(body):
             yield from _import_time_statements(node.body)
 
 
-def _imports(name: str, path: Path) -> set[str]:
+def _imports(name: str, path: Path, nodes=None) -> set[str]:
     """The cascade_rl modules that importing ``name`` executes (directly): each imported module
-    and its packages (their ``__init__`` runs too), except ``name``'s own packages."""
+    and its packages (their ``__init__`` runs too), except ``name``'s own packages. ``nodes``:
+    the import statements to read (default: those that run at import time)."""
     is_package = path.name == "__init__.py"
     targets = set()
-    for node in _import_time_statements(ast.parse(path.read_text()).body):
+    if nodes is None:
+        nodes = _import_time_statements(ast.parse(path.read_text()).body)
+    for node in nodes:
         if isinstance(node, ast.Import):
             found = [a.name for a in node.names]
         else:
@@ -72,6 +77,95 @@ def _imports(name: str, path: Path) -> set[str]:
                 targets.update(a for a in _ancestors(target) if a in MODULES)
     own = set(_ancestors(name)) | {name}
     return targets - own
+
+
+#: The layers, bottom to top: each a name and the modules it holds (a module and everything
+#: below it; the longest match decides). A module may import its own layer and those below.
+LAYERS = (
+    ("foundation", ("cascade_rl.config", "cascade_rl.config.checks", "cascade_rl.config.schema",
+                    "cascade_rl.config.memory", "cascade_rl.io", "cascade_rl.validation",
+                    "cascade_rl.tracking")),
+    ("parts", ("cascade_rl.transforms", "cascade_rl.safety", "cascade_rl.objectives")),
+    ("envs", ("cascade_rl.envs",)),
+    ("plants", ("cascade_rl.plants",)),
+    ("policy", ("cascade_rl.policy",)),
+    ("evaluation", ("cascade_rl.evaluation",)),
+    ("training", ("cascade_rl.training",)),
+    ("reporting", ("cascade_rl.reporting",)),
+    ("entry points", ("cascade_rl", "cascade_rl.cli", "cascade_rl.config.settings",
+                      "cascade_rl.config.reference", "cascade_rl.train", "cascade_rl.transfer",
+                      "cascade_rl.sweep", "cascade_rl.certify", "cascade_rl.report",
+                      "cascade_rl.main")),
+)
+#: Imports a layer allows that a module must still not make: the tensor step asks each
+#: transform for its part (``_tensor_step``) and imports none of them.
+FORBIDDEN = {"cascade_rl.envs.step": ("cascade_rl.transforms",)}
+
+
+def _layer(name: str) -> int:
+    """The index in :data:`LAYERS` of module ``name`` (its longest listed prefix)."""
+    best, found = -1, None
+    for i, (_, prefixes) in enumerate(LAYERS):
+        for prefix in prefixes:
+            if (name == prefix or name.startswith(prefix + ".")) and len(prefix) > best:
+                best, found = len(prefix), i
+    if found is None:
+        raise KeyError(f"{name} is in no layer of LAYERS: place it")
+    return found
+
+
+def _all_imports(name: str, path: Path) -> set[str]:
+    """The cascade_rl modules ``name`` imports anywhere (module level, functions, methods,
+    ``TYPE_CHECKING`` blocks), as :func:`_imports` names them."""
+    tree = ast.parse(path.read_text())
+    nodes = [n for n in ast.walk(tree) if isinstance(n, (ast.Import, ast.ImportFrom))]
+    return _imports(name, path, nodes)
+
+
+def _violations(modules: dict[str, Path]) -> list[str]:
+    """Every import that runs up a layer or is in :data:`FORBIDDEN`, as ``a -> b`` lines."""
+    found = []
+    for name, path in modules.items():
+        here = _layer(name)
+        for target in sorted(_all_imports(name, path)):
+            there = _layer(target)
+            if there > here:
+                found.append(f"{name} ({LAYERS[here][0]}) -> {target} ({LAYERS[there][0]})")
+            elif any(target == f or target.startswith(f + ".") for f in FORBIDDEN.get(name, ())):
+                found.append(f"{name} -> {target} (forbidden)")
+    return found
+
+
+def test_every_module_has_a_layer():
+    unplaced = []
+    for name in MODULES:
+        try:
+            _layer(name)
+        except KeyError:
+            unplaced.append(name)
+    assert not unplaced, unplaced
+
+
+def test_layers_run_one_way():
+    assert _violations(MODULES) == []
+
+
+def test_a_function_local_import_up_a_layer_is_caught(tmp_path):
+    """The check sees an import inside a function: a copy of the evaluation rollout that
+    imports the trainer lazily (the cycle the policy package removed) is refused."""
+    source = MODULES["cascade_rl.evaluation.rollout"].read_text()
+    broken = tmp_path / "rollout.py"
+    broken.write_text(source + "\n\ndef _late():\n"
+                      "    from cascade_rl.training.trainer import PPOLagrangianTrainer\n"
+                      "    return PPOLagrangianTrainer\n")
+    assert _violations({"cascade_rl.evaluation.rollout": broken}) == [
+        "cascade_rl.evaluation.rollout (evaluation) -> cascade_rl.training (training)",
+        "cascade_rl.evaluation.rollout (evaluation) -> cascade_rl.training.trainer (training)"]
+    step = tmp_path / "step.py"  # and the tensor step importing a transform it should ask
+    step.write_text(MODULES["cascade_rl.envs.step"].read_text()
+                    + "\nfrom cascade_rl.transforms.shaping import GoalShaping\n")
+    assert "cascade_rl.envs.step -> cascade_rl.transforms.shaping (forbidden)" in _violations(
+        {"cascade_rl.envs.step": step})
 
 
 def _cycle(graph: dict[str, set[str]]) -> list[str] | None:

@@ -23,11 +23,11 @@ from cascade_rl.evaluation.gain_grid import (
 from cascade_rl.evaluation.rollout import evaluation_initial_states
 from cascade_rl.plants import get_plant
 from cascade_rl.plants.motor_cart import MotorCartEnvConfig, MotorCartInnerLoopConfig
+from cascade_rl.policy.file import DeterministicPolicy, load_policy, save_policy
+from cascade_rl.policy.network import make_actor
 from cascade_rl.reporting import report
 from cascade_rl.safety import lipschitz_tv
 from cascade_rl.sweep import run_from_config as sweep_main
-from cascade_rl.training.checkpoint import DeterministicPolicy, load_policy, save_policy
-from cascade_rl.training.models import make_actor
 from cascade_rl.training.run import run as train_run
 from cascade_rl.training.trainer import actor_spec
 from cascade_rl.transfer import run_from_config as transfer_main
@@ -38,7 +38,7 @@ ENV = MotorCartEnvConfig(max_steps=30)
 
 
 def cart_actor_spec() -> dict:
-    """The cart's :func:`~cascade_rl.training.models.make_actor` arguments (default config)."""
+    """The cart's :func:`~cascade_rl.policy.network.make_actor` arguments (default config)."""
     return actor_spec(compose_settings("train", ["env=motor_cart"]))
 
 

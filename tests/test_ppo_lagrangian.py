@@ -4,7 +4,7 @@ from tensordict import TensorDict
 from torchrl.objectives.value.functional import generalized_advantage_estimate
 
 from cascade_rl.objectives import LagrangeMultiplier, PPOLagrangianLoss
-from cascade_rl.training.models import make_actor, make_critic
+from cascade_rl.policy.network import make_actor, make_critic
 
 
 def batch(n=3, t=10, seed=0):

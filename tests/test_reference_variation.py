@@ -12,7 +12,7 @@ from tensordict import TensorDict
 from cascade_rl.config import ConfigError, TrainConfig
 from cascade_rl.config.settings import compose, compose_settings, to_settings
 from cascade_rl.objectives import LagrangeMultiplier, PPOLagrangianLoss
-from cascade_rl.training.models import make_actor, make_critic
+from cascade_rl.policy.network import make_actor, make_critic
 from cascade_rl.training.trainer import (
     PPOLagrangianTrainer,
     multiplier_kwargs,

@@ -23,7 +23,7 @@ from policy_helpers import SMALL_TRAIN, save_test_policy, small_train_cfg
 
 from cascade_rl import train
 from cascade_rl.config.settings import compose
-from cascade_rl.training.checkpoint import load_checkpoint
+from cascade_rl.policy.file import load_checkpoint
 from cascade_rl.training.run import run
 from cascade_rl.training.run_lock import RunDirBusy, RunLock
 

@@ -22,14 +22,14 @@ from policy_helpers import save_test_policy, small_train_cfg
 import cascade_rl
 from cascade_rl.plants.motor_cart import MotorCartEnvConfig
 from cascade_rl.plants.quadrotor import QuadrotorEnvConfig
-from cascade_rl.training.checkpoint import (
+from cascade_rl.policy.file import (
     POLICY_FORMAT,
     load_checkpoint,
     load_eval_policy,
     load_policy,
     save_policy,
 )
-from cascade_rl.training.models import make_actor
+from cascade_rl.policy.network import make_actor
 
 
 class _RunsACommand:

@@ -32,9 +32,9 @@ from cascade_rl.plants.quadrotor import (
     QuadrotorInnerLoopConfig,
     make_closed_loop_env,
 )
+from cascade_rl.policy.file import load_eval_policy
 from cascade_rl.safety import analytic_alpha_beta
 from cascade_rl.sweep import run_from_config
-from cascade_rl.training.checkpoint import load_eval_policy
 
 QUAD = get_plant("quadrotor")
 WN, ZETA = [2.0, 2.0, 6.0, 6.0], [0.2, 0.5, 0.2, 0.5]
@@ -204,7 +204,7 @@ def test_eval_policy_acts_like_the_saved_policy(tmp_path):
     """load_eval_policy drops the unused log-prob: the actions are the same, bit for bit."""
     from tensordict import TensorDict
 
-    from cascade_rl.training.checkpoint import load_policy
+    from cascade_rl.policy.file import load_policy
 
     path = save_test_policy(tmp_path / "p.pt")
     obs = TensorDict({"observation": evaluation_initial_states(64)}, [64])

@@ -6,8 +6,8 @@ from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import TanhNormal
 
-from cascade_rl.training.models import make_actor
-from cascade_rl.training.tanh_normal import ScaledTanhNormal
+from cascade_rl.policy.distribution import ScaledTanhNormal
+from cascade_rl.policy.network import make_actor
 
 LOW, HIGH = torch.tensor([-5.0, -0.3]), torch.tensor([5.0, 0.1])
 
@@ -103,7 +103,7 @@ def test_make_actor_uses_it_and_matches_tanh_normal():
 
 
 def test_tensor_actor_gives_the_modules_values_and_refuses_other_policies():
-    from cascade_rl.training.models import TensorActor
+    from cascade_rl.policy.network import TensorActor
 
     actor = make_actor(LOW.tolist(), HIGH.tolist())
     obs = 4 * torch.randn(16, 4)

@@ -8,7 +8,7 @@ from policy_helpers import small_train_cfg
 from tensordict import TensorDict
 
 from cascade_rl.config import TrainConfig
-from cascade_rl.training.checkpoint import load_policy
+from cascade_rl.policy.file import load_policy
 from cascade_rl.training.run import run
 from cascade_rl.training.trainer import PPOLagrangianTrainer, discounted_cost_estimate
 

@@ -174,7 +174,7 @@ def test_asymmetric_output_bound_keeps_the_initial_policy_at_hover():
     spec = actor_spec(cfg)
     assert spec["action_low"] == pytest.approx([-5.0, -0.3])
     assert spec["action_high"] == pytest.approx([5.0, 0.1])
-    from cascade_rl.training.models import make_actor
+    from cascade_rl.policy.network import make_actor
 
     actor = make_actor(**spec)
     obs = get_plant("quadrotor").sample_initial_state((64,), torch.Generator().manual_seed(0))

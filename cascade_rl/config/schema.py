@@ -15,6 +15,7 @@ from typing import Any
 
 from cascade_rl.config.checks import ConfigError, check_choice, check_range
 from cascade_rl.config.checks import fail as _fail
+from cascade_rl.config.memory import check_grid_memory
 
 __all__ = [
     "PolicyConfig", "AlgoConfig", "LagrangianConfig", "CurriculumConfig", "ShapingConfig",
@@ -447,8 +448,6 @@ class EvaluationCommandConfig:
         _range("lyapunov_margin", self.lyapunov_margin, 0, 1, lo_open=True)
         _range("threads", self.threads, 1, 1024)
         _check_device(self.device)
-        from cascade_rl.evaluation.gain_grid import check_grid_memory
-
         try:  # refused before any work, not after the initial states and the reduced rollout
             check_grid_memory(self.eval.num_initial_states, self.env.max_steps)
         except ValueError as err:

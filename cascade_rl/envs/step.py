@@ -14,13 +14,16 @@ once (:meth:`TensorStep.check_step` then names the key, the envs and the step, a
 ``env.step`` does, see ``docs/bad_input.md``).
 
 Supported envs: a :class:`~cascade_rl.envs.CascadeEnvBase`, or one ``TransformedEnv`` over it
-whose transforms are :class:`~cascade_rl.transforms.InnerLoop` (any controller),
-:class:`~cascade_rl.transforms.ReferenceRateFilter`, :class:`~cascade_rl.transforms.CostSum`
-(on ``"cost"``), :class:`~cascade_rl.transforms.InitialStateCurriculum` (reset only) and the
-training-only :class:`~cascade_rl.transforms.LookaheadCost` and
-:class:`~cascade_rl.transforms.GoalShaping` (on ``"outer_state"``, ``"cost"``, before any
-``CostSum``), in an order ``env.step`` accepts. :func:`tensor_step` returns ``None`` for
-anything else, and the callers then take TorchRL's ``env.step``.
+whose transforms each have a tensor step of their own (``_tensor_step(env)`` returning a
+:class:`~cascade_rl.transforms.tensor_part.TensorPart`: the inner loops, the reference-rate
+filter, ``CostSum``, the curriculum and the training-only shaping define one) or are stock
+TorchRL observation transforms (:class:`~torchrl.envs.ObservationNorm`,
+:class:`~torchrl.envs.VecNorm` and ``VecNormV2`` with its statistics in the transform, each in
+place on observation outputs): those run through TorchRL itself (their ``_step``, as
+``env.step`` runs them) after the tensor step, eagerly, on a small TensorDict of the
+observations. :func:`tensor_step` returns ``None`` for anything else (another transform, a
+part whose inputs no later transform provides), and the callers then take TorchRL's
+``env.step``.
 """
 
 from __future__ import annotations
@@ -28,7 +31,8 @@ from __future__ import annotations
 from collections.abc import Mapping
 
 import torch
-from torchrl.envs import Compose, EnvBase, TransformedEnv
+from tensordict import TensorDict
+from torchrl.envs import Compose, EnvBase, ObservationNorm, TransformedEnv, VecNorm, VecNormV2
 
 from cascade_rl.envs.base import CascadeEnvBase
 from cascade_rl.validation import check_finite
@@ -36,50 +40,50 @@ from cascade_rl.validation import check_finite
 __all__ = ["TensorStep", "tensor_step"]
 
 
-def _parts(env: EnvBase):
-    """``(base, transforms)`` of a supported env, else ``None``."""
-    from cascade_rl.transforms import (
-        CostSum,
-        GoalShaping,
-        InitialStateCurriculum,
-        InnerLoop,
-        LookaheadCost,
-        ReferenceRateFilter,
-    )
+#: Stock TorchRL transforms served after the tensor step (observation-only, no inverse).
+STOCK_OBSERVATION_TRANSFORMS = (ObservationNorm, VecNorm, VecNormV2)
 
+
+def _is_stock_observation(t, observations: set) -> bool:
+    """Whether ``t`` is a stock observation transform acting in place on ``observations``."""
+    if not isinstance(t, STOCK_OBSERVATION_TRANSFORMS) or getattr(t, "stateful", True) is False:
+        return False  # a stateless VecNormV2 carries its statistics in the tensordict
+    if list(getattr(t, "in_keys_inv", None) or []) or list(t.in_keys) != list(t.out_keys):
+        return False
+    return bool(t.in_keys) and set(t.in_keys) <= observations
+
+
+def _parts(env: EnvBase):
+    """``(base, parts, stock)`` of a supported env (its transforms' tensor parts, in the
+    ``Compose``'s order, and its stock observation transforms), else ``None``."""
     if isinstance(env, CascadeEnvBase):
-        return env, []
+        return env, [], []
     if not isinstance(env, TransformedEnv) or not isinstance(env.base_env, CascadeEnvBase):
         return None
+    base = env.base_env
     transforms = list(env.transform) if isinstance(env.transform, Compose) else [env.transform]
-    kinds = (InnerLoop, ReferenceRateFilter, CostSum, InitialStateCurriculum, LookaheadCost,
-             GoalShaping)
-    summed = False
+    parts, others = [], []
     for t in transforms:
-        if isinstance(t, (LookaheadCost, GoalShaping)):
-            if summed or t.state_key != "outer_state" or getattr(t, "cost_key", "cost") != "cost":
-                return None  # a CostSum before it would sum the unshaped cost
-        summed = summed or isinstance(t, CostSum)
-        if type(t) not in kinds and not isinstance(t, (InnerLoop, ReferenceRateFilter)):
-            return None
-        if isinstance(t, CostSum) and list(t.in_keys) != ["cost"]:
-            return None
-        if isinstance(t, InitialStateCurriculum) and t.key != "outer_state":
-            return None
-    loops = [t for t in transforms if isinstance(t, InnerLoop)]
-    if len(loops) > 1:
+        hook = getattr(t, "_tensor_step", None)
+        part = hook(env) if hook is not None else None
+        if hook is not None and part is None:
+            return None  # a transform of ours, configured in a way the fast path does not run
+        (parts if part is not None else others).append(part if part is not None else t)
+    outputs = ["observation", *(k for p in parts for k in p.output_keys)]
+    if len(set(outputs)) != len(outputs) or sum(bool(p.action_outputs) for p in parts) > 1:
         return None
-    # the inverse path runs last to first: every controller input must exist when the loop runs
+    if not all(_is_stock_observation(t, set(outputs)) for t in others):
+        return None
+    # the inverse path runs last to first: every input a part reads must exist when it runs
     provided = set()
-    for t in reversed(transforms):
-        if isinstance(t, ReferenceRateFilter):
-            if t.action_key != "action":
-                return None
-            provided.add(t.estimate_key)
-        elif isinstance(t, InnerLoop):
-            if t.action_key != "action" or any(k not in provided for k in t.controller_keys):
-                return None
-    return env.base_env, transforms
+    for p in reversed(parts):
+        if any(k not in provided for k in p.needs):
+            return None
+        provided.update(p.provides)
+    values = {env.reward_key, "cost", *base.state_dims}  # what the forward parts may read
+    if env.reward_key != "reward" or any(k not in values for p in parts for k in p.reads):
+        return None
+    return base, parts, others
 
 
 class TensorStep:
@@ -96,10 +100,10 @@ class TensorStep:
             eager). Defaults to ``False``.
 
     Attributes:
-        state_keys (tuple of str): the carry's keys: the env's state entries, the filter's
-            and the controller's carried state and ``CostSum``'s running sums.
-        output_keys (tuple of str): ``"reward"``, ``"cost"``, ``"observation"`` and, on a
-            closed loop, the plant action and tracking error keys.
+        state_keys (tuple of str): the carry's keys: the env's state entries, then what its
+            transforms carry (a filter's and a controller's state, ``CostSum``'s running sums).
+        output_keys (tuple of str): ``"reward"``, ``"cost"``, ``"observation"`` and the
+            transforms' outputs (on a closed loop the plant action and tracking error keys).
 
     Examples:
         >>> from cascade_rl.plants.quadrotor import make_closed_loop_env
@@ -115,41 +119,22 @@ class TensorStep:
     """
 
     def __init__(self, env: EnvBase, *, compile: bool = False):
-        from cascade_rl.transforms import (
-            CostSum,
-            GoalShaping,
-            InnerLoop,
-            LookaheadCost,
-            ReferenceRateFilter,
-        )
-
-        parts = _parts(env)
-        if parts is None:
+        found = _parts(env)
+        if found is None:
             raise ValueError(f"TensorStep does not support this env ({type(env).__name__}): "
                              "use env.step")
         self.env = env
-        self.base, transforms = parts
-        self.filters = [t for t in reversed(transforms) if isinstance(t, ReferenceRateFilter)]
-        self.loop = next((t for t in transforms if isinstance(t, InnerLoop)), None)
-        self.sums = [t for t in transforms if isinstance(t, CostSum)]
-        # (transform, shapes the cost?) in the Compose's order
-        self.shapers = [(t, isinstance(t, LookaheadCost)) for t in transforms
-                        if isinstance(t, (LookaheadCost, GoalShaping))]
-        for f in self.filters:  # the filter clips to the policy-side bounds it reads from the env
-            if f._bounds is None:  # (normal tensors, even when built under inference_mode)
-                with torch.inference_mode(False):
-                    f._read_bounds(env.full_action_spec[f.action_key].clone())
+        self.base, parts, self.stock = found
+        self.inverse = [p for p in reversed(parts) if p.inverse is not None]  # run order
+        self.forward = [p for p in parts if p.forward is not None]
         keys = list(self.base.state_dims)
-        for f in self.filters:
-            keys += [f.rate_key, f.prev_key, f.init_key]
-        if self.loop is not None and self.loop.state_size:
-            keys.append(self.loop.controller_state_key)
-        keys += [k for s in self.sums for k in s.out_keys]
+        for p in [*self.inverse, *(p for p in parts if p.inverse is None)]:
+            keys += [k for k in p.carry_keys if k not in keys]
         self.state_keys = tuple(keys)
-        outputs = ["reward", "cost", "observation"]
-        if self.loop is not None:
-            outputs += [self.loop.plant_action_key, self.loop.tracking_error_key]
-        self.output_keys = tuple(outputs)
+        self.action_outputs = tuple(k for p in parts for k in p.action_outputs)
+        self.output_keys = ("reward", "cost", "observation",
+                            *(k for p in parts for k in p.output_keys))
+        self.stock_keys = tuple(dict.fromkeys(k for t in self.stock for k in t.in_keys))
         spec = env.full_action_spec["action"]
         self.action_shape, self.action_dtype = spec.shape, spec.dtype
         self.compiled = bool(compile)
@@ -188,48 +173,44 @@ class TensorStep:
                     base._noise_record = None
             draws = [torch.randn(shape, generator=base.rng, device=base.device)
                      for shape in self._noise_shapes]
-            return self._fn(dict(carry), action, draws)
-        return self._fn(dict(carry), action)
+            new, out, bad = self._fn(dict(carry), action, draws)
+        else:
+            new, out, bad = self._fn(dict(carry), action)
+        if self.stock:
+            out = self._stock_step(out)
+        return new, out, bad
+
+    def _stock_step(self, out: dict) -> dict:
+        """The stock observation transforms on the step's observations, through TorchRL (each
+        transform's ``_step``, in the ``Compose``'s order, as ``env.step`` runs them)."""
+        batch = self.env.batch_size
+        nxt = TensorDict({k: out[k] for k in self.stock_keys}, batch, device=self.env.device)
+        root = TensorDict({}, batch, device=self.env.device)
+        for t in self.stock:
+            nxt = t._step(root, nxt)
+        return {**out, **{k: nxt.get(k) for k in self.stock_keys}}
 
     def _step(self, carry: dict, action: torch.Tensor, noise: list | None = None):
         if noise is not None:  # pre-drawn process noise, read by the env's _noise hook
             self.base._noise_draws = list(noise)
         total = action.sum()
-        est = {}
-        new = {}
-        for f in self.filters:
-            e, ref = f.filter_step(action, carry[f.prev_key], carry[f.rate_key],
-                                   carry[f.init_key])
-            est[f.estimate_key] = e
-            new[f.rate_key], new[f.prev_key] = e, ref
-            new[f.init_key] = torch.zeros_like(carry[f.init_key])
-        out = {}
+        inputs, new, out = {}, {}, {}
         plant = action
-        if self.loop is not None:
-            loop = self.loop
-            cstate = carry[loop.controller_state_key] if loop.state_size else None
-            plant, error, cstate = loop.plant_action(
-                action, carry[loop.inner_state_key], [est[k] for k in loop.controller_keys],
-                cstate)
-            total = total + plant.sum()
-            if loop.state_size:
-                new[loop.controller_state_key] = cstate
-            out[loop.plant_action_key], out[loop.tracking_error_key] = plant, error
+        for p in self.inverse:  # last to first, as the inverse path runs
+            replaced = p.inverse(plant, carry, inputs, new, out)
+            if replaced is not None:
+                plant = replaced
+                total = total + plant.sum()
         state = {k: carry[k] for k in self.base.state_dims}
         next_state, reward, cost = self.base.step_tensors(state, plant)
         for v in next_state.values():
             total = total + v.sum()
         total = total + reward.sum()
         new.update(next_state)
-        for t, on_cost in self.shapers:  # in the Compose's order, as env.step applies them
-            if on_cost:
-                cost = t.shape_cost(next_state[t.state_key], cost)
-            else:
-                reward = t.shape_reward(next_state[t.state_key], reward)
-        for s in self.sums:
-            for k in s.out_keys:
-                new[k] = carry[k] + cost
-        out["reward"], out["cost"] = reward, cost
+        values = {**next_state, "reward": reward, "cost": cost}
+        for p in self.forward:  # first to last, as env.step's forward path runs
+            p.forward(carry, values, new)
+        out["reward"], out["cost"] = values["reward"], values["cost"]
         out["observation"] = self.base._observe(next_state)
         if noise is not None:
             self.base._noise_draws = None
@@ -244,8 +225,8 @@ class TensorStep:
         ...``, ``non-finite reward after step ...``) with ``at step {step}`` appended."""
         try:
             check_finite("action", action)
-            if self.loop is not None:
-                check_finite("action", out[self.loop.plant_action_key])
+            for k in self.action_outputs:
+                check_finite("action", out[k])
             for k in self.base.state_dims:
                 check_finite(f"state {k!r} after step", new[k])
             check_finite("reward after step", out["reward"])

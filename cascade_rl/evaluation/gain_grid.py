@@ -55,6 +55,7 @@ from pathlib import Path
 
 import torch
 
+from cascade_rl.config.memory import MAX_BYTES, check_grid_memory
 from cascade_rl.evaluation.rollout import episode_figures, rollout_records
 from cascade_rl.plants import CascadePlant, EnvConfig, InnerLoopConfig, get_plant
 from cascade_rl.safety import (
@@ -97,36 +98,8 @@ GRID_KEYS = (
     "bound_coupling", "bound_coupling_vacuous", "bound_coupling_reason", "bound_tv",
     "bound_tv_vacuous", "bound_tv_reason", "bound_tv_point",
 )
-#: Memory per env and step of :func:`evaluate_gain_grid` (records, float64 copies, bound
-#: terms), a generous estimate in bytes.
-BYTES_PER_ENV_STEP = 160
 #: Every key of a per-pair dict of :func:`evaluate_gain_grid`.
 PAIR_KEYS = GRID_KEYS + REDUCED_KEYS
-
-
-#: :func:`evaluate_gain_grid`'s default ``max_bytes``: the memory one gain pair may take.
-MAX_BYTES = 8 * 2**30
-
-
-def check_grid_memory(n: int, steps: int, max_bytes: int = MAX_BYTES) -> None:
-    """Refuses ``n`` initial conditions x ``steps`` steps when one gain pair's envs alone would
-    need more than ``max_bytes`` (the pairs run in chunks, so only one pair must fit).
-
-    Raises:
-        ValueError: with the estimate in GiB.
-
-    Examples:
-        >>> check_grid_memory(1_000_000, 200)
-        Traceback (most recent call last):
-        ...
-        ValueError: 1000000 initial conditions x 200 steps need about 29.8 GiB per gain pair \
-(allowed 8.0 GiB): lower eval.num_initial_states or env.max_steps
-    """
-    need = int(n) * int(steps) * BYTES_PER_ENV_STEP
-    if need > max_bytes:
-        raise ValueError(f"{n} initial conditions x {steps} steps need about "
-                         f"{need / 2**30:.1f} GiB per gain pair (allowed {max_bytes / 2**30:.1f} "
-                         "GiB): lower eval.num_initial_states or env.max_steps")
 
 
 def grid_keys(plant: CascadePlant) -> tuple[str, ...]:
@@ -350,8 +323,8 @@ def evaluate_gain_grid(
         loop went non-finite has ``diverged = True`` and ``failure_probability = 1.0``.
 
     Examples:
-        >>> from cascade_rl.training.models import make_actor
-        >>> from cascade_rl.training.checkpoint import DeterministicPolicy
+        >>> from cascade_rl.policy.network import make_actor
+        >>> from cascade_rl.policy.file import DeterministicPolicy
         >>> from cascade_rl.evaluation.rollout import evaluation_initial_states
         >>> from cascade_rl.plants.quadrotor import QuadrotorEnvConfig, QuadrotorInnerLoopConfig
         >>> pol = DeterministicPolicy(make_actor([-5.0, -0.1], [5.0, 0.1]))

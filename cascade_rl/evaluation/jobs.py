@@ -14,11 +14,11 @@ from pathlib import Path
 import torch
 
 from cascade_rl.config.schema import CertifyConfig, SweepConfig, TransferConfig
+from cascade_rl.evaluation.certify_csv import format_certify_csv
 from cascade_rl.evaluation.gain_grid import evaluate_gain_grid, run_settings, split_reduced
 from cascade_rl.evaluation.rollout import evaluation_initial_states
 from cascade_rl.io import atomic_write_json, atomic_write_text
 from cascade_rl.plants import get_plant
-from cascade_rl.reporting.console import format_certify_csv
 from cascade_rl.safety.certify import (
     ROUTES,
     certify_rows,

@@ -18,8 +18,8 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from cascade_rl.envs.base import OUTER_STATE
 from cascade_rl.envs.step import TensorStep, tensor_step
 from cascade_rl.plants import CascadePlant
-from cascade_rl.training.checkpoint import DeterministicPolicy
-from cascade_rl.training.models import TensorActor, actor_parts
+from cascade_rl.policy.file import DeterministicPolicy
+from cascade_rl.policy.network import TensorActor, actor_parts
 
 __all__ = ["evaluation_initial_states", "rollout_records", "episode_figures", "is_trained"]
 
@@ -124,8 +124,8 @@ def _record(record: dict, shape, t: int, values) -> None:
 
 
 def _deterministic_action(policy):
-    """``obs -> action`` of a :func:`~cascade_rl.training.models.make_actor` policy (or a policy
-    file's :class:`~cascade_rl.training.checkpoint.DeterministicPolicy` of one) under
+    """``obs -> action`` of a :func:`~cascade_rl.policy.network.make_actor` policy (or a policy
+    file's :class:`~cascade_rl.policy.file.DeterministicPolicy` of one) under
     ``ExplorationType.DETERMINISTIC`` on tensors — its network, then its distribution's
     deterministic sample, the value the module writes to ``"action"`` bit for bit, without the
     TensorDict plumbing and the log-prob it also computes — or ``None`` for another policy."""

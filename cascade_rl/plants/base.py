@@ -236,7 +236,7 @@ class CascadePlant(ABC):
         return float(self.action_bounds(env)[1][self.reference_index])
 
     def network_kwargs(self) -> dict:
-        """Observation size and scaling for :func:`~cascade_rl.training.models.make_actor` and
+        """Observation size and scaling for :func:`~cascade_rl.policy.network.make_actor` and
         ``make_critic``."""
         kw = {"obs_dim": self.obs_dim}
         if self.obs_loc is not None:

@@ -3,11 +3,9 @@
 
 from __future__ import annotations
 
-import csv
-import io
 import math
 
-from cascade_rl.safety.certify import TABLE_COLUMNS
+from cascade_rl.evaluation.certify_csv import format_certify_csv
 
 __all__ = ["format_pair", "format_certify_table", "format_certify_csv", "cost_margin_note"]
 
@@ -75,25 +73,3 @@ def format_certify_table(pairs: list[dict], gain_names: tuple[str, ...]) -> str:
                      f"{f(p['fitted_transfer_term'])} {f(p['fitted_delta_R'])}  "
                      f"{p['analytic_dominant']}/{p['fitted_dominant']}")
     return "\n".join(lines)
-
-
-def _cell(v) -> str:
-    if v is None:
-        return ""
-    if isinstance(v, bool):
-        return str(v).lower()
-    if isinstance(v, float):
-        return f"{v:.6g}"
-    return str(v)
-
-
-def format_certify_csv(pairs: list[dict], gain_names: tuple[str, ...]) -> str:
-    """The CSV text of ``certify.csv``: the gain names, then
-    :data:`~cascade_rl.safety.certify.TABLE_COLUMNS` (an empty cell is null)."""
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    cols = list(gain_names) + list(TABLE_COLUMNS)
-    w.writerow(cols)
-    for p in pairs:
-        w.writerow([_cell(p.get(c)) for c in cols])
-    return buf.getvalue()

@@ -16,7 +16,7 @@ variation part ``L/(1-alpha) beta D``, and reports ``delta_R`` for both routes o
 the data only). Where no positive ``delta_R`` exists it says why (no noise: ``L`` infinite; no
 contraction; saturation; or the transfer term alone exceeds the target) and which term
 dominates (``certify.csv``, columns :data:`TABLE_COLUMNS`, is
-:func:`cascade_rl.reporting.console.format_certify_csv`).
+:func:`cascade_rl.evaluation.certify_csv.format_certify_csv`).
 """
 
 from __future__ import annotations

@@ -38,9 +38,9 @@ from cascade_rl.evaluation.jobs import grid_pairs
 from cascade_rl.evaluation.rollout import evaluation_initial_states
 from cascade_rl.io import atomic_write_json
 from cascade_rl.plants import get_plant
+from cascade_rl.policy.file import load_eval_policy
 from cascade_rl.safety.certify import certify_rows, l_unit, pair_message, summary_message
 from cascade_rl.tracking import finish, log_metrics, make_logger
-from cascade_rl.training.checkpoint import load_eval_policy
 
 __all__ = ["NO_NOISE_MESSAGE", "check_certifiable", "certification_gains", "round_record",
            "run_certified"]

@@ -19,7 +19,7 @@ from torchrl.envs import EnvBase
 from torchrl.modules.distributions.utils import sample_and_log_prob
 
 from cascade_rl.envs.step import TensorStep, tensor_step
-from cascade_rl.training.models import TensorActor, actor_parts
+from cascade_rl.policy.network import TensorActor, actor_parts
 
 __all__ = ["EpisodeCollector", "episode_collector"]
 
@@ -30,7 +30,7 @@ class EpisodeCollector:
     Args:
         env (EnvBase): a batch-locked env of batch ``[N]`` with a :class:`TensorStep` and a
             fixed horizon ``max_steps`` (``done`` only at ``T``).
-        actor: a :func:`~cascade_rl.training.models.make_actor` policy.
+        actor: a :func:`~cascade_rl.policy.network.make_actor` policy.
 
     Keyword Args:
         compile (bool): compile the env step (``torch.compile(fullgraph=True)``).

@@ -25,10 +25,10 @@ from cascade_rl.io import atomic_save
 from cascade_rl.objectives.lagrangian import LagrangeMultiplier
 from cascade_rl.objectives.ppo_lagrangian import PPOLagrangianLoss
 from cascade_rl.plants import get_plant
+from cascade_rl.policy.file import load_checkpoint, save_policy
+from cascade_rl.policy.network import GaussianHead, make_actor, make_critic
 from cascade_rl.tracking import flatten_config
-from cascade_rl.training.checkpoint import load_checkpoint, save_policy
 from cascade_rl.training.collect import episode_collector
-from cascade_rl.training.models import GaussianHead, make_actor, make_critic
 from cascade_rl.transforms import CostSum, GoalShaping, InitialStateCurriculum, LookaheadCost
 
 __all__ = ["PPOLagrangianTrainer", "discounted_cost_estimate", "make_reduced_env",
@@ -97,7 +97,7 @@ def shaping_transforms(cfg: TrainConfig, plant, anchor: list[float]) -> list:
 
 
 def actor_spec(cfg: TrainConfig) -> dict:
-    """:func:`~cascade_rl.training.models.make_actor` keyword arguments (saved with the policy):
+    """:func:`~cascade_rl.policy.network.make_actor` keyword arguments (saved with the policy):
     the env's action bounds, tightened by ``actor.output_bound``, the networks' sizes and the
     plant's observation scaling.
 

@@ -10,6 +10,8 @@ from torchrl.data import Composite
 from torchrl.envs.transforms import RewardSum
 from torchrl.envs.transforms.utils import _get_reset
 
+from cascade_rl.transforms.tensor_part import TensorPart
+
 __all__ = ["CostSum"]
 
 
@@ -38,6 +40,18 @@ class CostSum(RewardSum):
     def __init__(self, in_keys: Sequence[NestedKey] = ("cost",),
                  out_keys: Sequence[NestedKey] = ("episode_cost",)):
         super().__init__(in_keys=list(in_keys), out_keys=list(out_keys))
+
+    def _tensor_step(self, env) -> TensorPart:
+        """Its part of the tensor step (:class:`~cascade_rl.transforms.tensor_part.TensorPart`):
+        each running sum carried and increased by its entry's post-step value."""
+        pairs = list(zip(self.in_keys, self.out_keys, strict=True))
+
+        def forward(carry, values, new):
+            for in_key, out_key in pairs:
+                new[out_key] = carry[out_key] + values[in_key]
+
+        return TensorPart(carry_keys=tuple(self.out_keys), reads=tuple(self.in_keys),
+                          forward=forward)
 
     def _in_spec(self, in_key):
         """The parent's observation spec of ``in_key`` (a named error when there is none)."""

@@ -10,6 +10,7 @@ from tensordict.utils import NestedKey, expand_as_right
 from torchrl.envs.transforms import Transform
 
 from cascade_rl.transforms.inner_loop import _deep_clone
+from cascade_rl.transforms.tensor_part import TensorPart
 
 __all__ = ["InitialStateCurriculum"]
 
@@ -63,6 +64,10 @@ class InitialStateCurriculum(Transform):
         if not 0.0 <= value <= 1.0:
             raise ValueError(f"weight must be in [0, 1], got {value}")
         self._weight = value
+
+    def _tensor_step(self, env) -> TensorPart:
+        """Its part of the tensor step: none (it acts on resets, which ``env.reset`` runs)."""
+        return TensorPart()
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase):
         if self._weight == 0.0:

@@ -21,6 +21,7 @@ from torchrl.data import Bounded, Composite, TensorSpec, Unbounded
 from torchrl.envs.transforms import Transform
 
 from cascade_rl.transforms.controller import InnerLoopController
+from cascade_rl.transforms.tensor_part import TensorPart
 from cascade_rl.validation import check_finite
 
 __all__ = ["InnerLoop"]
@@ -221,6 +222,29 @@ class InnerLoop(Transform):
         else:
             plant = torch.cat((u, feed), -1).index_select(-1, self._assemble)
         return plant, (take(x, self._tracked_sl, self._tracked_idx) - ref).abs(), state
+
+    def _tensor_step(self, env) -> TensorPart | None:
+        """Its part of the tensor step (:class:`~cascade_rl.transforms.tensor_part.TensorPart`):
+        :meth:`plant_action` on the carried inner state (and controller state); the plant
+        action replaces the action on its way to the env."""
+        if self.action_key != "action":
+            return None
+
+        def inverse(action, carry, inputs, new, out):
+            cstate = carry[self.controller_state_key] if self.state_size else None
+            plant, error, cstate = self.plant_action(
+                action, carry[self.inner_state_key], [inputs[k] for k in self.controller_keys],
+                cstate)
+            if self.state_size:
+                new[self.controller_state_key] = cstate
+            out[self.plant_action_key], out[self.tracking_error_key] = plant, error
+            return plant
+
+        return TensorPart(
+            carry_keys=(self.controller_state_key,) if self.state_size else (),
+            needs=tuple(self.controller_keys),
+            output_keys=(self.plant_action_key, self.tracking_error_key),
+            action_outputs=(self.plant_action_key,), inverse=inverse)
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase):
         next_tensordict.set(self.plant_action_key, tensordict.get(self.plant_action_key))

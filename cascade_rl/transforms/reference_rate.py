@@ -12,6 +12,7 @@ from torchrl.data import Binary, Composite, Unbounded
 from torchrl.envs.transforms import Transform
 
 from cascade_rl.transforms.inner_loop import _deep_clone, as_slice, take
+from cascade_rl.transforms.tensor_part import TensorPart
 from cascade_rl.validation import check_positive
 
 __all__ = ["ReferenceRateFilter"]
@@ -146,6 +147,25 @@ class ReferenceRateFilter(Transform):
         raw = (ref - prev) / self.dt
         est = self.a_f * rate + (1.0 - self.a_f) * raw
         return est, ref
+
+    def _tensor_step(self, env) -> TensorPart | None:
+        """Its part of the tensor step (:class:`~cascade_rl.transforms.tensor_part.TensorPart`):
+        :meth:`filter_step` on the carried ``rate``/``prev``/``init``; provides the estimate."""
+        if self.action_key != "action":
+            return None
+        if self._bounds is None:  # the bounds _inv_call would read (normal tensors, even when
+            with torch.inference_mode(False):  # the step is built under inference_mode)
+                self._read_bounds(env.full_action_spec[self.action_key].clone())
+
+        def inverse(action, carry, inputs, new, out):
+            est, ref = self.filter_step(action, carry[self.prev_key], carry[self.rate_key],
+                                        carry[self.init_key])
+            inputs[self.estimate_key] = est
+            new[self.rate_key], new[self.prev_key] = est, ref
+            new[self.init_key] = torch.zeros_like(carry[self.init_key])
+
+        return TensorPart(carry_keys=(self.rate_key, self.prev_key, self.init_key),
+                          provides=(self.estimate_key,), inverse=inverse)
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase):
         next_tensordict.set(self.rate_key, tensordict.get(self.estimate_key))

@@ -25,6 +25,7 @@ from tensordict.utils import NestedKey
 from torchrl.envs.transforms import Transform
 
 from cascade_rl.transforms.inner_loop import _deep_clone
+from cascade_rl.transforms.tensor_part import TensorPart
 from cascade_rl.validation import check_positive
 
 __all__ = ["LookaheadCost", "GoalShaping"]
@@ -87,6 +88,14 @@ class LookaheadCost(Transform):
         ahead = (x + self.horizon * v > self.x_max - self.margin).to(cost.dtype)
         return torch.maximum(cost, ahead)
 
+    def _tensor_step(self, env) -> TensorPart:
+        """Its part of the tensor step (:class:`~cascade_rl.transforms.tensor_part.TensorPart`):
+        :meth:`shape_cost` on the post-step state."""
+        def forward(carry, values, new):
+            values[self.cost_key] = self.shape_cost(values[self.state_key], values[self.cost_key])
+
+        return TensorPart(reads=(self.state_key, self.cost_key), forward=forward)
+
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase
               ) -> TensorDictBase:
         next_tensordict.set(self.cost_key, self.shape_cost(next_tensordict.get(self.state_key),
@@ -143,6 +152,16 @@ class GoalShaping(Transform):
         p = state.index_select(-1, self.index.to(state.device))
         dist = (p - self.target.to(state.device)).norm(dim=-1, keepdim=True)
         return reward - self.coeff * dist.to(reward.dtype)
+
+    def _tensor_step(self, env) -> TensorPart:
+        """Its part of the tensor step (:class:`~cascade_rl.transforms.tensor_part.TensorPart`):
+        :meth:`shape_reward` on the post-step state."""
+        key = env.reward_key
+
+        def forward(carry, values, new):
+            values[key] = self.shape_reward(values[self.state_key], values[key])
+
+        return TensorPart(reads=(self.state_key, key), forward=forward)
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase
               ) -> TensorDictBase:

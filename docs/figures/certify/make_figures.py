@@ -34,7 +34,7 @@ def reduced_d(policy: str) -> float:
     )
     from cascade_rl.plants import get_plant
     from cascade_rl.plants.quadrotor import QuadrotorEnvConfig
-    from cascade_rl.training.checkpoint import load_eval_policy
+    from cascade_rl.policy.file import load_eval_policy
 
     plant = get_plant("quadrotor")
     env = plant.make_reduced_env(QuadrotorEnvConfig(), 100, cost_margin=0.0, seed=2024)

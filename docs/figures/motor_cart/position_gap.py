@@ -22,7 +22,7 @@ from cascade_rl.config.settings import compose_settings
 from cascade_rl.evaluation.jobs import grid_pairs
 from cascade_rl.evaluation.rollout import evaluation_initial_states
 from cascade_rl.plants import get_plant
-from cascade_rl.training.checkpoint import load_policy
+from cascade_rl.policy.file import load_policy
 
 
 @torch.inference_mode()
