@@ -183,3 +183,88 @@ def test_compile_switch_is_typed_and_trains(tmp_path):
     m_eager, m_fast = eager.step(), fast.step()
     for k in ("train/episode_return", "train/episode_cost", "train/discounted_cost"):
         assert m_fast[k] == pytest.approx(m_eager[k], rel=1e-4, abs=1e-5), k
+
+
+# --------------------------------------------------------- stock observation transforms
+def _obs_norm():
+    from torchrl.envs import ObservationNorm
+
+    return ObservationNorm(loc=torch.tensor([4.0, 0.5, 5.0, -0.5]),
+                           scale=torch.tensor([3.0, 2.0, 4.0, 1.5]), in_keys=["observation"])
+
+
+def _vec_norm():
+    from torchrl.envs import VecNorm
+
+    return VecNorm(in_keys=["observation"], new_api=True)  # statistics updated at every step
+
+
+def _stock(make, stock):
+    """``make()``'s env with the stock observation transforms ``stock()`` appended, as TorchRL's
+    PPO recipe wraps its env (an outer ``TransformedEnv``, unwrapped into one ``Compose``)."""
+    from torchrl.envs import Compose, TransformedEnv
+
+    return TransformedEnv(make(), Compose(*(s() for s in stock)), auto_unwrap=True)
+
+
+STOCK = {"obs_norm": (_obs_norm,), "vec_norm": (_vec_norm,), "both": (_obs_norm, _vec_norm)}
+
+
+@pytest.mark.parametrize("stock", list(STOCK), ids=list(STOCK))
+@pytest.mark.parametrize("make", [closed, lambda: closed(0.3), reduced],
+                         ids=["closed", "closed_noise", "reduced"])
+def test_tensor_step_serves_stock_observation_transforms_bit_identically(make, stock):
+    """Twin envs (the stock transforms keep running statistics): one steps through env.step,
+    the other through its TensorStep; three episodes of 4 steps, each from a fresh reset."""
+    theirs, mine = _stock(make, STOCK[stock]), _stock(make, STOCK[stock])
+    step = tensor_step(mine)
+    assert step is not None and len(step.stock) == len(STOCK[stock])
+    theirs.set_seed(7)
+    mine.set_seed(7)
+    acts = actions(steps=12)
+    for episode in range(3):
+        td, ref = theirs.reset(), mine.reset()
+        assert torch.equal(td["observation"], ref["observation"])
+        carry = step.carry(ref)
+        for a in acts[4 * episode:4 * episode + 4]:
+            td = theirs.step(td.set("action", a))["next"]
+            carry, out, bad = step(carry, a)
+            assert not bool(bad)
+            assert torch.equal(out["observation"], td["observation"])
+            assert not torch.equal(out["observation"], mine.base_env._observe(
+                {k: carry[k] for k in mine.base_env.state_dims}))  # normalized indeed
+            for k, v in {**carry, **out}.items():
+                assert torch.equal(v, td.get(k)), k
+
+
+def test_stock_transform_on_a_key_the_step_does_not_output_has_no_tensor_step():
+    from torchrl.envs import ObservationNorm, TransformedEnv, VecNorm
+
+    odd = ObservationNorm(loc=0.0, scale=2.0, in_keys=["reward"])
+    assert tensor_step(TransformedEnv(reduced(), odd)) is None
+    stateless = VecNorm(in_keys=["observation"], new_api=True, stateful=False)
+    assert tensor_step(TransformedEnv(reduced(), stateless)) is None
+
+
+def test_episode_collector_serves_stock_observation_transforms(tmp_path):
+    """The collector on the trainer's env plus ObservationNorm and VecNorm equals TorchRL's
+    Collector on a twin env, batch for batch."""
+    from torchrl.envs import Compose, TransformedEnv
+
+    def env_of(trainer):
+        return TransformedEnv(trainer.env, Compose(_obs_norm(), _vec_norm()), auto_unwrap=True)
+
+    a, b = (PPOLagrangianTrainer(small_train_cfg(), tmp_path / n) for n in "ab")
+    env_a, env_b = env_of(a), env_of(b)
+    mine = EpisodeCollector(env_b, b.actor)
+    theirs = iter(Collector(env_a, a.actor, frames_per_batch=a.frames_per_batch,
+                            total_frames=-1, reset_at_each_iter=True,
+                            auto_register_policy_transforms=False))
+    for k in range(2):
+        a._seed_iteration(k)
+        x = next(theirs)
+        b._seed_iteration(k)
+        y = mine.collect()
+        assert set(x.keys(True, True)) == set(y.keys(True, True))
+        for key in x.keys(True, True):
+            assert torch.equal(x.get(key), y.get(key)), key

@@ -13,8 +13,9 @@ plant action, next state and reward is not finite"); the caller accumulates it a
 once (:meth:`TensorStep.check_step` then names the key, the envs and the step, as
 ``env.step`` does, see ``docs/bad_input.md``).
 
-Supported envs: a :class:`~cascade_rl.envs.CascadeEnvBase`, or one ``TransformedEnv`` over it
-whose transforms each have a tensor step of their own (``_tensor_step(env)`` returning a
+Supported envs: a :class:`~cascade_rl.envs.CascadeEnvBase`, or a ``TransformedEnv`` over it
+(nested ones run as one ``Compose``, inner transforms first) whose transforms each have a tensor
+step of their own (``_tensor_step(env)`` returning a
 :class:`~cascade_rl.transforms.tensor_part.TensorPart`: the inner loops, the reference-rate
 filter, ``CostSum``, the curriculum and the training-only shaping define one) or are stock
 TorchRL observation transforms (:class:`~torchrl.envs.ObservationNorm`,
@@ -56,16 +57,18 @@ def _is_stock_observation(t, observations: set) -> bool:
 def _parts(env: EnvBase):
     """``(base, parts, stock)`` of a supported env (its transforms' tensor parts, in the
     ``Compose``'s order, and its stock observation transforms), else ``None``."""
-    if isinstance(env, CascadeEnvBase):
-        return env, [], []
-    if not isinstance(env, TransformedEnv) or not isinstance(env.base_env, CascadeEnvBase):
+    levels = []  # (env, its transforms), innermost first: nested TransformedEnvs run as one
+    base = env
+    while isinstance(base, TransformedEnv):
+        t = base.transform
+        levels.insert(0, (base, list(t) if isinstance(t, Compose) else [t]))
+        base = base.base_env
+    if not isinstance(base, CascadeEnvBase):
         return None
-    base = env.base_env
-    transforms = list(env.transform) if isinstance(env.transform, Compose) else [env.transform]
     parts, others = [], []
-    for t in transforms:
+    for level, t in ((level, t) for level, ts in levels for t in ts):
         hook = getattr(t, "_tensor_step", None)
-        part = hook(env) if hook is not None else None
+        part = hook(level) if hook is not None else None
         if hook is not None and part is None:
             return None  # a transform of ours, configured in a way the fast path does not run
         (parts if part is not None else others).append(part if part is not None else t)

@@ -6,7 +6,10 @@ fixed horizon ``T`` — one whole episode per env, the same keys, shapes, dtypes
 for bit (``tests/test_compile.py``) — by stepping the env's
 :class:`~cascade_rl.envs.TensorStep` and sampling the actor's own distribution on tensors, into
 storage allocated once. The same random draws are made in the same order (the env's reset, the
-policy's normal draws from the global generator), so a run's metrics do not change.
+policy's normal draws from the global generator), so a run's metrics do not change. An env with
+stock TorchRL observation transforms (``ObservationNorm``, ``VecNorm``: run through TorchRL by
+the tensor step) also gets the resets TorchRL's ``Collector`` makes beside the batch's (when
+built, and of the envs done at ``T``), so running statistics count the same observations.
 """
 
 from __future__ import annotations
@@ -50,6 +53,8 @@ class EpisodeCollector:
         self.policy = TensorActor(actor)
         self.steps = int(stepper.base.max_steps)
         self.batches = 0
+        if stepper.stock:  # as TorchRL's Collector, which resets the env when it is built
+            env.reset()
 
     def __iter__(self) -> Iterator[TensorDict]:
         while True:
@@ -108,6 +113,8 @@ class EpisodeCollector:
             step_count, done = next_count, next_done
         if bool(bad):  # the one host sync of the checks: name the first bad step
             self._raise_first_bad(root, nxt)
+        if stepper.stock:  # TorchRL's Collector resets the envs that are done at T (a stock
+            env.reset()  # transform's running statistics count that reset's observations)
         # TorchRL's numbering: ids 0..n-1 at construction, each batch a fresh n after the reset
         # and another n after the episodes end at T
         first = n * (1 + 2 * self.batches)
