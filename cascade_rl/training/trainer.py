@@ -1,4 +1,9 @@
-"""PPO-Lagrangian training on the reduced-order model: the loop ``cascade_rl.train`` runs."""
+"""PPO-Lagrangian training on the reduced-order model: the loop ``cascade_rl.train`` runs.
+
+The trainer's parts are built by :mod:`cascade_rl.training.building` (env, networks'
+spec, multiplier, collector); the reference-variation constraint is
+:mod:`cascade_rl.training.reference_constraint`. Their names are re-exported here.
+"""
 
 from __future__ import annotations
 
@@ -8,10 +13,7 @@ from dataclasses import asdict
 from pathlib import Path
 
 import torch
-from tensordict import TensorDict, TensorDictBase
-from torchrl.collectors import Collector
-from torchrl.envs import Compose, EnvBase, TransformedEnv
-from torchrl.envs.utils import ExplorationType, set_exploration_type
+from tensordict import TensorDictBase
 
 from cascade_rl.config.checks import ConfigError
 from cascade_rl.config.schema import TrainConfig
@@ -28,11 +30,19 @@ from cascade_rl.plants import get_plant
 from cascade_rl.policy.file import load_checkpoint, save_policy
 from cascade_rl.policy.network import GaussianHead, make_actor, make_critic
 from cascade_rl.tracking import flatten_config
-from cascade_rl.training.collect import episode_collector
-from cascade_rl.transforms import CostSum, GoalShaping, InitialStateCurriculum, LookaheadCost
+from cascade_rl.training.building import (
+    actor_spec,
+    make_collector,
+    make_reduced_env,
+    make_training_env,
+    multiplier_kwargs,
+    shaping_transforms,
+)
+from cascade_rl.training.reference_constraint import ReferenceConstraint, reference_increments
 
 __all__ = ["PPOLagrangianTrainer", "discounted_cost_estimate", "make_reduced_env",
-           "multiplier_kwargs", "reference_increments", "actor_spec", "config_changes"]
+           "multiplier_kwargs", "reference_increments", "actor_spec", "config_changes",
+           "shaping_transforms"]
 
 #: Config keys a resumed run may change (they do not change what is trained).
 RESUMABLE_KEYS = ("resume", "resume_allow_changes", "checkpoint", "progress", "checkpoint_every",
@@ -58,111 +68,6 @@ def config_changes(stored: dict, current: dict) -> dict:
                                                  for r in RESUMABLE_KEYS)}
 
 
-def make_reduced_env(cfg: TrainConfig, num_envs: int, *, cost_margin: float,
-                     seed: int) -> EnvBase:
-    """The reduced env of ``cfg.env`` (plant ``cfg.env.plant``) with ``num_envs`` rows."""
-    return get_plant(cfg.env.plant).make_reduced_env(cfg.env, num_envs, cost_margin=cost_margin,
-                                                     seed=seed, device=cfg.device)
-
-
-def shaping_transforms(cfg: TrainConfig, plant, anchor: list[float]) -> list:
-    """The training env's task shaping (``cfg.shaping``): a :class:`LookaheadCost` and/or a
-    :class:`GoalShaping` (none when both are off).
-
-    Raises:
-        ConfigError: shaping asked of a plant without the ``wall``/``goal_index`` it needs, or a
-            ``goal_target`` of the wrong length.
-    """
-    s, out = cfg.shaping, []
-    if s.lookahead > 0:
-        if plant.wall is None:
-            raise ConfigError(f"invalid config value shaping.lookahead={s.lookahead!r}: allowed "
-                              f"0 for {plant.name} (the plant declares no wall)")
-        pos, vel, x_max = plant.wall
-        out.append(LookaheadCost(pos, vel, x_max, horizon=s.lookahead,
-                                 margin=cfg.env.cost_margin))
-    if s.goal_coeff > 0:
-        if plant.goal_index is None:
-            raise ConfigError(f"invalid config value shaping.goal_coeff={s.goal_coeff!r}: "
-                              f"allowed 0 for {plant.name} (the plant declares no goal entries)")
-        index = list(plant.goal_index)
-        target = ([anchor[i] for i in index] if s.goal_target is None
-                  else list(s.goal_target))
-        if len(target) != len(index):
-            raise ConfigError(f"invalid config value shaping.goal_target={s.goal_target!r}: "
-                              f"allowed {len(index)} finite numbers (the goal entries {index} of "
-                              f"{plant.name}'s outer state) or null")
-        out.append(GoalShaping(index, target, coeff=s.goal_coeff))
-    return out
-
-
-def actor_spec(cfg: TrainConfig) -> dict:
-    """:func:`~cascade_rl.policy.network.make_actor` keyword arguments (saved with the policy):
-    the env's action bounds, tightened by ``actor.output_bound``, the networks' sizes and the
-    plant's observation scaling.
-
-    Raises:
-        ConfigError: ``actor.output_bound`` does not have one entry per action entry.
-    """
-    plant = get_plant(cfg.env.plant)
-    low, high = plant.policy_bounds(cfg.env, cfg.actor.output_bound, cfg.actor.output_low)
-    return {"action_low": low, "action_high": high, "hidden": list(cfg.actor.hidden),
-            "activation": cfg.actor.activation, "init_log_std": cfg.actor.init_log_std,
-            **plant.network_kwargs()}
-
-
-def multiplier_kwargs(cfg: TrainConfig) -> dict:
-    """:class:`LagrangeMultiplier` arguments: ``cfg.lagrangian``'s, plus with
-    ``constraint.kind="lagrangian"`` a second constraint ``D <= constraint.d_max`` (dual ascent
-    with the constraint's own steps; in PID mode ``ki = constraint.lr``, ``kp = kd = 0``, which
-    is dual ascent with that step).
-
-    Examples:
-        >>> cfg = TrainConfig()
-        >>> cfg.constraint.kind, cfg.constraint.d_max = "lagrangian", 0.05
-        >>> kw = multiplier_kwargs(cfg)
-        >>> kw["delta"], kw["lambda_0"], kw["lr"]
-        ([0.025, 0.05], [1.0, 0.0], [0.02, 0.05])
-    """
-    lg, con = cfg.lagrangian, cfg.constraint
-    kw = {"delta": lg.delta, "lambda_0": lg.lambda_0, "mode": lg.mode, "lr": lg.lr,
-          "lr_up": lg.lr_up, "lambda_max": lg.lambda_max, "kp": lg.kp, "ki": lg.ki, "kd": lg.kd,
-          "ema_alpha_p": lg.ema_alpha_p, "ema_alpha_d": lg.ema_alpha_d}
-    if con.kind != "lagrangian":
-        return kw
-    pair = {"delta": con.d_max, "lambda_0": con.lambda_0, "lr": con.lr, "kp": 0.0,
-            "ki": con.lr, "kd": 0.0, "ema_alpha_p": 0.0, "ema_alpha_d": 0.0}
-    out = {k: [kw[k], v] for k, v in pair.items()}
-    out["mode"] = lg.mode
-    out["lr_up"] = [lg.lr if lg.lr_up is None else lg.lr_up,
-                    con.lr if con.lr_up is None else con.lr_up]
-    out["normalize"] = [False, bool(con.normalize)]
-    out["lambda_max"] = None if lg.lambda_max is None and con.lambda_max is None else [
-        math.inf if v is None else v for v in (lg.lambda_max, con.lambda_max)]
-    return out
-
-
-def reference_increments(reference: torch.Tensor,
-                         traj_ids: torch.Tensor | None = None) -> torch.Tensor:
-    """Per-step reference variation ``|r_t - r_{t-1}|`` along the last dim ``[..., T]``.
-
-    0 at ``t = 0`` and wherever ``traj_ids`` changes (a new episode starts), so that the sum over
-    an episode is its ``sum_{t>=1} |r_t - r_{t-1}|`` (Theorem 1's ``D`` before the expectation).
-
-    Examples:
-        >>> reference_increments(torch.tensor([[0.0, 0.1, -0.1, -0.1]]))
-        tensor([[0.0000, 0.1000, 0.2000, 0.0000]])
-        >>> reference_increments(torch.tensor([0.0, 0.1, 0.5]), torch.tensor([0, 0, 1]))
-        tensor([0.0000, 0.1000, 0.0000])
-    """
-    inc = torch.zeros_like(reference)
-    inc[..., 1:] = (reference[..., 1:] - reference[..., :-1]).abs()
-    if traj_ids is not None:
-        new = traj_ids[..., 1:] != traj_ids[..., :-1]
-        inc[..., 1:] = torch.where(new, torch.zeros_like(inc[..., 1:]), inc[..., 1:])
-    return inc
-
-
 def discounted_cost_estimate(cost: torch.Tensor, gamma: float) -> torch.Tensor:
     """The paper's ``C = mean over episodes of (1/T) sum_t gamma^t c_t``.
 
@@ -179,8 +84,12 @@ def discounted_cost_estimate(cost: torch.Tensor, gamma: float) -> torch.Tensor:
     return (cost * weights).sum(-1).mean() / t
 
 
-class PPOLagrangianTrainer:
+class PPOLagrangianTrainer(ReferenceConstraint):
     """Owns the env, models, loss, optimisers and multiplier of one training run.
+
+    Built from the config by :mod:`~cascade_rl.training.building`'s functions; the
+    reference-variation control (``cfg.constraint``) is
+    :class:`~cascade_rl.training.reference_constraint.ReferenceConstraint`'s.
 
     Each iteration collects exactly one episode per env (``frames_per_batch = num_envs * T``,
     envs reset at each batch), so the multiplier's cost estimate is over whole episodes. Every
@@ -198,18 +107,7 @@ class PPOLagrangianTrainer:
         torch.manual_seed(cfg.seed)
         e, p, a = cfg.env, cfg.actor, cfg.algo
         self.plant = plant = get_plant(e.plant)
-        anchor = cfg.curriculum.anchor
-        anchor = list(plant.curriculum_anchor) if anchor is None else list(anchor)
-        if len(anchor) != plant.obs_dim:
-            raise ConfigError(
-                f"invalid config value curriculum.anchor={anchor!r}: allowed {plant.obs_dim} "
-                f"finite numbers (the outer state of {plant.name}) or null"
-            )
-        base = make_reduced_env(cfg, e.num_envs, cost_margin=e.cost_margin, seed=cfg.seed)
-        self.curriculum = InitialStateCurriculum(anchor, weight=0.0)
-        # the per-episode cost sum ("episode_cost") is what the cost metrics read
-        self.env: EnvBase = TransformedEnv(base, Compose(
-            self.curriculum, *shaping_transforms(cfg, plant, anchor), CostSum()))
+        self.env, self.curriculum = make_training_env(cfg, plant)
         self.eval_env = make_reduced_env(cfg, cfg.eval.num_initial_states, cost_margin=0.0,
                                          seed=cfg.seed)
         self.eval_states = evaluation_initial_states(plant, cfg.eval.num_initial_states,
@@ -236,15 +134,7 @@ class PPOLagrangianTrainer:
         self.iteration, self.frames, self.history = 0, 0, []
         self.trained_at: int | None = None
         self.frames_per_batch = e.num_envs * e.max_steps
-        # the same batches as TorchRL's Collector, bit for bit, without its per-step overhead
-        # (training/collect.py); the Collector where the env or the actor is not supported
-        self.collector = episode_collector(self.env, self.actor, compile=cfg.compile)
-        if self.collector is None:
-            self.collector = Collector(
-                self.env, self.actor, frames_per_batch=self.frames_per_batch, total_frames=-1,
-                reset_at_each_iter=True, device=cfg.device,
-                auto_register_policy_transforms=False,
-            )
+        self.collector = make_collector(cfg, self.env, self.actor, self.frames_per_batch)
         self._iterator = None
 
     # ------------------------------------------------------------------ checkpointing
@@ -381,66 +271,6 @@ class PPOLagrangianTrainer:
                     self.cfg.constraint.kind != "lagrangian"
                     or m["reference_variation"].mean().item() <= self.cfg.constraint.d_max)),
         }
-
-    def _reference_costs(self, batch: TensorDictBase, cost: torch.Tensor) -> dict:
-        """Reference-variation control (``cfg.constraint``), before the update.
-
-        Writes the per-step ``|theta*_t - theta*_{t-1}|`` of the collected (sampled) references
-        into ``batch`` for the loss: with the fixed coefficient as ``("next", "reward_penalty")``
-        (``kind="penalty"``), or beside the cost as ``("next", "constraint_costs")`` ``[..., 2]``
-        (``kind="lagrangian"``). Returns metrics; ``"_reference_estimate"`` is the ``D`` the
-        second multiplier is updated with (``constraint.measure``).
-        """
-        con = self.cfg.constraint
-        if con.kind == "none":
-            return {}
-        idx, bound = self.plant.reference_index, self.plant.reference_bound(self.cfg.env)
-        traj = batch.get(("collector", "traj_ids"), None)
-        inc = reference_increments(batch.get("action")[..., idx].clamp(-bound, bound), traj)
-        out = {"train/reference_variation": inc.sum(-1).mean().item()}
-        if con.penalize == "policy":  # the previous state of every step, itself at a reset
-            obs = batch.get("observation")
-            prev = torch.cat([obs[..., :1, :], obs[..., :-1, :]], dim=-2)
-            if traj is not None:
-                new = torch.ones_like(traj, dtype=torch.bool)
-                new[..., 1:] = traj[..., 1:] != traj[..., :-1]
-                prev = torch.where(new[..., None], obs, prev)
-            batch.set("prev_observation", prev)
-            inc_reward = torch.zeros_like(inc)
-        else:
-            inc_reward = inc
-        if con.kind == "penalty":
-            if con.penalize == "reward":
-                batch.set(("next", "reward_penalty"), (con.coeff * inc).unsqueeze(-1))
-            return out
-        batch.set(("next", "constraint_costs"), torch.stack([cost, inc_reward], -1))
-        estimate = out["train/reference_variation"]
-        if con.measure == "deterministic":
-            with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-                det = self.actor(batch.select("observation").clone()).get("action")[..., idx]
-            estimate = reference_increments(det.clamp(-bound, bound), traj).sum(-1).mean().item()
-            out["train/reference_variation_deterministic"] = estimate
-        out["train/lambda_reference"] = self.multiplier.lambda_[1].item()
-        out["_reference_estimate"] = estimate
-        return out
-
-    def _smoothness_coeff(self) -> float | None:
-        """The coefficient of the policy-side reference-variation term (``None``: not used)."""
-        con = self.cfg.constraint
-        if con.kind == "none" or con.penalize != "policy":
-            return None
-        return con.coeff if con.kind == "penalty" else self.multiplier.lambda_[1].item()
-
-    def _reference_smoothness(self, minibatch: TensorDictBase) -> torch.Tensor:
-        """``T * mean |theta*(s_t) - theta*(s_{t-1})|`` of the *deterministic* reference over
-        the minibatch's steps (differentiable; a per-episode D), ``constraint.penalize=policy``.
-        """
-        idx = self.plant.reference_index
-        obs = torch.cat([minibatch.get("observation"), minibatch.get("prev_observation")])
-        with set_exploration_type(ExplorationType.DETERMINISTIC):
-            ref = self.actor(TensorDict({"observation": obs}, obs.shape[:-1])).get("action")
-        cur, prev = ref[..., idx].chunk(2)
-        return (cur - prev).abs().mean() * self.cfg.env.max_steps
 
     def _log_std(self) -> torch.Tensor:
         return self._head().log_std.detach()
