@@ -4,9 +4,9 @@
 run's full config; inside a Hydra job it adds the job's Hydra context (overrides, job number,
 sweep dir, launcher) and, for wandb, copies of the job's ``.hydra/*.yaml`` files
 (``files/hydra/``). The jobs of one multirun share a wandb group named after the sweep
-(:func:`sweep_group`), whichever launcher ran them. :func:`read_wandb_offline_run` reads
-back what an offline wandb run wrote (config, history, summary, files) with no account and no
-network; ``docs/tracking.md`` has the rest.
+(:func:`sweep_group`), whichever launcher ran them. :func:`finish` waits until wandb has
+written its run's exit record (read with :func:`wandb_log_records`); ``docs/tracking.md`` has
+the rest.
 
 Examples:
     >>> wandb_mode("offline", env={})
@@ -28,7 +28,6 @@ import os
 import struct
 import zlib
 from collections.abc import Iterator, Mapping
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -40,7 +39,7 @@ from cascade_rl.io import atomic_write_text
 __all__ = [
     "make_logger", "log_metrics", "log_summary", "finish", "wandb_mode", "hydra_context",
     "truncate_csv_log", "flatten_config",
-    "sweep_group", "OfflineRun", "read_wandb_offline_run", "wandb_offline_runs",
+    "sweep_group", "wandb_log_records",
 ]
 
 _MODE_ALIASES = {"dryrun": "offline", "run": "online"}
@@ -242,7 +241,7 @@ def finish(logger: Logger | None, timeout: float = 30.0) -> None:
 
     wandb's ``finish`` returns before its service has written the offline log: this waits (up
     to ``timeout`` seconds) until the log holds the run's exit record, so the run dir is
-    complete (ready for ``wandb sync`` or :func:`read_wandb_offline_run`) on return.
+    complete (ready for ``wandb sync``) on return.
     """
     exp = getattr(logger, "experiment", None)
     if exp is None:
@@ -267,7 +266,7 @@ def _wait_for_exit_record(log: Path, timeout: float) -> bool:
     deadline = time.monotonic() + timeout
     while True:
         try:
-            for data in _wandb_log_records(log):
+            for data in wandb_log_records(log):
                 record = pb.Record()
                 record.ParseFromString(data)
                 if record.WhichOneof("record_type") == "exit":
@@ -281,44 +280,11 @@ def _wait_for_exit_record(log: Path, timeout: float) -> bool:
         time.sleep(0.05)
 
 
-# ----------------------------------------------------------------- reading offline wandb runs
-@dataclass
-class OfflineRun:
-    """What an offline wandb run recorded (its ``run-<id>.wandb`` log and ``files/``).
-
-    Attributes:
-        path: the ``offline-run-*`` dir.
-        run_id, project, name, group, job_type: the run's identity.
-        config: the run config (nested dicts; keys as logged).
-        history: one dict per ``log`` call; media (``wandb.Image``, ``wandb.Table``) as
-            their JSON description (``{"_type", "path", ...}``).
-        summary: the final summary.
-        files: paths (relative to ``files/``) of the files the run saved, media included.
-        exit_code: the exit code recorded by ``finish`` (``None`` if the run did not finish).
-    """
-
-    path: Path
-    run_id: str = ""
-    project: str = ""
-    name: str = ""
-    group: str = ""
-    job_type: str = ""
-    config: dict = field(default_factory=dict)
-    history: list[dict] = field(default_factory=list)
-    summary: dict = field(default_factory=dict)
-    files: list[str] = field(default_factory=list)
-    exit_code: int | None = None
-
-    def metric(self, key: str) -> list[float]:
-        """The values ``key`` took in the history, in order."""
-        return [row[key] for row in self.history if key in row]
-
-
 _BLOCK, _HEADER = 32768, 7  # LevelDB log format, as wandb writes it
 _FULL, _FIRST, _MIDDLE, _LAST = 1, 2, 3, 4
 
 
-def _wandb_log_records(path: Path) -> Iterator[bytes]:
+def wandb_log_records(path: Path) -> Iterator[bytes]:
     """The records of a ``.wandb`` file (header ``:W&B`` + magic 0xBEE1 + version 0, then
     32 KiB blocks of ``crc32 (u32) | length (u16) | type (u8) | data`` chunks); checksums are
     verified."""
@@ -348,57 +314,3 @@ def _wandb_log_records(path: Path) -> Iterator[bytes]:
         elif kind == _LAST:
             yield pending + data
             pending = b""
-
-
-def _put(target: dict, item, value) -> None:
-    keys = list(item.nested_key) or [item.key]
-    for k in keys[:-1]:
-        target = target.setdefault(k, {})
-    target[keys[-1]] = value
-
-
-def _items(target: dict, items) -> dict:
-    for item in items:
-        _put(target, item, json.loads(item.value_json))
-    return target
-
-
-def read_wandb_offline_run(run_dir: str | os.PathLike) -> OfflineRun:
-    """Reads an ``offline-run-*`` dir with wandb's own protobuf schema (``wandb.proto``).
-
-    wandb 0.31 keeps an offline run's config, history and summary only in its
-    ``run-<id>.wandb`` transaction log (``files/`` holds the media and saved files; ``wandb
-    sync`` uploads both), and ``wandb.Api`` reads synced runs only: this decodes the log.
-    """
-    from wandb.proto import wandb_internal_pb2 as pb
-
-    run_dir = Path(run_dir)
-    (log,) = run_dir.glob("run-*.wandb")
-    run = OfflineRun(run_dir)
-    for data in _wandb_log_records(log):
-        record = pb.Record()
-        record.ParseFromString(data)
-        kind = record.WhichOneof("record_type")
-        if kind == "run":
-            r = record.run
-            run.run_id, run.project, run.name = r.run_id, r.project, r.display_name
-            run.group, run.job_type = r.run_group, r.job_type
-            _items(run.config, r.config.update)
-        elif kind == "config":
-            _items(run.config, record.config.update)
-        elif kind == "history":
-            run.history.append(_items({}, record.history.item))
-        elif kind == "summary":
-            _items(run.summary, record.summary.update)
-        elif kind == "files":
-            run.files += [f.path for f in record.files.files if f.path not in run.files]
-        elif kind == "exit":
-            run.exit_code = record.exit.exit_code
-    run.config.pop("_wandb", None)
-    return run
-
-
-def wandb_offline_runs(root: str | os.PathLike) -> list[OfflineRun]:
-    """Every offline wandb run under ``root`` (at any depth), read, sorted by path."""
-    return [read_wandb_offline_run(p) for p in sorted(Path(root).rglob("offline-run-*"))
-            if p.is_dir()]

@@ -13,12 +13,13 @@ from pathlib import Path
 
 import pytest
 from policy_helpers import SMALL, compose_eval, save_test_policy
+from wandb_reader import wandb_offline_runs
 
 from cascade_rl import report as report_cmd
 from cascade_rl.config import LoggerConfig
 from cascade_rl.reporting import report
 from cascade_rl.sweep import run_from_config as sweep_main
-from cascade_rl.tracking import sweep_group, wandb_offline_runs
+from cascade_rl.tracking import sweep_group
 
 ROOT = Path(__file__).resolve().parents[1]
 OMEGA, ZETA = (2.0, 6.0), (0.3, 0.5)

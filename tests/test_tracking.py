@@ -14,18 +14,14 @@ import pytest
 import yaml
 from policy_helpers import SMALL, compose_eval, save_test_policy
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+from wandb_reader import read_wandb_offline_run, wandb_offline_runs
 
 from cascade_rl.config import LoggerConfig, TrainConfig
 from cascade_rl.config.settings import compose_settings
 from cascade_rl.evaluation.gain_grid import GRID_KEYS
 from cascade_rl.reporting import report
 from cascade_rl.sweep import run_from_config as sweep_main
-from cascade_rl.tracking import (
-    make_logger,
-    read_wandb_offline_run,
-    wandb_mode,
-    wandb_offline_runs,
-)
+from cascade_rl.tracking import make_logger, wandb_mode
 from cascade_rl.training.run import run as train_run
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -1,3 +1,4 @@
+import io
 import math
 import subprocess
 import sys
@@ -9,6 +10,7 @@ from tensordict import TensorDict
 
 from cascade_rl.config import TrainConfig
 from cascade_rl.policy.file import load_policy
+from cascade_rl.training.progress import Progress
 from cascade_rl.training.run import run
 from cascade_rl.training.trainer import PPOLagrangianTrainer, discounted_cost_estimate
 
@@ -24,8 +26,12 @@ def test_discounted_cost_estimate_formula():
     assert math.isclose(discounted_cost_estimate(cost, g).item(), expected, rel_tol=1e-6)
 
 
-def test_two_iterations_finite_losses_and_checkpoint(tmp_path):
-    summary = run(small_cfg(), tmp_path)
+def test_two_iterations_finite_losses_and_checkpoint(tmp_path, capsys):
+    summary = run(small_cfg(progress=True), tmp_path)
+    lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("train: ")]
+    # stdout is not a terminal here: a progress line per tenth of the run (each of 2 iterations)
+    assert [ln.split(" (")[0] for ln in lines] == ["train: iteration 1/2", "train: iteration 2/2"]
+    assert "p_fail=" in lines[-1] and "lam=" in lines[0]
     assert summary["iterations"] == 2 and summary["frames"] == 2 * 4 * 20
     assert (tmp_path / "checkpoint.pt").is_file() and (tmp_path / "policy.pt").is_file()
     state = torch.load(tmp_path / "checkpoint.pt", weights_only=True)
@@ -186,3 +192,48 @@ def test_exploration_schedule_is_validated():
         small_train_cfg(**{"exploration.final_log_std": 0.0})
     with pytest.raises(ConfigError, match="exploration.end=3"):
         small_train_cfg(**{"exploration.start": 5, "exploration.end": 3})
+
+
+class _Terminal(io.StringIO):
+    """A text stream that says it is a terminal."""
+
+    def isatty(self) -> bool:
+        return True
+
+
+@pytest.mark.parametrize("total, expected", [(50, list(range(5, 51, 5))), (3, [1, 2, 3]),
+                                             (25, [3, 6, 9, 12, 15, 18, 21, 24, 25])])
+def test_progress_prints_a_line_per_tenth_when_not_a_terminal(total, expected):
+    out = io.StringIO()
+    bar = Progress(total, stream=out)
+    for k in range(1, total + 1):
+        bar.update(k, {"ret": "-1.0"})
+    bar.close()
+    lines = out.getvalue().splitlines()
+    assert [int(ln.split()[2].split("/")[0]) for ln in lines] == expected
+    assert all(ln.startswith("train: iteration ") and "ret=-1.0" in ln for ln in lines)
+
+
+def test_progress_resumed_and_disabled():
+    out = io.StringIO()
+    bar = Progress(20, 14, stream=out)  # a resumed run: the lines it still reaches
+    for k in range(15, 21):
+        bar.update(k, {})
+    assert [ln.split(" (")[0] for ln in out.getvalue().splitlines()] == [
+        "train: iteration 16/20", "train: iteration 18/20", "train: iteration 20/20"]
+    quiet = io.StringIO()
+    off = Progress(20, stream=quiet, enabled=False)
+    for k in range(1, 21):
+        off.update(k, {"ret": "0"})
+    assert quiet.getvalue() == ""
+
+
+def test_progress_is_a_tqdm_bar_on_a_terminal():
+    out = _Terminal()
+    bar = Progress(30, stream=out)
+    for k in range(1, 31):
+        bar.update(k, {"ret": "-2.5"})
+    bar.close()
+    text = out.getvalue()
+    assert bar.bar is not None and "30/30" in text and "ret=-2.5" in text and "\r" in text
+    assert "train: iteration" not in text

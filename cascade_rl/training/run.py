@@ -6,11 +6,11 @@ from dataclasses import asdict
 from pathlib import Path
 
 import torch
-from tqdm import tqdm
 
 from cascade_rl.config.schema import TrainConfig
 from cascade_rl.io import atomic_write_json
 from cascade_rl.tracking import finish, log_metrics, log_summary, make_logger, truncate_csv_log
+from cascade_rl.training.progress import Progress
 from cascade_rl.training.run_lock import RunLock
 from cascade_rl.training.trainer import PPOLagrangianTrainer
 
@@ -62,17 +62,15 @@ def _run(cfg: TrainConfig, run_dir: Path, trainer: PPOLagrangianTrainer) -> dict
     if trainer.iteration:  # a resumed run logs each iteration once
         truncate_csv_log(run_dir, "train", trainer.iteration)
     logger = trainer.logger = make_logger(cfg.logger, run_dir, "train", asdict(cfg))
-    bar = tqdm(total=cfg.algo.iterations, initial=trainer.iteration, disable=not cfg.progress,
-               dynamic_ncols=True)
+    bar = Progress(cfg.algo.iterations, trainer.iteration, enabled=cfg.progress)
     try:
         while not trainer.done():
             m = trainer.step()
             log_metrics(logger, {k: v for k, v in m.items() if k != "iteration"}, m["iteration"])
-            bar.update(1)
-            bar.set_postfix(fps=f"{m['time/fps']:.0f}", ret=f"{m['train/episode_return']:.1f}",
-                            cost=f"{m['train/episode_cost']:.2f}",
-                            lam=f"{m['train/lambda']:.3f}",
-                            p_fail=f"{trainer.history[-1].get('eval/p_fail', float('nan')):.2f}")
+            bar.update(trainer.iteration, {
+                "fps": f"{m['time/fps']:.0f}", "ret": f"{m['train/episode_return']:.1f}",
+                "cost": f"{m['train/episode_cost']:.2f}", "lam": f"{m['train/lambda']:.3f}",
+                "p_fail": f"{trainer.history[-1].get('eval/p_fail', float('nan')):.2f}"})
             if trainer.iteration % cfg.checkpoint_every == 0:
                 trainer.save_checkpoint()
         trainer.save_checkpoint()
