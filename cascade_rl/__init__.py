@@ -2,9 +2,10 @@
 
 Layout: ``plants/`` (one package per plant behind :class:`~cascade_rl.plants.CascadePlant`),
 ``envs/`` (the env base and the closed-loop wrapper), ``transforms/``, ``objectives/``,
-``safety/`` (Theorem 1), ``training/``, ``evaluation/``, ``reporting/``, ``config/``; the
-commands ``train``, ``transfer``, ``sweep``, ``certify``, ``report`` and ``main`` are thin
-modules at the top level over them.
+``safety/`` (Theorem 1), ``policy/`` (network, distribution, policy file), ``training/``,
+``evaluation/``, ``reporting/``, ``config/``; the commands ``train``, ``transfer``, ``sweep``,
+``certify``, ``report`` and ``main`` are thin modules at the top level over them. The imports
+run one way, bottom to top (``docs/concepts.md``, "Layers").
 """
 
 from cascade_rl.policy.file import load_policy

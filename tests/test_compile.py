@@ -1,5 +1,6 @@
 """The tensor step (``TensorStep``), its compiled form, the deferred finite checks, the
-preallocated training collector and the ``compile`` config switch (issue 14 items 2 and 4).
+preallocated training collector, stock observation transforms after the tensor step, and the
+``compile`` config switch.
 
 Compiled steps equal the eager ones within float32 rounding (``ATOL``/``RTOL`` below, stated in
 ``docs/performance.md``); the eager tensor step and the collector are bit-identical to

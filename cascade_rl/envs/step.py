@@ -138,6 +138,7 @@ class TensorStep:
         self.output_keys = ("reward", "cost", "observation",
                             *(k for p in parts for k in p.output_keys))
         self.stock_keys = tuple(dict.fromkeys(k for t in self.stock for k in t.in_keys))
+        self._root = TensorDict({}, env.batch_size, device=env.device)
         spec = env.full_action_spec["action"]
         self.action_shape, self.action_dtype = spec.shape, spec.dtype
         self.compiled = bool(compile)
@@ -186,11 +187,10 @@ class TensorStep:
     def _stock_step(self, out: dict) -> dict:
         """The stock observation transforms on the step's observations, through TorchRL (each
         transform's ``_step``, in the ``Compose``'s order, as ``env.step`` runs them)."""
-        batch = self.env.batch_size
-        nxt = TensorDict({k: out[k] for k in self.stock_keys}, batch, device=self.env.device)
-        root = TensorDict({}, batch, device=self.env.device)
-        for t in self.stock:
-            nxt = t._step(root, nxt)
+        nxt = TensorDict({k: out[k] for k in self.stock_keys}, self.env.batch_size,
+                         device=self.env.device)
+        for t in self.stock:  # the root is not read (only the stateful transforms are served)
+            nxt = t._step(self._root, nxt)
         return {**out, **{k: nxt.get(k) for k in self.stock_keys}}
 
     def _step(self, carry: dict, action: torch.Tensor, noise: list | None = None):
