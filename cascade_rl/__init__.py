@@ -2,12 +2,13 @@
 
 Layout: ``plants/`` (one package per plant behind :class:`~cascade_rl.plants.CascadePlant`),
 ``envs/`` (the env base and the closed-loop wrapper), ``transforms/``, ``objectives/``,
-``safety/`` (Theorem 1), ``training/``, ``evaluation/``, ``reporting/``, ``config/``; the
-commands ``train``, ``transfer``, ``sweep``, ``certify``, ``report`` and ``main`` are thin
-modules at the top level over them.
+``safety/`` (Theorem 1), ``policy/`` (network, distribution, policy file), ``training/``,
+``evaluation/``, ``reporting/``, ``config/``; the commands ``train``, ``transfer``, ``sweep``,
+``certify``, ``report`` and ``main`` are thin modules at the top level over them. The imports
+run one way, bottom to top (``docs/concepts.md``, "Layers").
 """
 
-from cascade_rl.training.checkpoint import load_policy
+from cascade_rl.policy.file import load_policy
 
 __version__ = "0.1.0"
 __all__ = ["load_policy", "__version__"]

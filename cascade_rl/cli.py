@@ -153,7 +153,7 @@ def check_policy_input(settings, run_dir: Path | None = None) -> None:
     load_eval_policy`; the plant it names is compared as a string, never imported)."""
     policy = getattr(settings, "policy", None)
     if policy:
-        from cascade_rl.training.checkpoint import load_eval_policy
+        from cascade_rl.policy.file import load_eval_policy
 
         load_eval_policy(policy, "cpu", env=settings.env)
 

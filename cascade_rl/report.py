@@ -22,6 +22,7 @@ from pathlib import Path
 from cascade_rl import cli
 from cascade_rl.config.checks import ConfigError
 from cascade_rl.config.schema import LoggerConfig
+from cascade_rl.config.settings import compose_settings
 from cascade_rl.reporting import seeds
 from cascade_rl.reporting.report import build_report
 
@@ -64,8 +65,8 @@ def main(argv: list[str] | None = None) -> int:
                     raise ConfigError(f"invalid value --logger={args.logger}: a training "
                                       "multirun's per-seed table is written to files only "
                                       "(allowed: none)")
-                seeds.report_seeds(args.source, args.output, n=args.n, eval_seed=args.eval_seed,
-                                   sweep_overrides=args.sweep)
+                seeds.report_seeds(args.source, compose_settings, args.output, n=args.n,
+                                   eval_seed=args.eval_seed, sweep_overrides=args.sweep)
             else:
                 for name in cli.REPORT_FILES:  # refused before any is written
                     cli.check_writable("--output", out / name)

@@ -14,7 +14,7 @@ from policy_helpers import SMALL_TRAIN
 
 from cascade_rl import report as report_cmd
 from cascade_rl.config.checks import ConfigError
-from cascade_rl.config.settings import compose
+from cascade_rl.config.settings import compose, compose_settings
 from cascade_rl.reporting import seeds
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -82,7 +82,7 @@ def test_a_seed_without_a_result_is_listed_missing(multirun, tmp_path):
     copy = tmp_path / "train"
     shutil.copytree(multirun, copy)
     (copy / "1" / seeds.SUMMARY_FILE).unlink()
-    doc = seeds.report_seeds(copy, n=16, sweep_overrides=JUDGE[3::2])
+    doc = seeds.report_seeds(copy, compose_settings, n=16, sweep_overrides=JUDGE[3::2])
     assert [r["seed"] for r in doc["rows"]] == [0]
     assert [m["overrides"][0] for m in doc["missing"]] == ["seed=1"]
     assert "unfinished" in doc["missing"][0]["why"] and "missing: job" in (
@@ -112,4 +112,4 @@ def test_a_folder_without_training_jobs_is_not_a_training_multirun(tmp_path):
     (tmp_path / "0" / ".hydra").mkdir(parents=True)
     assert not seeds.is_training_multirun(tmp_path)
     with pytest.raises(ConfigError, match="no cascade_rl.train job"):
-        seeds.seed_rows(tmp_path)
+        seeds.seed_rows(tmp_path, compose_settings)

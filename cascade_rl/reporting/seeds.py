@@ -28,7 +28,6 @@ figure; the seeds that do the task and those that transfer) is written as ``seed
 
 from __future__ import annotations
 
-import json
 import math
 import statistics
 import time
@@ -37,7 +36,7 @@ from pathlib import Path
 from omegaconf import OmegaConf
 
 from cascade_rl.config.checks import ConfigError
-from cascade_rl.io import atomic_write_json, atomic_write_text
+from cascade_rl.io import atomic_write_json, atomic_write_text, read_json_file
 
 __all__ = ["SUMMARY_FILE", "JUDGEMENT_FILE", "is_training_multirun", "training_jobs", "judge",
            "seed_rows", "aggregate", "markdown", "report_seeds"]
@@ -99,14 +98,9 @@ def is_training_multirun(root: str | Path) -> bool:
     return bool(training_jobs(root))
 
 
-def judge(policy_path: str | Path, *, plant_name: str, n: int, eval_seed: int,
-          goal_radius: float, sweep_overrides: list[str] = ()) -> dict:
-    """The reduced-model and gain-grid figures of one trained policy of ``plant_name`` (the
-    module doc), on the sweep config (``conf/sweep.yaml``) with ``sweep_overrides``.
-
-    Raises:
-        ConfigError: a bad sweep override, or a sweep plant other than ``plant_name``.
-    """
+def judge(policy_path: str | Path, sweep, *, n: int, eval_seed: int, goal_radius: float) -> dict:
+    """The reduced-model and gain-grid figures of one trained policy (the module doc), on the
+    composed sweep settings ``sweep`` (a :class:`~cascade_rl.config.schema.SweepConfig`)."""
     from cascade_rl.evaluation.gain_grid import evaluate_gain_grid
     from cascade_rl.evaluation.jobs import grid_pairs
     from cascade_rl.evaluation.rollout import (
@@ -115,9 +109,8 @@ def judge(policy_path: str | Path, *, plant_name: str, n: int, eval_seed: int,
         rollout_records,
     )
     from cascade_rl.plants import get_plant
-    from cascade_rl.training.checkpoint import load_eval_policy
+    from cascade_rl.policy.file import load_eval_policy
 
-    sweep = _sweep_settings(policy_path, plant_name, sweep_overrides)
     env = sweep.env
     plant = get_plant(env.plant)
     policy = load_eval_policy(policy_path, env=env)
@@ -155,15 +148,14 @@ def judge(policy_path: str | Path, *, plant_name: str, n: int, eval_seed: int,
     return out
 
 
-def _sweep_settings(policy_path, plant_name: str, sweep_overrides):
-    """The judgement's sweep settings (``conf/sweep.yaml`` with ``sweep_overrides``).
+def _sweep_settings(compose, policy_path, plant_name: str, sweep_overrides):
+    """The judgement's sweep settings: ``compose("sweep", overrides)`` (the entry point's
+    :func:`~cascade_rl.config.settings.compose_settings`) with ``sweep_overrides``.
 
     Raises:
         ConfigError: a bad override, or a sweep plant other than ``plant_name``.
     """
-    from cascade_rl.config.settings import compose_settings
-
-    sweep = compose_settings("sweep", [f"policy={policy_path}", *sweep_overrides])
+    sweep = compose("sweep", [f"policy={policy_path}", *sweep_overrides])
     if sweep.env.plant != plant_name:  # the policy would not fit
         raise ConfigError(f"invalid config value --sweep env.plant={sweep.env.plant!r}: the "
                           f"judgement runs the trained policy, so it needs the training's plant "
@@ -194,14 +186,16 @@ def _paper_region(rows: list[dict]) -> dict:
 
 
 def _read_json(path: Path):
-    return json.loads(path.read_text())
+    return read_json_file(path)
 
 
-def seed_rows(root: str | Path, *, n: int = 1000, eval_seed: int = 99991,
+def seed_rows(root: str | Path, compose, *, n: int = 1000, eval_seed: int = 99991,
               sweep_overrides: list[str] = ()) -> tuple[list[dict], list[dict]]:
     """``(rows, missing)``: one judged row per finished training job under ``root`` (seed,
     overrides, time to trained, trained at, iterations, frames and :func:`judge`'s figures),
-    and each job without a result (``{"job", "overrides", "why"}``).
+    and each job without a result (``{"job", "overrides", "why"}``). ``compose`` is
+    :func:`~cascade_rl.config.settings.compose_settings` (passed in by the entry point: reporting
+    sits below the config's composition).
 
     Raises:
         ConfigError: ``n`` < 1, or no training job under ``root``.
@@ -223,20 +217,18 @@ def seed_rows(root: str | Path, *, n: int = 1000, eval_seed: int = 99991,
         why = ("failed: " + _read_json(job / "job_failed.json")["error"]
                if (job / "job_failed.json").is_file() else f"no {SUMMARY_FILE} (unfinished)")
         missing.append({"job": str(job), "overrides": overrides, "why": why})
-    for _, cfg, _, policy in done:  # every plant's sweep settings, before any work
-        _sweep_settings(policy, str(cfg.env.plant), sweep_overrides)
+    sweeps = [_sweep_settings(compose, policy, str(cfg.env.plant), sweep_overrides)
+              for _, cfg, _, policy in done]  # every job's sweep settings, before any work
     rows = []
-    for job, cfg, overrides, policy in done:
+    for (job, cfg, overrides, policy), sweep in zip(done, sweeps):
         summary = _read_json(job / SUMMARY_FILE)
         key = {"n": n, "eval_seed": eval_seed, "sweep_overrides": list(sweep_overrides),
                "policy_mtime_ns": policy.stat().st_mtime_ns}
         kept = job / JUDGEMENT_FILE
         judged = _read_json(kept) if kept.is_file() else None
         if judged is None or judged.get("key") != key:
-            judged = {"key": key, **judge(policy, plant_name=str(cfg.env.plant), n=n,
-                                          eval_seed=eval_seed,
-                                          goal_radius=float(cfg.eval.goal_radius),
-                                          sweep_overrides=list(sweep_overrides))}
+            judged = {"key": key, **judge(policy, sweep, n=n, eval_seed=eval_seed,
+                                          goal_radius=float(cfg.eval.goal_radius))}
             atomic_write_json(judged, kept)
         rows.append({"job": str(job), "seed": int(cfg.seed), "overrides": overrides,
                      "train_seconds": summary["train_seconds"],
@@ -314,7 +306,7 @@ def markdown(rows: list[dict], stats: dict) -> str:
     return "\n".join(lines)
 
 
-def report_seeds(root: str | Path, out: str | Path | None = None, *, n: int = 1000,
+def report_seeds(root: str | Path, compose, out: str | Path | None = None, *, n: int = 1000,
                  eval_seed: int = 99991, sweep_overrides: list[str] = ()) -> dict:
     """Judges every seed of the training multirun ``root`` (:func:`seed_rows`), writes
     ``seeds.json`` (``{"n", "eval_seed", "sweep_overrides", "rows", "missing", "stats"}``) and
@@ -324,7 +316,8 @@ def report_seeds(root: str | Path, out: str | Path | None = None, *, n: int = 10
         ConfigError: see :func:`seed_rows`.
     """
     out = Path(out) if out is not None else Path(root)
-    rows, missing = seed_rows(root, n=n, eval_seed=eval_seed, sweep_overrides=sweep_overrides)
+    rows, missing = seed_rows(root, compose, n=n, eval_seed=eval_seed,
+                              sweep_overrides=sweep_overrides)
     stats = aggregate(rows)
     doc = {"n": n, "eval_seed": eval_seed, "sweep_overrides": list(sweep_overrides),
            "rows": rows, "missing": missing, "stats": stats}
