@@ -20,6 +20,7 @@ TINY = {
     "cascade_rl.sweep": ["eval.num_initial_states=8", "env.max_steps=20", "grid.k_p=[1.0,5.0]",
                          "grid.k_i=[5.0]"],
     "cascade_rl.report": [],
+    "cascade_rl.plants.check": [],
 }
 
 
@@ -45,8 +46,11 @@ def test_the_example_plant_runs_through_the_clis(tmp_path):
         proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True,
                               timeout=300)
         assert proc.returncode == 0, f"{line}\n{proc.stdout[-2000:]}\n{proc.stderr[-2000:]}"
+        if module == "cascade_rl.plants.check":
+            assert "passes: cascade_identity 0" in proc.stdout, proc.stdout
         ran.append(module)
-    assert ran == ["cascade_rl.train", "cascade_rl.sweep", "cascade_rl.report"]
+    assert ran == ["cascade_rl.plants.check", "cascade_rl.train", "cascade_rl.sweep",
+                   "cascade_rl.report"]
     assert (tmp_path / "train" / "policy.pt").is_file()
     doc = json.loads((tmp_path / "sweep" / "sweep.json").read_text())
     assert doc["settings"]["plant"] == "dc_motor_plant.DCMotorPlant"

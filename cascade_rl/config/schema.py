@@ -253,15 +253,16 @@ CONSTRAINT_KINDS = ("none", "lagrangian", "penalty")
 
 @dataclass
 class ConstraintConfig:
-    """Reference-variation control in training (``docs/certify.md``): the pitch reference's
-    ``D = E sum_{t>=1} |theta*_t - theta*_{t-1}|`` (rad per episode) of Theorem 1.
+    """Reference-variation control in training (``docs/certify.md``): the inner reference's
+    ``D = E sum_{t>=1} |r_t - r_{t-1}|`` (the reference's unit per episode; the quadrotor's
+    ``r = theta*`` in rad) of Theorem 1.
 
     ``kind="lagrangian"``: a second constraint ``D <= d_max`` with its own multiplier
     ``lambda_2`` (dual ascent with ``lambda_0``/``lr``/``lr_up``/``lambda_max``);
     ``kind="penalty"``: a fixed coefficient ``coeff`` instead. ``penalize`` is where the term
-    acts: ``reward`` (penalised reward ``r - lambda_1 c - lambda_2 |theta*_t - theta*_{t-1}|``
-    on the collected, sampled references) or ``policy`` (``lambda_2 T mean_t |theta*(s_t) -
-    theta*(s_{t-1})|`` of the deterministic reference at the collected states, added to the
+    acts: ``reward`` (penalised reward ``reward - lambda_1 c - lambda_2 |r_t - r_{t-1}|``
+    on the collected, sampled references) or ``policy`` (``lambda_2 T mean_t |r(s_t) -
+    r(s_{t-1})|`` of the deterministic reference at the collected states, added to the
     actor loss). ``measure`` is the D the multiplier is updated with: ``sampled`` (the collected
     references: the CMDP's expectation) or ``deterministic`` (the deterministic policy's
     reference at the collected states).

@@ -8,22 +8,26 @@ conditions, both through :func:`~cascade_rl.evaluation.rollout.rollout_records`,
 flat, JSON-ready dict per pair: the measured figures and the Theorem-1 terms and bounds (keys:
 :func:`pair_keys`; the quadrotor's :data:`PAIR_KEYS`).
 
-Units: positions m, angles rad, ``L`` per rad (``L_P`` per P-norm unit), probabilities in [0, 1].
-Non-finite numbers (``alpha`` where the loop does not contract, a vacuous bound) are ``None``
-(JSON ``null``), never NaN.
+Units: the plant's (its outer state's for distances, its inner state's for tracking errors,
+``labels.tracking_unit``), ``L`` per unit of tracking error (``L_P`` per P-norm unit),
+probabilities in [0, 1]. Non-finite numbers (``alpha`` where the loop does not contract, a
+vacuous bound) are ``None`` (JSON ``null``), never NaN.
 
-Bound terms (see ``docs/sweep.md``):
+Bound terms (see ``docs/sweep.md``; the conventions in ``docs/new_plant.md``):
 
-* ``e0``, ``D``: :func:`~cascade_rl.safety.rollout_terms` on the per-step pitch error
-  ``|theta_t - theta*_t|`` (the env's ``("next", "tracking_error")``) and the policy's pitch
-  reference ``theta*_t = clip(action[..., 1], ±theta_max)``.
-* analytic ``alpha``, ``beta``, ``c_e``: :func:`~cascade_rl.safety.analytic_alpha_beta` (P-norm
-  of the error state ``xi = [theta - theta*, theta_dot, q]``, Lyapunov ``margin``); the bound is
-  ``1 - delta - L_P / (1 - alpha) (e0_P + beta D)`` with ``L_P = L c_e`` and
-  ``e0_P = mean_n ||xi_0||_P`` (``= sqrt(p11) e0`` when the rate and filter start at 0).
+* ``e0``, ``D``: :func:`~cascade_rl.safety.rollout_terms` on the per-step tracking error
+  ``|x_t - r_t|`` (the env's ``("next", "tracking_error")``) and the policy's inner reference
+  ``r_t`` (the action's entry ``plant.reference_index``, clipped to
+  ``plant.reference_bounds(env)``, low and high each on its own).
+* analytic ``alpha``, ``beta``, ``c_e``: the plant's
+  :meth:`~cascade_rl.plants.CascadePlant.certificate` (P-norm of its error state ``xi``,
+  Lyapunov ``margin``); the bound is ``1 - delta - L_P / (1 - alpha) (e0_P + beta D)`` with
+  ``L_P = L c_e`` and ``e0_P = mean_n ||xi_0||_P``. Refused (``bound_reason`` the plant's
+  ``labels.saturated_reason``) where the control input leaves
+  ``plant.control_bounds(inner_loop)`` (below ``low`` or above ``high``) on any step.
 * fitted ``alpha_fit``, ``beta_fit``: :func:`~cascade_rl.safety.fit_alpha_beta` on the per-step
   episode means; bound ``1 - delta - L / (1 - alpha_fit) (e0 + beta_fit D)``.
-* ``L``: :func:`~cascade_rl.safety.lipschitz_tv` with ``F_max = m g + dF_max``.
+* ``L``: the plant's :meth:`~cascade_rl.plants.CascadePlant.lipschitz`.
 * ``delta``: the larger of the configured tolerance and the reduced model's measured failure
   probability (the theorem needs a ``delta`` the reduced-order policy meets).
 * coupling routes (``env.noise_std > 0``, plants with a
@@ -41,9 +45,10 @@ Lipschitz constant (:class:`~cascade_rl.plants.CascadePlant`).
 Divergence: the env raises ``ValueError`` on a non-finite state. A batch that raises is split in
 halves and re-run until the offending pairs are alone; such a pair is reported with
 ``diverged = True``, ``failure_probability = 1.0`` (counted as failed: the state left the
-numbers) and ``None`` for everything measured. With the default moment limit (10 N·m) the pitch
-loop saturates instead and stays finite, so unstable gains show as failures, large
-``max_tracking_error``, ``control_saturated`` and ``alpha = None`` rather than as ``diverged``.
+numbers) and ``None`` for everything measured. With a finite control limit (the quadrotor's
+default moment limit, 10 N·m) an unstable loop saturates instead and stays finite, so unstable
+gains show as failures, large ``max_tracking_error``, ``control_saturated`` and
+``alpha = None`` rather than as ``diverged``.
 """
 
 from __future__ import annotations
@@ -231,8 +236,7 @@ def _pair_dicts(gains: dict[str, torch.Tensor], records: dict, *, env: EnvConfig
     """
     ro = {k: v.double() for k, v in records.items()}
     fig = _figures(records, plant)
-    bound = plant.reference_bound(env)
-    ref = ro["reference"].clamp(-bound, bound)
+    ref = ro["reference"].clamp(*plant.reference_bounds(env))  # each side on its own
     terms = rollout_terms(ro["tracking_error"], ref)
     cert = plant.certificate(gains, env=env, inner_loop=inner_loop, margin=margin)
     e0_p = p_norm(ro["xi0"], cert.P[:, None]).mean(-1)
@@ -241,7 +245,8 @@ def _pair_dicts(gains: dict[str, torch.Tensor], records: dict, *, env: EnvConfig
     L_p = L * cert.c_e
     analytic = transfer_bound(delta, L_p, cert.alpha, cert.beta, e0_p, terms.D)
     fitted = transfer_bound(delta, L, alpha_fit, beta_fit, terms.e0, terms.D)
-    saturated = (ro["control"].abs() > plant.control_limit(inner_loop)).flatten(1).any(-1)
+    u_low, u_high = plant.control_bounds(inner_loop)  # a one-way actuator: u_low = 0
+    saturated = ((ro["control"] < u_low) | (ro["control"] > u_high)).flatten(1).any(-1)
     err = ro["tracking_error"]
     sat_reason = plant.labels.saturated_reason
     coupled = _coupling_columns(monitor, ro["cost"].shape[0], env=env, coupling=coupling or {},

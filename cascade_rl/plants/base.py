@@ -170,8 +170,11 @@ class CascadePlant(ABC):
 
     # ------------------------------------------------------------------------ bound terms
     @abstractmethod
-    def control_limit(self, inner_loop: InnerLoopConfig) -> float:
-        """The plant's bound of the inner loop's control input (saturation above it)."""
+    def control_bounds(self, inner_loop: InnerLoopConfig) -> tuple[float, float]:
+        """The plant's bounds ``(low, high)`` of the inner loop's control input (the entry at
+        :attr:`control_index`): the full env clips the command to them, and a command below
+        ``low`` or above ``high`` is saturation, where the linear certificate does not apply.
+        ``low`` and ``high`` are separate: a one-way actuator has ``low = 0``."""
 
     @abstractmethod
     def certificate(self, gains: Mapping[str, torch.Tensor], *, env: EnvConfig,
@@ -231,9 +234,12 @@ class CascadePlant(ABC):
         return ([max(-b, lo) for b, lo in zip(below, low)],
                 [min(b, h) for b, h in zip(output_bound, high)])
 
-    def reference_bound(self, env: EnvConfig) -> float:
-        """The env's bound of the inner reference (the policy's output is clipped to it)."""
-        return float(self.action_bounds(env)[1][self.reference_index])
+    def reference_bounds(self, env: EnvConfig) -> tuple[float, float]:
+        """The env's bounds ``(low, high)`` of the inner reference (the entry at
+        :attr:`reference_index` of :meth:`action_bounds`; the policy's output is clipped to
+        them, each side on its own)."""
+        low, high = self.action_bounds(env)
+        return float(low[self.reference_index]), float(high[self.reference_index])
 
     def network_kwargs(self) -> dict:
         """Observation size and scaling for :func:`~cascade_rl.training.models.make_actor` and

@@ -78,7 +78,8 @@ def certify_pair(row: dict, target_delta: float, route: str = "analytic", *,
         route (str): ``"analytic"`` or ``"fitted"``.
 
     Keyword Args:
-        l_unit (float, optional): the pitch Lipschitz constant at ``noise_std = 1``
+        l_unit (float, optional): the Lipschitz constant (per unit of tracking error) at
+            ``noise_std = 1``
             (``L = l_unit / noise_std``); with it, ``noise_std_for_target`` is the noise at
             which these ``e0``, ``D``, ``alpha``, ``beta`` would give ``delta_R > 0``
             (indicative only: ``e0`` and ``D`` change with the noise).
@@ -178,7 +179,8 @@ _DOMINANT_TEXT = {
 }
 _HINTS = {
     "D": "reduce D (constraint=reference_variation), raise the inner-loop gains or the noise",
-    "e0": "reduce the initial reference jump e0 = E|theta_0 - theta*_0|, or raise the noise",
+    "e0": "reduce the initial tracking error e0 = E|x_0 - r_0| (inner state x, its reference r), "
+          "or raise the noise",
 }
 
 

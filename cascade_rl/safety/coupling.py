@@ -64,7 +64,8 @@ __all__ = [
 
 #: Reason of a vacuous coupling bound without noise.
 NO_NOISE_REASON = ("no transition noise (sigma = 0): the kernels are point masses, TV_t = 1 "
-                   "wherever theta_t != theta*_t, so the chains decouple at the first step")
+                   "wherever the inner state x_t differs from its reference r_t, so the chains "
+                   "decouple at the first step")
 #: Reason of a vacuous coupling bound on a plant without a transition-gap model.
 NO_MODEL_REASON = "the plant has no transition_gap (coupling bound not available)"
 #: Reason of a coupling bound that is <= 0.

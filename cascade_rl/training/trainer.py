@@ -385,7 +385,7 @@ class PPOLagrangianTrainer:
     def _reference_costs(self, batch: TensorDictBase, cost: torch.Tensor) -> dict:
         """Reference-variation control (``cfg.constraint``), before the update.
 
-        Writes the per-step ``|theta*_t - theta*_{t-1}|`` of the collected (sampled) references
+        Writes the per-step ``|r_t - r_{t-1}|`` of the collected (sampled) inner references
         into ``batch`` for the loss: with the fixed coefficient as ``("next", "reward_penalty")``
         (``kind="penalty"``), or beside the cost as ``("next", "constraint_costs")`` ``[..., 2]``
         (``kind="lagrangian"``). Returns metrics; ``"_reference_estimate"`` is the ``D`` the
@@ -394,9 +394,9 @@ class PPOLagrangianTrainer:
         con = self.cfg.constraint
         if con.kind == "none":
             return {}
-        idx, bound = self.plant.reference_index, self.plant.reference_bound(self.cfg.env)
+        idx, bounds = self.plant.reference_index, self.plant.reference_bounds(self.cfg.env)
         traj = batch.get(("collector", "traj_ids"), None)
-        inc = reference_increments(batch.get("action")[..., idx].clamp(-bound, bound), traj)
+        inc = reference_increments(batch.get("action")[..., idx].clamp(*bounds), traj)
         out = {"train/reference_variation": inc.sum(-1).mean().item()}
         if con.penalize == "policy":  # the previous state of every step, itself at a reset
             obs = batch.get("observation")
@@ -418,7 +418,7 @@ class PPOLagrangianTrainer:
         if con.measure == "deterministic":
             with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
                 det = self.actor(batch.select("observation").clone()).get("action")[..., idx]
-            estimate = reference_increments(det.clamp(-bound, bound), traj).sum(-1).mean().item()
+            estimate = reference_increments(det.clamp(*bounds), traj).sum(-1).mean().item()
             out["train/reference_variation_deterministic"] = estimate
         out["train/lambda_reference"] = self.multiplier.lambda_[1].item()
         out["_reference_estimate"] = estimate
@@ -432,7 +432,7 @@ class PPOLagrangianTrainer:
         return con.coeff if con.kind == "penalty" else self.multiplier.lambda_[1].item()
 
     def _reference_smoothness(self, minibatch: TensorDictBase) -> torch.Tensor:
-        """``T * mean |theta*(s_t) - theta*(s_{t-1})|`` of the *deterministic* reference over
+        """``T * mean |r(s_t) - r(s_{t-1})|`` of the *deterministic* inner reference over
         the minibatch's steps (differentiable; a per-episode D), ``constraint.penalize=policy``.
         """
         idx = self.plant.reference_index

@@ -265,8 +265,8 @@ class DCMotorPlant(CascadePlant):
     def action_bounds(self, env):
         return [-float(env.current_max)], [float(env.current_max)]
 
-    def control_limit(self, inner_loop):
-        return inner_loop.voltage_max
+    def control_bounds(self, inner_loop):
+        return -float(inner_loop.voltage_max), float(inner_loop.voltage_max)
 
     def certificate(self, gains, *, env, inner_loop, margin):
         A, B = error_dynamics(gains["k_p"], gains["k_i"], self._params(env))
@@ -274,8 +274,8 @@ class DCMotorPlant(CascadePlant):
 
     def initial_error_state(self, td, env, gains):
         # [i_0 - r_0, k_i q_{-1} - R r_0]: the current and the integrator start at zero
-        high = env.action_spec.space.high[..., 0]
-        ref0 = torch.clamp(td.get("action")[..., 0], -high, high)
+        space = env.action_spec.space
+        ref0 = torch.clamp(td.get("action")[..., 0], space.low[..., 0], space.high[..., 0])
         k_i = env.inner_loop.gains["k_i"] if gains is None else torch.as_tensor(gains["k_i"])
         k_i = k_i.to(ref0)
         k_i = k_i.reshape(*k_i.shape, *([1] * (ref0.ndim - k_i.ndim)))

@@ -63,8 +63,8 @@ class MotorCartPlant(CascadePlant):
     def action_bounds(self, env):
         return [-float(env.force_max)], [float(env.force_max)]
 
-    def control_limit(self, inner_loop):
-        return inner_loop.command_max
+    def control_bounds(self, inner_loop):
+        return -float(inner_loop.command_max), float(inner_loop.command_max)
 
     def certificate(self, gains, *, env, inner_loop, margin):
         params = self._params(env)
@@ -74,8 +74,8 @@ class MotorCartPlant(CascadePlant):
 
     def initial_error_state(self, td, env, gains):
         # [f_0 - f*_0, k_i q_{-1} - f*_0] (N): the force and the integrator start at zero
-        high = env.action_spec.space.high[..., 0]
-        ref0 = torch.clamp(td.get("action")[..., 0], -high, high)
+        space = env.action_spec.space
+        ref0 = torch.clamp(td.get("action")[..., 0], space.low[..., 0], space.high[..., 0])
         if gains is None:  # the gains of the env's own PI loop, [*B] or scalar
             k_i = env.inner_loop.gains["k_i"].to(ref0.dtype)
         else:  # [G] for a [G, N] batch

@@ -67,8 +67,8 @@ class QuadrotorPlant(CascadePlant):
     def action_bounds(self, env):
         return [-env.dF_max, -env.theta_max], [env.dF_max, env.theta_max]
 
-    def control_limit(self, inner_loop):
-        return inner_loop.moment_max
+    def control_bounds(self, inner_loop):
+        return -float(inner_loop.moment_max), float(inner_loop.moment_max)
 
     def certificate(self, gains, *, env, inner_loop, margin):
         dt = float(quad.QuadrotorParams().dt)
@@ -77,8 +77,9 @@ class QuadrotorPlant(CascadePlant):
 
     def initial_error_state(self, td, env, gains):
         # [theta_0 - theta*_0, theta_dot_0, q_0]: the rate and the filter start at zero
-        inner, high = td.get("inner_state"), env.action_spec.space.high[..., 1]
-        ref0 = torch.clamp(td.get("action")[..., 1], -high, high)
+        space = env.action_spec.space
+        inner = td.get("inner_state")
+        ref0 = torch.clamp(td.get("action")[..., 1], space.low[..., 1], space.high[..., 1])
         rate0 = td.get(("next", "reference_rate"))[..., 0]
         return torch.stack([inner[..., 0] - ref0, inner[..., 1], rate0], -1).double()
 
