@@ -11,7 +11,7 @@ import math
 import pytest
 import torch
 
-from cascade_rl.evaluation.gain_grid import GRID_KEYS, _diverged_dict, evaluate_gain_grid
+from cascade_rl.evaluation.gain_grid import FIGURE_KEYS, _diverged_dict, evaluate_gain_grid
 from cascade_rl.evaluation.rollout import evaluation_initial_states, rollout_records
 from cascade_rl.plants import get_plant
 from cascade_rl.plants.quadrotor import QuadrotorEnvConfig, QuadrotorInnerLoopConfig
@@ -150,8 +150,8 @@ def test_transition_gap_is_the_physics_difference_and_recovers_the_noise(policy)
 # ------------------------------------------------------------------------------- the grid
 def test_rows_carry_the_coupling_keys(grids):
     for rows in grids.values():
-        assert [list(r) for r in rows] == [list(GRID_KEYS[:2]) + list(GRID_KEYS[2:]) +
-                                           ["reduced_failure_probability", "reduced_return",
+        assert [list(r) for r in rows] == [["omega_n", "zeta", *FIGURE_KEYS,
+                                            "reduced_failure_probability", "reduced_return",
                                             "reduced_final_distance"]] * len(GAINS["zeta"])
 
 

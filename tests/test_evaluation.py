@@ -23,7 +23,7 @@ import torch
 from cascade_rl.config.settings import compose_settings
 from cascade_rl.evaluation import jobs
 from cascade_rl.evaluation.gain_grid import (
-    GRID_KEYS,
+    FIGURE_KEYS,
     evaluate_gain_grid,
     evaluate_reduced,
     grid_keys,
@@ -200,7 +200,7 @@ def test_grid_keys_start_with_the_plants_gains():
     assert grid_keys(get_plant("quadrotor"))[:2] == ("omega_n", "zeta")
     for name in PLANTS:
         plant = get_plant(name)
-        assert grid_keys(plant) == tuple(plant.gain_names) + GRID_KEYS[2:]
+        assert grid_keys(plant) == tuple(plant.gain_names) + FIGURE_KEYS
 
 
 def test_sweep_rows_have_exactly_the_plants_grid_keys(swept):

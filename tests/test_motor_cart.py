@@ -17,7 +17,7 @@ from cascade_rl.plants.motor_cart import (
 from cascade_rl.plants.motor_cart import make_closed_loop_env as make_motor_cart_closed_loop_env
 from cascade_rl.plants.motor_cart import physics as cart
 from cascade_rl.plants.quadrotor import make_closed_loop_env
-from cascade_rl.safety.bound import lyapunov_certificate
+from cascade_rl.safety.certificate import lyapunov_certificate
 from cascade_rl.transforms import InnerLoop, PIController
 
 DT, TAU, MASS = 0.05, 0.1, 1.0

@@ -15,10 +15,13 @@ from policy_helpers import SMALL, compose_eval, save_test_policy
 
 from cascade_rl import report as report_cmd
 from cascade_rl.config import LoggerConfig
-from cascade_rl.evaluation.gain_grid import GRID_KEYS, _diverged_dict
+from cascade_rl.evaluation.gain_grid import _diverged_dict, grid_keys
+from cascade_rl.plants import get_plant
 from cascade_rl.plants.quadrotor import QuadrotorEnvConfig, QuadrotorInnerLoopConfig
 from cascade_rl.reporting import report
 from cascade_rl.sweep import run_from_config as sweep_main
+
+GRID_KEYS = grid_keys(get_plant("quadrotor"))  # the quadrotor's grid row
 
 ROOT = Path(__file__).resolve().parents[1]
 PNGS = ("failure_heatmap.png", "tracking_error_heatmap.png", "bound_heatmap.png")

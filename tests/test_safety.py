@@ -1,4 +1,5 @@
-"""Tests for cascade_rl.safety.bound (Theorem 1 transfer bound)."""
+"""Tests for the Theorem-1 modules: cascade_rl.safety.certificate, .fit, .theorem, and the
+quadrotor's error model (cascade_rl.plants.quadrotor.error_dynamics) they are checked on."""
 
 from __future__ import annotations
 
@@ -7,20 +8,17 @@ import math
 import pytest
 import torch
 
-from cascade_rl.safety.bound import (
+from cascade_rl.plants.quadrotor.error_dynamics import analytic_alpha_beta, error_dynamics
+from cascade_rl.safety.certificate import dlyap, p_norm
+from cascade_rl.safety.fit import fit_alpha_beta, rollout_terms
+from cascade_rl.safety.theorem import (
     NO_CONTRACTION,
     NO_NOISE,
     NON_POSITIVE,
     OK,
-    analytic_alpha_beta,
     certified_delta_r,
-    dlyap,
-    error_dynamics,
-    fit_alpha_beta,
     lipschitz_tv,
-    p_norm,
     reason_strings,
-    rollout_terms,
     transfer_bound,
 )
 

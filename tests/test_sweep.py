@@ -20,9 +20,9 @@ from cascade_rl.config import ConfigError, SweepConfig
 from cascade_rl.config.settings import to_settings
 from cascade_rl.evaluation.gain_grid import (
     DIVERGED_REASON,
-    GRID_KEYS,
-    PAIR_KEYS,
     evaluate_gain_grid,
+    grid_keys,
+    pair_keys,
 )
 from cascade_rl.evaluation.rollout import evaluation_initial_states as _initial_states
 from cascade_rl.evaluation.rollout import rollout_records
@@ -32,9 +32,12 @@ from cascade_rl.plants.quadrotor import (
     QuadrotorInnerLoopConfig,
     make_closed_loop_env,
 )
-from cascade_rl.safety import analytic_alpha_beta
+from cascade_rl.plants.quadrotor.error_dynamics import analytic_alpha_beta
 from cascade_rl.sweep import run_from_config
 from cascade_rl.training.checkpoint import load_eval_policy
+
+#: the quadrotor's grid row and per-pair keys
+GRID_KEYS, PAIR_KEYS = grid_keys(get_plant("quadrotor")), pair_keys(get_plant("quadrotor"))
 
 QUAD = get_plant("quadrotor")
 WN, ZETA = [2.0, 2.0, 6.0, 6.0], [0.2, 0.5, 0.2, 0.5]

@@ -17,7 +17,8 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 
 from cascade_rl.config import LoggerConfig, TrainConfig
 from cascade_rl.config.settings import compose_settings
-from cascade_rl.evaluation.gain_grid import GRID_KEYS
+from cascade_rl.evaluation.gain_grid import grid_keys
+from cascade_rl.plants import get_plant
 from cascade_rl.reporting import report
 from cascade_rl.sweep import run_from_config as sweep_main
 from cascade_rl.tracking import (
@@ -27,6 +28,8 @@ from cascade_rl.tracking import (
     wandb_offline_runs,
 )
 from cascade_rl.training.run import run as train_run
+
+GRID_KEYS = grid_keys(get_plant("quadrotor"))  # the quadrotor's grid row
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY_TRAIN = ["env.max_steps=20", "env.num_envs=4", "algo.iterations=2", "algo.epochs=1",

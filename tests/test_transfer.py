@@ -13,10 +13,13 @@ import pytest
 import torch
 from policy_helpers import SMALL, compose_eval, save_test_policy
 
-from cascade_rl.evaluation.gain_grid import PAIR_KEYS
+from cascade_rl.evaluation.gain_grid import pair_keys
 from cascade_rl.io import atomic_save
+from cascade_rl.plants import get_plant
 from cascade_rl.safety import lipschitz_tv
 from cascade_rl.transfer import run_from_config
+
+PAIR_KEYS = pair_keys(get_plant("quadrotor"))  # the quadrotor's per-pair keys
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -131,7 +131,7 @@ DESCRIPTIONS: dict[str, str] = {
     "progress": "show the progress bar",
     "policy": "path of a policy file written by `train`",
     "delta": "delta used in the bound (the larger of it and the measured reduced-model failure)",
-    "lyapunov_margin": "margin of the analytic Lyapunov certificate (see `safety.analytic_alpha_beta`)",
+    "lyapunov_margin": "margin of the analytic Lyapunov certificate (see `safety.lyapunov_certificate`)",
     "gains": "the gain pairs to certify: a mapping gain name -> list of values, their product; a gain left out takes inner_loop's value (null: inner_loop's pair), e.g. `'gains={omega_n: [2, 6], zeta: [0.2, 0.7]}'`",
     "confidence.level": "per-pair certificate: confidence level of the exact (Clopper-Pearson) one-sided upper bound on the failure probability from the N evaluation episodes",
     "confidence.target_failure": "per-pair certificate: a pair is certified when that upper bound is <= this (with 0 failures: N >= ln(1 - level) / ln(1 - target_failure), 299 for the defaults)",

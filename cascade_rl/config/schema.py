@@ -425,7 +425,7 @@ class ConfidenceConfig:
 class EvaluationCommandConfig:
     """What ``transfer``, ``sweep`` and ``certify`` share: the policy file, the plant's nodes
     (``env``, ``inner_loop``, ``grid``), the evaluation set, tracking, the theorem's ``delta``
-    and Lyapunov ``margin`` (see ``safety.analytic_alpha_beta``), the output and the device."""
+    and Lyapunov ``margin`` (see ``safety.lyapunov_certificate``), the output and the device."""
 
     policy: str = "results/policy.pt"
     env: Any = None

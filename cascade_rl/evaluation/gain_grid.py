@@ -6,7 +6,7 @@ closed-loop full-order env for ``G`` gain pairs × ``N`` initial conditions as o
 of shape ``[G, N]`` (per-env gains), once on the reduced model from the same ``N`` initial
 conditions, both through :func:`~cascade_rl.evaluation.rollout.rollout_records`, and returns one
 flat, JSON-ready dict per pair: the measured figures and the Theorem-1 terms and bounds (keys:
-:func:`pair_keys`; the quadrotor's :data:`PAIR_KEYS`).
+:func:`pair_keys`: the plant's gain names, then :data:`FIGURE_KEYS` and :data:`REDUCED_KEYS`).
 
 Units: the plant's (its outer state's for distances, its inner state's for tracking errors,
 ``labels.tracking_unit``), ``L`` per unit of tracking error (``L_P`` per P-norm unit),
@@ -80,7 +80,7 @@ from cascade_rl.safety.coupling import (
 )
 
 __all__ = [
-    "PAIR_KEYS", "GRID_KEYS", "REDUCED_KEYS", "DIVERGED_REASON",
+    "FIGURE_KEYS", "REDUCED_KEYS", "DIVERGED_REASON",
     "evaluate_gain_grid", "evaluate_reduced",
     "split_reduced", "run_settings", "grid_keys", "pair_keys", "check_grid_memory", "MAX_BYTES",
 ]
@@ -90,10 +90,10 @@ DIVERGED_REASON = "closed loop diverged (non-finite state)"
 
 #: Reduced-model figures, the same for every pair (``sweep.json`` keeps them once).
 REDUCED_KEYS = ("reduced_failure_probability", "reduced_return", "reduced_final_distance")
-#: One row of ``sweep.json``'s ``"grid"`` and of the report's table, in order (the
-#: quadrotor's; another plant's rows start with its own gain names, :func:`grid_keys`).
-GRID_KEYS = (
-    "omega_n", "zeta", "diverged", "failure_probability", "safe_probability", "failure_count",
+#: The figures of one row of ``sweep.json``'s ``"grid"`` and of the report's table, in order,
+#: after the plant's gain names (a row's keys: :func:`grid_keys`).
+FIGURE_KEYS = (
+    "diverged", "failure_probability", "safe_probability", "failure_count",
     "failure_upper", "certified", "tracking_error",
     "max_tracking_error", "return", "final_distance", "control_saturated", "e0", "e0_P", "D",
     "rho", "alpha", "beta", "c_e", "alpha_fit", "beta_fit", "L", "L_P", "delta_bound",
@@ -105,8 +105,6 @@ GRID_KEYS = (
 #: Memory per env and step of :func:`evaluate_gain_grid` (records, float64 copies, bound
 #: terms), a generous estimate in bytes.
 BYTES_PER_ENV_STEP = 160
-#: Every key of a per-pair dict of :func:`evaluate_gain_grid`.
-PAIR_KEYS = GRID_KEYS + REDUCED_KEYS
 
 
 #: :func:`evaluate_gain_grid`'s default ``max_bytes``: the memory one gain pair may take.
@@ -135,13 +133,15 @@ def check_grid_memory(n: int, steps: int, max_bytes: int = MAX_BYTES) -> None:
 
 
 def grid_keys(plant: CascadePlant) -> tuple[str, ...]:
-    """The keys of a grid row for ``plant``: its two gain names, then :data:`GRID_KEYS`' others.
+    """The keys of a grid row for ``plant``: its gain names, then :data:`FIGURE_KEYS`.
 
     Examples:
         >>> grid_keys(get_plant("motor_cart"))[:3]
         ('k_p', 'k_i', 'diverged')
+        >>> len(grid_keys(get_plant("quadrotor")))
+        42
     """
-    return tuple(plant.gain_names) + GRID_KEYS[2:]
+    return tuple(plant.gain_names) + FIGURE_KEYS
 
 
 def pair_keys(plant: CascadePlant) -> tuple[str, ...]:
@@ -415,13 +415,15 @@ def evaluate_gain_grid(
     rows = []
     for c, start in enumerate(range(0, len(labels), per_chunk)):
         rows += run(list(range(start, min(start + per_chunk, len(labels)))), seed + c)
-    rows = _with_confidence(rows, n, confidence, target_failure)
+    rows = _with_confidence(rows, n, confidence, target_failure, names)
     return [{**row, **label, **reduced} for row, label in zip(rows, labels)]
 
 
-def _with_confidence(rows: list[dict], n: int, confidence: float, target: float) -> list[dict]:
+def _with_confidence(rows: list[dict], n: int, confidence: float, target: float,
+                     gain_names: Sequence[str]) -> list[dict]:
     """Adds ``failure_count``, ``failure_upper`` (Clopper–Pearson, ``confidence``) and
-    ``certified`` (``failure_upper <= target``) to each row, in :data:`GRID_KEYS`' order."""
+    ``certified`` (``failure_upper <= target``) to each row, keys in :func:`grid_keys`' order
+    (``gain_names``, then :data:`FIGURE_KEYS`)."""
     if not rows:
         return rows
     counts = [round(r["failure_probability"] * n) for r in rows]
@@ -431,7 +433,7 @@ def _with_confidence(rows: list[dict], n: int, confidence: float, target: float)
     for row, k, u in zip(rows, counts, upper):
         row = {**row, "failure_count": int(k), "failure_upper": float(u),
                "certified": bool(u <= target)}
-        out.append({key: row[key] for key in (*list(row)[:2], *GRID_KEYS[2:])})
+        out.append({key: row[key] for key in (*gain_names, *FIGURE_KEYS)})
     return out
 
 
@@ -439,7 +441,7 @@ def split_reduced(pairs: list[dict]) -> tuple[list[dict], dict]:
     """Per-pair dicts -> (grid rows with the plant's :func:`grid_keys`, and the reduced
     figures once)."""
     reduced = {k: pairs[0].get(k) for k in REDUCED_KEYS} if pairs else {}
-    keys = [k for k in pairs[0] if k not in REDUCED_KEYS] if pairs else list(GRID_KEYS)
+    keys = [k for k in pairs[0] if k not in REDUCED_KEYS] if pairs else list(FIGURE_KEYS)
     return [{k: p.get(k) for k in keys} for p in pairs], reduced
 
 

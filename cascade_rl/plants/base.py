@@ -20,7 +20,7 @@ from torchrl.envs import EnvBase
 
 from cascade_rl.config.checks import check_range, fail
 from cascade_rl.envs.closed_loop import ClosedLoopEnv
-from cascade_rl.safety.bound import ContractionCertificate
+from cascade_rl.safety.certificate import ContractionCertificate
 
 __all__ = ["CascadePlant", "EnvConfig", "InnerLoopConfig", "GainAxis", "PlantLabels", "as_float64",
            "as_decimal"]

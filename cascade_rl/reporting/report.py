@@ -29,7 +29,7 @@ from pathlib import Path
 from omegaconf import OmegaConf
 
 from cascade_rl.config.schema import LoggerConfig
-from cascade_rl.evaluation.gain_grid import GRID_KEYS, REDUCED_KEYS
+from cascade_rl.evaluation.gain_grid import FIGURE_KEYS, REDUCED_KEYS
 from cascade_rl.evaluation.jobs import reduced_block
 from cascade_rl.io import atomic_write, atomic_write_json, atomic_write_text
 
@@ -86,7 +86,7 @@ class Table:
     @property
     def keys(self) -> tuple[str, ...]:
         """The columns of a row: the gain names, then the grid row's other keys."""
-        return tuple(self.gains) + GRID_KEYS[2:]
+        return tuple(self.gains) + FIGURE_KEYS
 
     def to_json(self) -> dict:
         return {"source": self.source, "settings": self.settings, "reduced": self.reduced,
@@ -119,7 +119,7 @@ def _row_problem(row, gains) -> str | None:
         v = row.get(g)
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
             return f"{g}={v!r}: a gain must be a finite number"
-    for k in GRID_KEYS[2:]:
+    for k in FIGURE_KEYS:
         v = row.get(k)
         if v is not None and not isinstance(v, (bool, int, float)) and not (
                 isinstance(v, str) and k.endswith("_reason")):
@@ -224,7 +224,7 @@ def _from_multirun(root: Path, files: list[Path]) -> Table:
             warnings.append(f"duplicate result for {g[0]}={res[g[0]]:g} "
                             f"{g[1]}={res[g[1]]:g} skipped: {path}")
             continue
-        found[key] = {k: res.get(k) for k in (*g, *GRID_KEYS[2:])}
+        found[key] = {k: res.get(k) for k in (*g, *FIGURE_KEYS)}
         job = {k: v for k, v in job.items() if k not in (*_PER_JOB, *g)}
         red = {k: res.get(k) for k in REDUCED_KEYS}
         if settings is None:

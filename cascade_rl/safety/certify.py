@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 
-from cascade_rl.safety.bound import NO_CONTRACTION, NO_NOISE, REASONS, certified_delta_r
+from cascade_rl.safety.theorem import NO_CONTRACTION, NO_NOISE, REASONS, certified_delta_r
 
 __all__ = ["ROUTES", "TABLE_COLUMNS", "route_terms", "certify_pair", "certify_rows",
            "pair_message", "summary_message", "l_unit"]

@@ -10,7 +10,8 @@ from cascade_rl.plants.base import as_float64 as _f64
 from cascade_rl.plants.quadrotor import physics as quad
 from cascade_rl.plants.quadrotor.config import QuadrotorEnvConfig, QuadrotorInnerLoopConfig
 from cascade_rl.plants.quadrotor.envs import ReducedQuadrotorEnv, make_closed_loop_env
-from cascade_rl.safety import analytic_alpha_beta, lipschitz_tv
+from cascade_rl.plants.quadrotor.error_dynamics import analytic_alpha_beta
+from cascade_rl.safety import lipschitz_tv
 
 __all__ = ["QuadrotorPlant"]
 
