@@ -1,7 +1,7 @@
 """Reduced- and full-order motor-cart envs and the cart's closed loop (``docs/motor_cart.md``).
 
-A second cascade plant on the same env base and inner-loop transform as the quadrotor, built
-without touching the quadrotor code: a cart on a rail whose motor force lags its command.
+A second cascade plant on the generic envs (:mod:`cascade_rl.envs.plant_env`) and the same
+inner-loop transform as the quadrotor: a cart on a rail whose motor force lags its command.
 
 Key layout (batch shape ``B``):
 
@@ -28,13 +28,30 @@ import torch
 from torchrl.data import Bounded
 
 from cascade_rl.envs import ClosedLoopEnv, check_gain_shapes
-from cascade_rl.envs.base import INNER_STATE, OUTER_STATE, CascadeEnvBase
+from cascade_rl.envs.physics import CascadePhysics
+from cascade_rl.envs.plant_env import FullEnv, ReducedEnv
 from cascade_rl.plants.motor_cart import physics as cart
 from cascade_rl.transforms import PIInnerLoop
 from cascade_rl.validation import check_positive
 
-__all__ = ["ReducedMotorCartEnv", "FullMotorCartEnv", "make_closed_loop_env",
+__all__ = ["PHYSICS", "ReducedMotorCartEnv", "FullMotorCartEnv", "make_closed_loop_env",
            "reduced_action_spec"]
+
+
+def _full_step(outer, force, command, params, noise):
+    return cart.outer_step(outer, force, params, noise), cart.inner_step(force, command, params)
+
+
+def _reward_cost(outer, task, margin):
+    return cart.reward(outer, task), cart.cost(outer, task, margin)
+
+
+#: The cart's physics for the generic envs: outer ``[x, v]``, inner ``[f]``; reduced action
+#: ``[f*]``, plant input ``[u]``.
+PHYSICS = CascadePhysics(outer_dim=2, inner_dim=1, reduced_step=cart.outer_step,
+                         full_step=_full_step, sample_outer=cart.sample_initial_state,
+                         reward_cost=_reward_cost, params=cart.MotorCartParams,
+                         task=cart.MotorCartTask)
 
 
 def reduced_action_spec(batch_size: Sequence[int], force_max: float = 2.0,
@@ -45,36 +62,17 @@ def reduced_action_spec(batch_size: Sequence[int], force_max: float = 2.0,
     return Bounded(-high.clone(), high.clone(), device=device)
 
 
-class _MotorCartEnv(CascadeEnvBase):
-    """Shared parameters, sampling, reward and cost of the two cart envs."""
-
-    def __init__(self, state_dims, action_low, action_high, *, params, task, **kwargs):
-        self.task = task or cart.MotorCartTask()
-        super().__init__(state_dims, action_low, action_high,
-                         params=params or cart.MotorCartParams(), **kwargs)
-
-    def _sample_state(self, shape):
-        return {OUTER_STATE: cart.sample_initial_state(shape, self.rng, self.device)}
-
-    def _reward_cost(self, next_state):
-        s = next_state[OUTER_STATE]
-        return cart.reward(s, self.task), cart.cost(s, self.task, self.cost_margin)
-
-
-class ReducedMotorCartEnv(_MotorCartEnv):
+class ReducedMotorCartEnv(ReducedEnv):
     """Reduced-order cart: the force reference ``f*`` acts on the cart directly.
 
     State ``"outer_state"`` = ``[x, v]``; action ``[f*]`` clipped to ``[-force_max, force_max]``.
 
     Keyword Args:
-        batch_size (int or sequence of int): batch shape ``B``. Defaults to 1.
-        device (torch.device or str): Defaults to ``"cpu"``.
-        params (MotorCartParams, optional): physics; fields may carry the batch shape.
-        task (MotorCartTask, optional): goal and safe set.
-        max_steps (int): horizon T. Defaults to 100 (5 s).
         force_max (float): force-reference bound in N. Defaults to 2.
-        cost_margin (float): training-only tightening of the safe set in m. Defaults to 0.
-        seed (int, optional): seed of the env's generator.
+        max_steps (int): horizon T. Defaults to 100 (5 s).
+        **kwargs: :class:`~cascade_rl.envs.plant_env.ReducedEnv`'s: ``batch_size``, ``device``,
+            ``params`` (:class:`MotorCartParams`), ``task`` (:class:`MotorCartTask`),
+            ``cost_margin`` (m), ``seed``.
 
     Examples:
         >>> from torchrl.envs.utils import check_env_specs
@@ -84,39 +82,22 @@ class ReducedMotorCartEnv(_MotorCartEnv):
         torch.Size([4, 3, 2])
     """
 
-    def __init__(
-        self,
-        *,
-        batch_size: int | Sequence[int] = 1,
-        device: torch.device | str = "cpu",
-        params: cart.MotorCartParams | None = None,
-        task: cart.MotorCartTask | None = None,
-        max_steps: int = 100,
-        force_max: float = 2.0,
-        cost_margin: float = 0.0,
-        seed: int | None = None,
-    ):
+    def __init__(self, *, force_max: float = 2.0, max_steps: int = 100, **kwargs):
         spec = reduced_action_spec((), force_max)
-        super().__init__({OUTER_STATE: 2}, spec.space.low, spec.space.high, params=params,
-                         task=task, cost_margin=cost_margin, batch_size=batch_size,
-                         device=device, max_steps=max_steps, seed=seed)
-
-    def _transition(self, state, action):
-        outer = state[OUTER_STATE]
-        return {OUTER_STATE: cart.outer_step(outer, action, self.params,
-                                             self._noise(outer.shape[:-1], 1))}
+        super().__init__(PHYSICS, spec.space.low, spec.space.high, max_steps=max_steps,
+                         **kwargs)
 
 
-class FullMotorCartEnv(_MotorCartEnv):
+class FullMotorCartEnv(FullEnv):
     """Full-order cart with the motor command ``[u]`` (N) as its action.
 
     State: ``"outer_state"`` = ``[x, v]`` and ``"inner_state"`` = ``[f]`` (zero at reset unless
     given). The command is clipped to ``|u| <= command_max``.
 
     Keyword Args:
-        batch_size, device, params, task, max_steps, cost_margin, seed: as
-            :class:`ReducedMotorCartEnv`.
         command_max (float): motor-command bound in N. Defaults to 10 (our choice).
+        max_steps (int): horizon T. Defaults to 100.
+        **kwargs: as :class:`ReducedMotorCartEnv`.
 
     Examples:
         >>> from torchrl.envs.utils import check_env_specs
@@ -127,36 +108,10 @@ class FullMotorCartEnv(_MotorCartEnv):
                 [0.]])
     """
 
-    def __init__(
-        self,
-        *,
-        batch_size: int | Sequence[int] = 1,
-        device: torch.device | str = "cpu",
-        params: cart.MotorCartParams | None = None,
-        task: cart.MotorCartTask | None = None,
-        max_steps: int = 100,
-        command_max: float = 10.0,
-        cost_margin: float = 0.0,
-        seed: int | None = None,
-    ):
+    def __init__(self, *, command_max: float = 10.0, max_steps: int = 100, **kwargs):
         command_max = float(check_positive("command_max", command_max))
-        super().__init__({OUTER_STATE: 2, INNER_STATE: 1}, torch.tensor([-command_max]),
-                         torch.tensor([command_max]), params=params, task=task,
-                         cost_margin=cost_margin, batch_size=batch_size, device=device,
-                         max_steps=max_steps, seed=seed)
-
-    def _sample_state(self, shape):
-        state = super()._sample_state(shape)
-        state[INNER_STATE] = torch.zeros((*shape, 1), device=self.device)
-        return state
-
-    def _transition(self, state, action):
-        outer, force = state[OUTER_STATE], state[INNER_STATE]
-        return {
-            OUTER_STATE: cart.outer_step(outer, force, self.params,
-                                         self._noise(outer.shape[:-1], 1)),
-            INNER_STATE: cart.inner_step(force, action, self.params),
-        }
+        super().__init__(PHYSICS, torch.tensor([-command_max]), torch.tensor([command_max]),
+                         max_steps=max_steps, **kwargs)
 
 
 def make_closed_loop_env(

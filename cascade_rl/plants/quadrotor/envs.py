@@ -24,13 +24,37 @@ import torch
 from torchrl.data import Bounded
 
 from cascade_rl.envs import ClosedLoopEnv, check_gain_shapes
-from cascade_rl.envs.base import INNER_STATE, OUTER_STATE, CascadeEnvBase
+from cascade_rl.envs.physics import CascadePhysics
+from cascade_rl.envs.plant_env import FullEnv, ReducedEnv
 from cascade_rl.plants.quadrotor import physics as quad
 from cascade_rl.transforms import PDInnerLoop, ReferenceRateFilter
 from cascade_rl.validation import check_positive
 
-__all__ = ["ReducedQuadrotorEnv", "FullQuadrotorEnv", "make_closed_loop_env",
+__all__ = ["PHYSICS", "ReducedQuadrotorEnv", "FullQuadrotorEnv", "make_closed_loop_env",
            "reduced_action_spec"]
+
+
+def _reduced_step(outer, action, params, noise):
+    hover = params.hover_thrust
+    thrust = hover.unsqueeze(-1) if hover.ndim else hover  # [*B, 1] or scalar
+    return quad.outer_step(outer, thrust + action[..., 0:1], action[..., 1:2], params, noise)
+
+
+def _full_step(outer, inner, action, params, noise):
+    return (quad.outer_step(outer, action[..., 0:1], inner[..., 0:1], params, noise),
+            quad.inner_step(inner, action[..., 1:2], params))
+
+
+def _reward_cost(outer, task, margin):
+    return quad.reward(outer, task), quad.cost(outer, task, margin)
+
+
+#: The planar quadrotor's physics for the generic envs: outer ``[p_x, v_x, p_z, v_z]``, inner
+#: ``[theta, theta_dot]``; reduced action ``[dF, theta*]``, plant input ``[F, M]``.
+PHYSICS = CascadePhysics(outer_dim=4, inner_dim=2, reduced_step=_reduced_step,
+                         full_step=_full_step, sample_outer=quad.sample_initial_state,
+                         reward_cost=_reward_cost, params=quad.QuadrotorParams,
+                         task=quad.QuadrotorTask, noise_dim=2)
 
 
 def reduced_action_spec(batch_size: Sequence[int], dF_max: float = 5.0, theta_max: float = 0.5,
@@ -42,39 +66,19 @@ def reduced_action_spec(batch_size: Sequence[int], dF_max: float = 5.0, theta_ma
     return Bounded(-high.clone(), high.clone(), device=device)
 
 
-class _QuadrotorEnv(CascadeEnvBase):
-    """Shared parameters, sampling, reward and cost of the two quadrotor envs."""
-
-    def __init__(self, state_dims, action_low, action_high, *, params, task, **kwargs):
-        self.task = task or quad.QuadrotorTask()
-        super().__init__(state_dims, action_low, action_high,
-                         params=params or quad.QuadrotorParams(), **kwargs)
-
-    def _sample_state(self, shape):
-        return {OUTER_STATE: quad.sample_initial_state(shape, self.rng, self.device)}
-
-    def _reward_cost(self, next_state):
-        s = next_state[OUTER_STATE]
-        return quad.reward(s, self.task), quad.cost(s, self.task, self.cost_margin)
-
-
-class ReducedQuadrotorEnv(_QuadrotorEnv):
+class ReducedQuadrotorEnv(ReducedEnv):
     """Reduced-order quadrotor: the pitch reference ``theta*`` is an input (paper §VI).
 
     State ``"outer_state"`` = ``[p_x, v_x, p_z, v_z]``; action ``[dF, theta*]`` clipped to
     ``[-dF_max, dF_max] × [-theta_max, theta_max]``.
 
     Keyword Args:
-        batch_size (int or sequence of int): batch shape ``B``. Defaults to 1.
-        device (torch.device or str): Defaults to ``"cpu"``.
-        params (QuadrotorParams, optional): physics; fields may carry the batch shape.
-        task (QuadrotorTask, optional): goal and safe set.
-        max_steps (int): horizon T. Defaults to 200 (10 s).
         dF_max (float): thrust-increment bound in N. Defaults to 5.
         theta_max (float): pitch-reference bound in rad. Defaults to 0.5.
-        cost_margin (float): training-only tightening of the safe set in m (cost
-            ``1{p_x > 9 - cost_margin}``). Defaults to 0.
-        seed (int, optional): seed of the env's generator.
+        max_steps (int): horizon T. Defaults to 200 (10 s).
+        **kwargs: :class:`~cascade_rl.envs.plant_env.ReducedEnv`'s: ``batch_size``, ``device``,
+            ``params`` (:class:`QuadrotorParams`), ``task`` (:class:`QuadrotorTask`),
+            ``cost_margin`` (m: cost ``1{p_x > 9 - cost_margin}``), ``seed``.
 
     Examples:
         >>> from torchrl.envs.utils import check_env_specs
@@ -84,34 +88,14 @@ class ReducedQuadrotorEnv(_QuadrotorEnv):
         ('reward', torch.Size([4, 3, 1]))
     """
 
-    def __init__(
-        self,
-        *,
-        batch_size: int | Sequence[int] = 1,
-        device: torch.device | str = "cpu",
-        params: quad.QuadrotorParams | None = None,
-        task: quad.QuadrotorTask | None = None,
-        max_steps: int = 200,
-        dF_max: float = 5.0,
-        theta_max: float = 0.5,
-        cost_margin: float = 0.0,
-        seed: int | None = None,
-    ):
+    def __init__(self, *, dF_max: float = 5.0, theta_max: float = 0.5, max_steps: int = 200,
+                 **kwargs):
         spec = reduced_action_spec((), dF_max, theta_max)
-        super().__init__({OUTER_STATE: 4}, spec.space.low, spec.space.high, params=params,
-                         task=task, cost_margin=cost_margin, batch_size=batch_size,
-                         device=device, max_steps=max_steps, seed=seed)
-
-    def _transition(self, state, action):
-        hover = self.params.hover_thrust
-        thrust = hover.unsqueeze(-1) if hover.ndim else hover  # [*B, 1] or scalar
-        outer = state[OUTER_STATE]
-        next_outer = quad.outer_step(outer, thrust + action[..., 0:1], action[..., 1:2],
-                                     self.params, self._noise(outer.shape[:-1], 2))
-        return {OUTER_STATE: next_outer}
+        super().__init__(PHYSICS, spec.space.low, spec.space.high, max_steps=max_steps,
+                         **kwargs)
 
 
-class FullQuadrotorEnv(_QuadrotorEnv):
+class FullQuadrotorEnv(FullEnv):
     """Full-order quadrotor with inputs ``[F, M]`` (thrust in N, pitch moment in N·m).
 
     State: ``"outer_state"`` = ``[p_x, v_x, p_z, v_z]`` and ``"inner_state"`` =
@@ -120,11 +104,13 @@ class FullQuadrotorEnv(_QuadrotorEnv):
     reduced model) and ``|M| <= moment_max``.
 
     Keyword Args:
-        batch_size, device, params, task, max_steps, cost_margin, seed: as
-            :class:`ReducedQuadrotorEnv`.
         dF_max (float): thrust bound around hover in N. Defaults to 5.
         moment_max (float): pitch-moment bound in N·m. Defaults to 10 (our choice: far above
             what the paper's gain grid commands, so it never binds there).
+        max_steps (int): horizon T. Defaults to 200.
+        params (QuadrotorParams, optional): physics; the thrust bounds need a scalar hover
+            thrust.
+        **kwargs: as :class:`ReducedQuadrotorEnv`.
 
     Examples:
         >>> from torchrl.envs.utils import check_env_specs
@@ -135,19 +121,8 @@ class FullQuadrotorEnv(_QuadrotorEnv):
                 [0., 0.]])
     """
 
-    def __init__(
-        self,
-        *,
-        batch_size: int | Sequence[int] = 1,
-        device: torch.device | str = "cpu",
-        params: quad.QuadrotorParams | None = None,
-        task: quad.QuadrotorTask | None = None,
-        max_steps: int = 200,
-        dF_max: float = 5.0,
-        moment_max: float = 10.0,
-        cost_margin: float = 0.0,
-        seed: int | None = None,
-    ):
+    def __init__(self, *, dF_max: float = 5.0, moment_max: float = 10.0, max_steps: int = 200,
+                 params: quad.QuadrotorParams | None = None, **kwargs):
         dF_max = float(check_positive("dF_max", dF_max))
         moment_max = float(check_positive("moment_max", moment_max))
         hover = (params or quad.QuadrotorParams()).hover_thrust
@@ -157,25 +132,9 @@ class FullQuadrotorEnv(_QuadrotorEnv):
                 "are supported by ReducedQuadrotorEnv and the physics functions"
             )
         hover = float(hover)
-        super().__init__(
-            {OUTER_STATE: 4, INNER_STATE: 2},
-            torch.tensor([hover - dF_max, -moment_max]),
-            torch.tensor([hover + dF_max, moment_max]),
-            params=params, task=task, cost_margin=cost_margin, batch_size=batch_size,
-            device=device, max_steps=max_steps, seed=seed,
-        )
-
-    def _sample_state(self, shape):
-        state = super()._sample_state(shape)
-        state[INNER_STATE] = torch.zeros((*shape, 2), device=self.device)
-        return state
-
-    def _transition(self, state, action):
-        outer, inner = state[OUTER_STATE], state[INNER_STATE]
-        next_outer = quad.outer_step(outer, action[..., 0:1], inner[..., 0:1], self.params,
-                                     self._noise(outer.shape[:-1], 2))
-        return {OUTER_STATE: next_outer,
-                INNER_STATE: quad.inner_step(inner, action[..., 1:2], self.params)}
+        super().__init__(PHYSICS, torch.tensor([hover - dF_max, -moment_max]),
+                         torch.tensor([hover + dF_max, moment_max]), params=params,
+                         max_steps=max_steps, **kwargs)
 
 
 def make_closed_loop_env(
