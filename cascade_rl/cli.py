@@ -325,8 +325,9 @@ class Command:
 
     def precheck(self, argv: list[str]) -> None:
         """Composes and validates the command line's configs before Hydra starts (every value
-        of a multirun, :func:`jobs_to_check`), the inputs (``check``), that Hydra's run dir
-        (``hydra.sweep.dir`` of a multirun) can be written and that no other process holds it,
+        of a multirun, :func:`jobs_to_check`), then that Hydra's run dir (``hydra.sweep.dir``
+        of a multirun) can be written, then the inputs (``check``) and that no other process
+        holds the run dir,
         so a bad input is one line and exit 2 before anything is written. Hydra flags that
         load a pickle are refused; command lines with other Hydra flags besides ``-m`` are
         left to Hydra (and checked by :meth:`run_from_config`).
@@ -345,10 +346,10 @@ class Command:
             key = "hydra.sweep.dir" if multirun else "hydra.run.dir"
             hydra_cfg = compose(self.name, jobs[0], hydra_config=True)
             run_dir = Path(OmegaConf.select(hydra_cfg, key))
-            for overrides in jobs:
-                settings = to_settings(compose(self.name, overrides), self.schema)
+            every = [to_settings(compose(self.name, o), self.schema) for o in jobs]  # values
+            check_writable(key, run_dir, is_dir=True)  # then the outputs, then the inputs
+            for settings in every:
                 self.check(settings, None if multirun else run_dir)
-            check_writable(key, run_dir, is_dir=True)
             if not multirun:
                 _check_outputs(settings, run_dir)
                 check_run_dir_free(run_dir)

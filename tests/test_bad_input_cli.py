@@ -46,6 +46,10 @@ def _refused_by_body(name: str, overrides: list[str], run_dir, capsys) -> str:
     return errors[0]
 
 
+#: The "failed_jobs" multirun's job dirs (conf/transfer.yaml's ``hydra.sweep.subdir``).
+JOB_DIRS = [f"{j}_omega_n={w}_zeta=0.7" for j, w in enumerate((2, 4, 6))]
+
+
 @pytest.fixture(scope="module")
 def cli(tmp_path_factory):
     """The cases that need a real process (Hydra's multirun, its run dir), run once,
@@ -70,7 +74,7 @@ def cli(tmp_path_factory):
                                                   f"hydra.run.dir={root / 'dangling'}"]),
     }
     for job in (0, 2):  # a folder where these jobs' transfer.json goes: known only in the job
-        (root / "m_failed" / str(job) / "transfer.json").mkdir(parents=True)
+        (root / "m_failed" / JOB_DIRS[job] / "transfer.json").mkdir(parents=True)
     (root / "dangling").symlink_to(root / "nowhere")
     return run_many(cases, root, workers=3), root, good, a_file
 
@@ -133,12 +137,12 @@ def test_a_multirun_lists_every_failed_job_and_the_report_says_why(cli, capsys):
     assert job_lines[0].startswith("error: job 0 (") and "inner_loop.omega_n=2" in job_lines[0]
     assert job_lines[1].startswith("error: job 2 (") and "inner_loop.omega_n=6" in job_lines[1]
     for job, line in zip((0, 2), job_lines):
-        assert str(root / "m_failed" / str(job) / "transfer.json") in line
+        assert str(root / "m_failed" / JOB_DIRS[job] / "transfer.json") in line
         assert "is a folder" in line
     assert "Traceback" not in res.stderr
-    assert (root / "m_failed" / "1" / "transfer.json").is_file()
+    assert (root / "m_failed" / JOB_DIRS[1] / "transfer.json").is_file()
     for job in range(3):  # every job has its record (the report reads the asked-for pairs)
-        assert (root / "m_failed" / str(job) / ".hydra" / "config.yaml").is_file()
+        assert (root / "m_failed" / JOB_DIRS[job] / ".hydra" / "config.yaml").is_file()
     capsys.readouterr()
     assert report.main([str(root / "m_failed")]) == 0
     out = capsys.readouterr()
