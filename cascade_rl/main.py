@@ -2,10 +2,13 @@
 
     python -m cascade_rl.main [--results DIR] [--sweep OVERRIDE ...] [train overrides ...]
 
-Leaves ``DIR/policy.pt``, ``DIR/sweep.json``, ``DIR/table.{csv,json}``, the three heatmaps
-(``failure_heatmap.png``, ``tracking_error_heatmap.png``, ``bound_heatmap.png``) and the
-training run under ``DIR/train/``, its TensorBoard run under ``DIR/dashboard/<name>/``
-(:mod:`cascade_rl.reporting.dashboard`); prints a one-screen summary. Extra arguments are Hydra
+Leaves ``DIR/policy.pt``, ``DIR/sweep.json``, ``DIR/table.{csv,json}``, the heatmaps
+(``certified_heatmap.png``, the main picture: the region certified jointly over the grid at
+95 % by default, ``conf/sweep.yaml``'s ``confidence``; ``failure_heatmap.png``,
+``tracking_error_heatmap.png``; ``bound_heatmap.png`` where some pair's bound is non-vacuous)
+and the training run under ``DIR/train/``, its TensorBoard run under ``DIR/dashboard/<name>/``
+(:mod:`cascade_rl.reporting.dashboard`); prints a one-screen summary with the certified region.
+Extra arguments are Hydra
 overrides of the training config (e.g. ``actor=full_range``); ``--sweep`` (repeatable) overrides
 the sweep config (e.g. ``--sweep grid.omega_n=[2,6] --sweep eval.num_initial_states=16``).
 """
@@ -13,7 +16,6 @@ the sweep config (e.g. ``--sweep grid.omega_n=[2,6] --sweep eval.num_initial_sta
 from __future__ import annotations
 
 import argparse
-import math
 import shutil
 import sys
 import time
@@ -24,41 +26,11 @@ from cascade_rl import sweep as sweep_cmd
 from cascade_rl.config.checks import ConfigError
 from cascade_rl.config.settings import compose_settings
 from cascade_rl.reporting import dashboard
-from cascade_rl.reporting.report import build_report, format_grid
+from cascade_rl.reporting.console import format_grid, region_summary
+from cascade_rl.reporting.report import build_report
 from cascade_rl.training.checkpoint import load_eval_policy
 from cascade_rl.training.run import run as train
 from cascade_rl.training.run import start
-
-
-def certified_region(doc: dict) -> str:
-    """The summary line(s) of the certified pairs of a ``sweep.json`` document.
-
-    Examples:
-        >>> doc = {"settings": {"gain_names": ["omega_n", "zeta"], "num_initial_states": 100,
-        ...                     "confidence_level": 0.95, "target_failure": 0.01},
-        ...        "grid": [{"omega_n": 2.0, "zeta": 0.5, "certified": False}]}
-        >>> print(certified_region(doc))  # doctest: +NORMALIZE_WHITESPACE
-          certified (95% Clopper-Pearson upper bound on failure <= 0.01, 100 ICs per pair):
-          0 of 1 pairs
-            with 100 ICs per pair even 0 failures only bound the failure by 0.0295:
-            eval.num_initial_states >= 299 (sweep) can certify 0.01
-    """
-    s, rows = doc["settings"], doc["grid"]
-    level, target, n = s["confidence_level"], s["target_failure"], s["num_initial_states"]
-    g1, g2 = s["gain_names"]
-    cert = [r for r in rows if r.get("certified")]
-    lines = [f"  certified ({level:.0%} Clopper-Pearson upper bound on failure <= {target:g}, "
-             f"{n} ICs per pair): {len(cert)} of {len(rows)} pairs"]
-    if cert:
-        lines[0] += (f": {g1} in [{min(r[g1] for r in cert):g}, {max(r[g1] for r in cert):g}], "
-                     f"{g2} in [{min(r[g2] for r in cert):g}, {max(r[g2] for r in cert):g}]")
-    floor = 1.0 - (1.0 - level) ** (1.0 / n)  # the bound with 0 failures
-    if floor > target:
-        need = math.ceil(math.log(1.0 - level) / math.log(1.0 - target))
-        lines.append(f"    with {n} ICs per pair even 0 failures only bound the failure by "
-                     f"{floor:.3g}: eval.num_initial_states >= {need} (sweep) can certify "
-                     f"{target:g}")
-    return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -94,8 +66,8 @@ def main(argv: list[str] | None = None) -> dict:
     t_train = time.perf_counter() - t0
 
     policy = load_eval_policy(results / "policy.pt", sweep_cfg.device)
-    doc = sweep_cmd.run(sweep_cfg, results, policy)
-    report = build_report(results / sweep_cfg.output, results)
+    doc = sweep_cmd.run(sweep_cfg, results, policy, echo_region=False)
+    report = build_report(results / sweep_cfg.output, results, echo=False)
     board = dashboard.log_main_job(results, args.overrides, args.sweep, report=report,
                                    configs={"train": train_cfg, "sweep": sweep_cfg},
                                    metrics=results / "train" / "metrics.json", summary=summary)
@@ -116,7 +88,7 @@ def main(argv: list[str] | None = None) -> dict:
         g1, g2 = doc["settings"]["gain_names"]
         print(f"    failing pairs span {g1} <= {max(r[g1] for r in failing):g}, "
               f"{g2} in [{min(r[g2] for r in failing):g}, {max(r[g2] for r in failing):g}]")
-    print(certified_region(doc))
+    print("  " + region_summary(doc["settings"], rows).replace("\n", "\n  "))
     unit = doc["settings"].get("labels", {}).get("tracking_unit", "")
     print(format_grid(rows, "tracking_error", f"tracking error ({unit})" if unit
                       else "tracking error"))

@@ -21,8 +21,14 @@ from cascade_rl import cli
 from cascade_rl.config.schema import SweepConfig
 from cascade_rl.evaluation import jobs
 from cascade_rl.plants import get_plant
-from cascade_rl.reporting.console import cost_margin_note
-from cascade_rl.reporting.report import bound_summary, build_report, format_grid
+from cascade_rl.reporting.console import (
+    bound_summary,
+    cost_margin_note,
+    format_grid,
+    region_summary,
+)
+from cascade_rl.reporting.heatmaps import vacuous_bound_note
+from cascade_rl.reporting.report import build_report
 from cascade_rl.training.checkpoint import load_eval_policy
 
 
@@ -32,8 +38,9 @@ def _sweep(settings: SweepConfig, run_dir: Path) -> None:
     run(settings, run_dir, policy)
 
 
-def run(settings: SweepConfig, run_dir: Path, policy) -> dict:
-    """The sweep with its console lines and, with ``report=true``, its report."""
+def run(settings: SweepConfig, run_dir: Path, policy, *, echo_region: bool = True) -> dict:
+    """The sweep with its console lines (the certified region unless ``echo_region`` is
+    false: the main job prints it in its summary) and, with ``report=true``, its report."""
     plant = get_plant(settings.env.plant)
     note = cost_margin_note(settings.env, plant.labels.cost_text, "sweep")
     if note:
@@ -48,11 +55,16 @@ def run(settings: SweepConfig, run_dir: Path, policy) -> dict:
         print(format_grid(doc["grid"], "bound_coupling",
                           f"coupling lower bound on P(safe) at {s['confidence_level']:g} "
                           "(- = vacuous)"))
-    print(bound_summary(doc["grid"]))
+    vacuous = all(r.get(k) is None for r in doc["grid"]
+                  for k in ("bound", "bound_fit", "bound_coupling"))
+    print(vacuous_bound_note(doc["grid"]) if vacuous else bound_summary(doc["grid"]))
+    if echo_region:
+        print(region_summary(s, doc["grid"]))
     path = Path(run_dir) / settings.output
     print(f"wrote {path}")
     if settings.report:
-        build_report(path, path.parent, logger_cfg=settings.logger, config=asdict(settings))
+        build_report(path, path.parent, logger_cfg=settings.logger, config=asdict(settings),
+                     echo=False)
     elif settings.logger.backend != "none":
         print(f"note: logger.backend={settings.logger.backend} logs the grid and the heatmaps "
               "only with report=true")

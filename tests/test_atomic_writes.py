@@ -37,7 +37,7 @@ from cascade_rl.io import atomic_save, atomic_write, atomic_write_json, atomic_w
 PNG_END = b"IEND\xaeB`\x82"
 #: The files a sweep with report=true writes (and the report rewrites, all but sweep.json).
 REPORT_FILES = ("table.csv", "table.json", "failure_heatmap.png", "tracking_error_heatmap.png",
-                "bound_heatmap.png", "certified_heatmap.png")
+                "certified_heatmap.png")
 GRID = ["grid.omega_n=[2,6]", "grid.zeta=[0.3,0.7]"]
 SMALL = ["env.max_steps=30", "eval.num_initial_states=16"]
 
@@ -146,11 +146,11 @@ def test_a_failed_write_leaves_the_old_file_and_no_temp_file(tmp_path):
 def test_the_report_writes_its_heatmaps_atomically(tmp_path, monkeypatch):
     """Every PNG of the report goes through ``cascade_rl.io.atomic_write`` (not a direct
     ``savefig(path)``)."""
-    from cascade_rl.reporting import report
+    from cascade_rl.reporting import heatmaps, report
 
     written = []
-    real = report.atomic_write
-    monkeypatch.setattr(report, "atomic_write",
+    real = heatmaps.atomic_write
+    monkeypatch.setattr(heatmaps, "atomic_write",
                         lambda path, write: written.append(Path(path).name) or real(path, write))
     doc = tiny_sweep_doc()
     (tmp_path / "sweep.json").write_text(json.dumps(doc))

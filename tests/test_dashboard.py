@@ -101,8 +101,8 @@ def test_make_dashboard_serves_the_runs_on_loopback(tmp_path):
 TINY = ["algo.iterations=2", "env.num_envs=4", "env.max_steps=20", "eval.num_initial_states=4"]
 TINY_SWEEP = ["--sweep", "grid.omega_n=[2,6]", "--sweep", "grid.zeta=[0.3,0.7]",
               "--sweep", "eval.num_initial_states=16", "--sweep", "env.max_steps=30"]
-HEATMAPS = {"report/failure_heatmap", "report/tracking_error_heatmap", "report/bound_heatmap",
-            "report/certified_heatmap"}
+HEATMAPS = {"report/failure_heatmap", "report/tracking_error_heatmap",
+            "report/certified_heatmap", "certificate/certified_region"}
 
 
 def _png_size(data: bytes) -> tuple[int, int]:

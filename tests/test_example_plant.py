@@ -54,7 +54,7 @@ def test_the_example_plant_runs_through_the_clis(tmp_path):
     assert [(r["k_p"], r["k_i"]) for r in doc["grid"]] == [(1.0, 5.0), (5.0, 5.0)]
     assert all(r["alpha"] is not None and r["alpha"] < 1 for r in doc["grid"])  # a certificate
     for name in ("table.csv", "failure_heatmap.png", "tracking_error_heatmap.png",
-                 "bound_heatmap.png"):
+                 "certified_heatmap.png"):
         assert (tmp_path / "sweep" / name).stat().st_size > 0, name
     assert (tmp_path / "sweep" / "table.csv").read_text().startswith("k_p,k_i,")
 

@@ -115,7 +115,7 @@ def test_sweep_and_report_with_the_cart_gain_names(tmp_path, policy_file, capsys
     with open(tmp_path / "table.csv") as f:
         rows = list(csv.DictReader(f))
     assert list(rows[0])[:2] == ["k_p", "k_i"] and "control_saturated" in rows[0]
-    for name in ("failure_heatmap.png", "tracking_error_heatmap.png", "bound_heatmap.png"):
+    for name in ("failure_heatmap.png", "tracking_error_heatmap.png", "certified_heatmap.png"):
         assert (tmp_path / name).read_bytes()[:4] == b"\x89PNG"
     assert "failure probability (rows k_i, columns k_p):" in capsys.readouterr().out
     # the library call gives the same rows, and batched equals pair by pair

@@ -21,7 +21,8 @@ from cascade_rl.reporting import report
 from cascade_rl.sweep import run_from_config as sweep_main
 
 ROOT = Path(__file__).resolve().parents[1]
-PNGS = ("failure_heatmap.png", "tracking_error_heatmap.png", "bound_heatmap.png")
+#: The heatmaps of a noise-free sweep (every bound vacuous: no bound_heatmap.png).
+PNGS = ("certified_heatmap.png", "failure_heatmap.png", "tracking_error_heatmap.png")
 GAINS = ["inner_loop.omega_n=2,6", "inner_loop.zeta=0.5"]  # 2 jobs
 
 
@@ -58,8 +59,11 @@ def _grid(path: Path) -> list[dict]:
     return json.loads(path.read_text())["grid"]
 
 
-def test_report_on_a_sweep_writes_table_and_heatmaps(sweep_dir, tmp_path):
+def test_report_on_a_sweep_writes_table_and_heatmaps(sweep_dir, tmp_path, capsys):
     assert report_cmd.main([str(sweep_dir), "--output", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert not (tmp_path / "bound_heatmap.png").exists()  # every bound vacuous: one line
+    assert "vacuous at every pair (no transition noise" in out and "docs/certify.md" in out
     for name in (*PNGS, "table.csv", "table.json"):
         assert (tmp_path / name).stat().st_size > 0, name
     for name in PNGS:
@@ -130,8 +134,11 @@ def test_heatmaps_with_diverged_missing_and_vacuous_cells(tmp_path):
     report.plot_heatmap(table, "failure_probability", tmp_path / "f.png", title="t", label="p")
     report.plot_heatmap(table, "tracking_error", tmp_path / "e.png", title="t", label="rad",
                         cmap="viridis", log=True)
-    report.plot_bound_heatmap(table, tmp_path / "b.png")
+    assert report.plot_bound_heatmap(table, tmp_path / "b.png") == tmp_path / "b.png"
     assert all((tmp_path / n).stat().st_size > 0 for n in ("f.png", "e.png", "b.png"))
+    vacuous = report.Table([{**r, "bound": None, "bound_fit": None} for r in rows])
+    assert report.plot_bound_heatmap(vacuous, tmp_path / "v.png") is None
+    assert not (tmp_path / "v.png").exists()
     text = report.format_grid(rows, "failure_probability", "p", table.missing)
     assert "div." in text and "miss" in text
 
@@ -167,7 +174,7 @@ def test_wandb_offline_run_gets_table_and_images(sweep_dir, tmp_path, monkeypatc
     media = run / "files" / "media"
     assert len(list((media / "table").rglob("*.table.json"))) == 1
     names = sorted(p.name.split("_")[0] for p in (media / "images").rglob("*.png"))
-    assert names == ["bound", "certified", "failure", "tracking"]
+    assert names == ["certified", "failure", "tracking"]  # no bound panel: all vacuous
     table = json.loads(next((media / "table").rglob("*.table.json")).read_text())
     assert table["columns"] == list(GRID_KEYS) and len(table["data"]) == 2
 

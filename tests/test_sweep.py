@@ -183,12 +183,17 @@ def test_sweep_cli_writes_documented_schema(tmp_path, policy, capsys):
                                    "meets_delta"}
     assert [list(r) for r in doc["grid"]] == [list(GRID_KEYS)] * 4
     assert [(r["omega_n"], r["zeta"]) for r in doc["grid"]] == list(zip(WN, ZETA))
-    assert "failure probability" in capsys.readouterr().out
+    out_text = capsys.readouterr().out
+    assert "failure probability" in out_text
     # the same numbers as the library call
+    joint = 1.0 - 0.05 / 4  # the default region: jointly over the 4 pairs (Bonferroni)
+    assert (s["region"], s["correction"], s["design"]) == ("joint", "Bonferroni", "fixed")
+    assert s["pair_confidence_level"] == pytest.approx(joint) and s["family_size"] == 4
     lib = evaluate_gain_grid(policy, gains(WN, ZETA), evaluation_initial_states(16), env=ENV,
-                             inner_loop=QuadrotorInnerLoopConfig())
+                             inner_loop=QuadrotorInnerLoopConfig(), certify_confidence=joint)
     for row, ref in zip(doc["grid"], lib):
         _same(row, {k: ref[k] for k in GRID_KEYS})
+    assert "jointly at 95% over the 4 pairs (Bonferroni" in out_text
 
 
 @pytest.mark.parametrize("override, key", [

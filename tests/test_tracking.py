@@ -38,8 +38,7 @@ TRAIN_METRICS = ["train/episode_return", "train/episode_cost", "train/violation_
                  "train/lambda", "train/loss_objective", "train/loss_critic", "train/kl_approx",
                  "train/policy_log_std", "time/fps", "eval/p_fail"]
 #: a sweep's heatmaps (certified_heatmap: the per-pair confidence bound, in every new sweep)
-IMAGES = ["report/bound_heatmap", "report/certified_heatmap", "report/failure_heatmap",
-          "report/tracking_error_heatmap"]
+IMAGES = ["report/certified_heatmap", "report/failure_heatmap", "report/tracking_error_heatmap"]
 
 
 def _offline_env() -> dict:

@@ -407,17 +407,42 @@ class TrainConfig:
 
 @dataclass
 class ConfidenceConfig:
-    """The per-pair certificate: an exact (Clopper–Pearson) one-sided upper bound at
-    ``level`` on the failure probability from the N evaluation episodes; a pair is certified
-    when the bound is at most ``target_failure`` (with 0 failures that needs
-    ``N >= ln(1 - level) / ln(1 - target_failure)``: 299 for the defaults)."""
+    """The Monte-Carlo certificate of the gain pairs (``docs/certify.md``, ``docs/spec.md`` §8).
+
+    An exact (Clopper–Pearson) one-sided upper bound on each pair's failure probability from
+    its episodes; a pair is certified when the bound is at most ``target_failure``.
+    ``region``: ``joint`` makes the certified set hold simultaneously over the ``m`` pairs at
+    ``level`` (Bonferroni: each pair at ``1 - (1 - level) / m``; with 0 failures that needs
+    ``N >= ln(m / (1 - level)) / target_failure``, 756 for the paper's 99 pairs), ``per_pair``
+    each pair on its own at ``level`` (``N >= 299``). ``design``: ``fixed`` certifies from the
+    sweep's ``eval.num_initial_states`` episodes; ``adaptive`` samples the pairs in ``rounds``
+    rounds of fresh initial conditions (the first with ``first_round`` episodes per pair),
+    stops a pair once certified or refuted, and spends ``final_share`` of each pair's error at
+    the last look and the rest evenly over the earlier ones
+    (:func:`~cascade_rl.safety.sequential.plan_rounds`)."""
 
     level: float = 0.95
     target_failure: float = 0.01
+    region: str = "joint"
+    design: str = "fixed"
+    rounds: int = 6
+    first_round: int = 100
+    final_share: float = 0.5
 
     def check(self, p: str) -> None:
         _range(f"{p}.level", self.level, 0, 1, lo_open=True, hi_open=True)
         _range(f"{p}.target_failure", self.target_failure, 0, 1, lo_open=True, hi_open=True)
+        _choice(f"{p}.region", self.region, ("joint", "per_pair"))
+        _choice(f"{p}.design", self.design, ("fixed", "adaptive"))
+        _int_range(f"{p}.rounds", self.rounds, 1, 100)
+        _int_range(f"{p}.first_round", self.first_round, 1, 10**7)
+        _range(f"{p}.final_share", self.final_share, 0, 1, lo_open=True)
+
+
+def _int_range(key: str, value, lo: int, hi: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int):
+        _fail(key, value, f"an integer in [{lo}, {hi}]")
+    _range(key, value, lo, hi)
 
 
 @dataclass

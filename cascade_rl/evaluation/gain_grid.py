@@ -65,7 +65,7 @@ from cascade_rl.safety import (
     rollout_terms,
     transfer_bound,
 )
-from cascade_rl.safety.confidence import clopper_pearson_upper
+from cascade_rl.safety.confidence import clopper_pearson_lower, clopper_pearson_upper
 from cascade_rl.safety.coupling import (
     NO_MODEL_REASON,
     NO_NOISE_REASON,
@@ -89,7 +89,7 @@ REDUCED_KEYS = ("reduced_failure_probability", "reduced_return", "reduced_final_
 #: quadrotor's; another plant's rows start with its own gain names, :func:`grid_keys`).
 GRID_KEYS = (
     "omega_n", "zeta", "diverged", "failure_probability", "safe_probability", "failure_count",
-    "failure_upper", "certified", "tracking_error",
+    "failure_upper", "certified", "refuted", "certificate_episodes", "tracking_error",
     "max_tracking_error", "return", "final_distance", "control_saturated", "e0", "e0_P", "D",
     "rho", "alpha", "beta", "c_e", "alpha_fit", "beta_fit", "L", "L_P", "delta_bound",
     "bound", "bound_vacuous", "bound_reason", "bound_fit", "bound_fit_vacuous",
@@ -312,6 +312,7 @@ def evaluate_gain_grid(
     confidence: float = 0.95,
     target_failure: float = 0.01,
     compile: bool = False,
+    certify_confidence: float | None = None,
 ) -> list[dict]:
     """Transfer figures and Theorem-1 terms of ``G`` gain pairs, run as batches ``[g, N]``.
 
@@ -338,11 +339,15 @@ def evaluate_gain_grid(
             seeds its envs with ``seed + c`` (only the process noise depends on it).
         max_bytes (int): refuse up front (``ValueError`` with the estimate) when one pair's
             ``N`` envs alone would need more memory than this. Defaults to 8 GiB.
-        confidence (float): level of the exact (Clopper–Pearson) one-sided upper bound
+        confidence (float): level of the coupling bound's sampling error and, unless
+            ``certify_confidence`` is given, of the exact (Clopper–Pearson) one-sided bounds
             ``failure_upper`` on each pair's failure probability from its ``failure_count``
             of ``N``. Defaults to 0.95.
         target_failure (float): a pair is ``certified`` when ``failure_upper`` is at most
-            this. Defaults to 0.01.
+            this, ``refuted`` when the lower bound at the same level exceeds it. Defaults to
+            0.01.
+        certify_confidence (float, optional): the per-pair level of ``failure_upper`` (the
+            jobs pass the Bonferroni level ``1 - (1 - level) / m`` for a joint region).
         compile (bool): compile the env step (:func:`rollout_records`). Defaults to ``False``.
 
     Returns:
@@ -410,22 +415,27 @@ def evaluate_gain_grid(
     rows = []
     for c, start in enumerate(range(0, len(labels), per_chunk)):
         rows += run(list(range(start, min(start + per_chunk, len(labels)))), seed + c)
-    rows = _with_confidence(rows, n, confidence, target_failure)
+    rows = _with_confidence(rows, n, confidence if certify_confidence is None
+                            else certify_confidence, target_failure)
     return [{**row, **label, **reduced} for row, label in zip(rows, labels)]
 
 
 def _with_confidence(rows: list[dict], n: int, confidence: float, target: float) -> list[dict]:
-    """Adds ``failure_count``, ``failure_upper`` (Clopper–Pearson, ``confidence``) and
-    ``certified`` (``failure_upper <= target``) to each row, in :data:`GRID_KEYS`' order."""
+    """Adds ``failure_count``, ``failure_upper`` (Clopper–Pearson, ``confidence``),
+    ``certified`` (``failure_upper <= target``), ``refuted`` (the lower bound at
+    ``confidence`` ``> target``) and ``certificate_episodes`` (``n``) to each row, in
+    :data:`GRID_KEYS`' order."""
     if not rows:
         return rows
     counts = [round(r["failure_probability"] * n) for r in rows]
-    upper = clopper_pearson_upper(torch.tensor(counts), torch.full((len(rows),), n),
-                                  confidence).tolist()
+    k_t, n_t = torch.tensor(counts), torch.full((len(rows),), n)
+    upper = clopper_pearson_upper(k_t, n_t, confidence).tolist()
+    lower = clopper_pearson_lower(k_t, n_t, confidence).tolist()
     out = []
-    for row, k, u in zip(rows, counts, upper):
+    for row, k, u, lo in zip(rows, counts, upper, lower):
         row = {**row, "failure_count": int(k), "failure_upper": float(u),
-               "certified": bool(u <= target)}
+               "certified": bool(u <= target), "refuted": bool(lo > target),
+               "certificate_episodes": int(n)}
         out.append({key: row[key] for key in (*list(row)[:2], *GRID_KEYS[2:])})
     return out
 

@@ -14,20 +14,24 @@ from pathlib import Path
 import torch
 
 from cascade_rl.config.schema import CertifyConfig, SweepConfig, TransferConfig
+from cascade_rl.evaluation.adaptive import certify_adaptively
 from cascade_rl.evaluation.gain_grid import evaluate_gain_grid, run_settings, split_reduced
 from cascade_rl.evaluation.rollout import evaluation_initial_states
 from cascade_rl.io import atomic_write_json, atomic_write_text
 from cascade_rl.plants import get_plant
-from cascade_rl.reporting.console import format_certify_csv
 from cascade_rl.safety.certify import (
     ROUTES,
     certify_rows,
+    format_certify_csv,
     l_unit,
     pair_message,
     summary_message,
 )
+from cascade_rl.safety.confidence import CORRECTION, pair_level
+from cascade_rl.safety.sequential import plan_rounds
 
-__all__ = ["transfer", "sweep", "certify", "reduced_block", "grid_pairs"]
+__all__ = ["transfer", "sweep", "certify", "reduced_block", "grid_pairs",
+           "certificate_settings"]
 
 
 def grid_pairs(grid: dict[str, list[float]]) -> dict[str, list[float]]:
@@ -56,12 +60,14 @@ def _evaluate(cfg, policy, gains: dict[str, list[float]]) -> tuple[list[dict], d
     torch.set_num_threads(cfg.threads)
     plant = get_plant(cfg.env.plant)
     ics = evaluation_initial_states(plant, cfg.eval.num_initial_states, cfg.eval.seed)
+    conf = cfg.confidence
+    num_pairs = len(next(iter(gains.values()))) if gains else 0
     t0 = time.perf_counter()
     rows = evaluate_gain_grid(
         policy, gains, ics, env=cfg.env, inner_loop=cfg.inner_loop, delta=cfg.delta,
         lyapunov_margin=cfg.lyapunov_margin, seed=cfg.eval.seed, device=cfg.device,
-        confidence=cfg.confidence.level, target_failure=cfg.confidence.target_failure,
-        compile=cfg.compile,
+        confidence=conf.level, target_failure=conf.target_failure, compile=cfg.compile,
+        certify_confidence=pair_level(conf.level, max(num_pairs, 1), conf.region),
     )
     wall = time.perf_counter() - t0
     settings = run_settings(
@@ -69,9 +75,54 @@ def _evaluate(cfg, policy, gains: dict[str, list[float]]) -> tuple[list[dict], d
         num_initial_states=cfg.eval.num_initial_states, seed=cfg.eval.seed, delta=cfg.delta,
         lyapunov_margin=cfg.lyapunov_margin, device=cfg.device, threads=cfg.threads,
     )
-    settings.update({"confidence_level": float(cfg.confidence.level),
-                     "target_failure": float(cfg.confidence.target_failure)})
+    settings.update(certificate_settings(conf, max(num_pairs, 1)))
+    if conf.design == "adaptive" and rows:
+        rows, settings["certificate"] = _adaptive(cfg, policy, gains, rows)
+        wall = time.perf_counter() - t0
     return rows, settings, wall
+
+
+def certificate_settings(conf, num_pairs: int) -> dict:
+    """The ``settings`` entries that say which statement the certificate makes:
+    ``confidence_level`` (the stated level), ``target_failure``, ``region`` (``joint``:
+    simultaneously over the pairs; ``per_pair``), ``correction`` (``"Bonferroni"`` or
+    ``None``), ``pair_confidence_level`` (each pair's bound) and ``design``.
+
+    Examples:
+        >>> from cascade_rl.config.schema import ConfidenceConfig
+        >>> s = certificate_settings(ConfidenceConfig(), 99)
+        >>> s["region"], s["correction"], round(s["pair_confidence_level"], 6)
+        ('joint', 'Bonferroni', 0.999495)
+    """
+    joint = conf.region == "joint"
+    return {"confidence_level": float(conf.level), "target_failure": float(conf.target_failure),
+            "region": conf.region, "correction": CORRECTION if joint else None,
+            "family_size": int(num_pairs),
+            "pair_confidence_level": pair_level(conf.level, num_pairs, conf.region),
+            "design": conf.design}
+
+
+def _adaptive(cfg, policy, gains: dict[str, list[float]], rows: list[dict]):
+    """The certificate columns of ``rows`` from the adaptive rounds
+    (:func:`~cascade_rl.evaluation.adaptive.certify_adaptively`) and its summary."""
+    conf = cfg.confidence
+    plan = plan_rounds(conf.target_failure, conf.level, len(rows), region=conf.region,
+                       rounds=conf.rounds, first=conf.first_round, final_share=conf.final_share)
+    res = certify_adaptively(policy, gains, plan, env=cfg.env, inner_loop=cfg.inner_loop,
+                             seed=cfg.eval.seed, device=cfg.device, compile=cfg.compile,
+                             log=print)
+    out = []
+    for row, pair in zip(rows, res["pairs"]):
+        out.append({**row, "failure_count": pair["failure_count"],
+                    "failure_upper": pair["failure_upper"],
+                    "certified": pair["decision"] == "certified",
+                    "refuted": pair["decision"] == "refuted",
+                    "certificate_episodes": pair["episodes"]})
+    summary = {"sizes": list(plan.sizes), "alphas": list(plan.alphas),
+               "rounds": res["rounds"], "episodes": res["episodes"],
+               "wall_time_s": res["wall_time_s"],
+               "decided_round": [p["decided_round"] for p in res["pairs"]]}
+    return out, summary
 
 
 def transfer(cfg: TransferConfig, run_dir: str | Path, policy) -> dict:

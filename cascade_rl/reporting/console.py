@@ -1,15 +1,19 @@
-"""Console text of the commands: one gain pair, a certify table (the grids are
-:func:`cascade_rl.reporting.report.format_grid`)."""
+"""Console text of the commands: a grid as a text matrix, the certified region, the bound
+summary, one gain pair, a certify table."""
 
 from __future__ import annotations
 
-import csv
-import io
 import math
 
-from cascade_rl.safety.certify import TABLE_COLUMNS
+from cascade_rl.reporting.table import Table, _axes, _gains_of, _row_key, _sorted
+from cascade_rl.safety.certify import format_certify_csv
 
-__all__ = ["format_pair", "format_certify_table", "format_certify_csv", "cost_margin_note"]
+__all__ = ["format_pair", "format_certify_table", "format_certify_csv", "cost_margin_note",
+           "format_grid", "bound_summary", "region_summary", "BOUND_ROUTES", "SCOPE"]
+
+#: What the Monte-Carlo certificate is about (printed with it).
+SCOPE = ("scope: the simulated full-order closed loop from initial conditions drawn from the "
+         "evaluation distribution (docs/spec.md §6); nothing more")
 
 
 def cost_margin_note(env, cost_text: str, command: str) -> str | None:
@@ -77,23 +81,118 @@ def format_certify_table(pairs: list[dict], gain_names: tuple[str, ...]) -> str:
     return "\n".join(lines)
 
 
-def _cell(v) -> str:
-    if v is None:
-        return ""
-    if isinstance(v, bool):
-        return str(v).lower()
-    if isinstance(v, float):
-        return f"{v:.6g}"
-    return str(v)
+def format_grid(rows: list[dict], key: str, title: str, missing: list[dict] = ()) -> str:
+    """A text matrix of ``key`` for the console: the second gain's values as rows (top =
+    largest), the first gain's as columns (the gains are the rows' first two keys)."""
+    gains = _gains_of(rows, missing)
+    table = Table(_sorted(rows, gains), list(missing))
+    ws, zs = _axes(table, gains)
+    cells = {_row_key(r, gains): r for r in rows}
+    corner = f"{gains[1]}\\{gains[0]}"
+    lines = [f"{title} (rows {gains[1]}, columns {gains[0]}):",
+             f"{corner:<7} " + " ".join(f"{w:>6g}" for w in ws)]
+    for z in reversed(zs):
+        out = []
+        for w in ws:
+            r = cells.get((w, z))
+            v = None if r is None else r.get(key)
+            out.append("  miss" if r is None else "  div." if r.get("diverged")
+                       else "     -" if v is None else f"{v:6.3g}")
+        lines.append(f"{z:>7g} " + " ".join(out))
+    return "\n".join(lines)
 
 
-def format_certify_csv(pairs: list[dict], gain_names: tuple[str, ...]) -> str:
-    """The CSV text of ``certify.csv``: the gain names, then
-    :data:`~cascade_rl.safety.certify.TABLE_COLUMNS` (an empty cell is null)."""
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    cols = list(gain_names) + list(TABLE_COLUMNS)
-    w.writerow(cols)
-    for p in pairs:
-        w.writerow([_cell(p.get(c)) for c in cols])
-    return buf.getvalue()
+#: The routes of the transfer bound: (name, grid key); docs/certify.md.
+BOUND_ROUTES = (("analytic", "bound"), ("fitted", "bound_fit"), ("coupling-TV", "bound_tv"),
+                ("coupling", "bound_coupling"))
+
+
+def bound_summary(rows: list[dict]) -> str:
+    """One console line: per route of the bound, the non-vacuous pairs and the best bound.
+
+    Examples:
+        >>> bound_summary([{"omega_n": 2.0, "zeta": 0.5, "bound_coupling": 0.61}])
+        'P(safe) lower bounds, non-vacuous pairs (best): analytic 0/1; fitted 0/1; \
+coupling-TV 0/1; coupling 1/1 (0.61 at 2, 0.5)'
+    """
+    parts = []
+    for name, key in BOUND_ROUTES:
+        ok = [r for r in rows if r.get(key) is not None]
+        text = f"{name} {len(ok)}/{len(rows)}"
+        if ok:
+            best = max(ok, key=lambda r: r[key])
+            g = list(best)[:2]
+            text += f" ({best[key]:.3g} at {best[g[0]]:g}, {best[g[1]]:g})"
+        parts.append(text)
+    return "P(safe) lower bounds, non-vacuous pairs (best): " + "; ".join(parts)
+
+def region_summary(settings: dict, rows: list[dict]) -> str:
+    """The certified region of a sweep: the statement, how many pairs, where, each pair left
+    out with its failures and bound, and the certificate's scope.
+
+    Examples:
+        >>> s = {"gain_names": ["omega_n", "zeta"], "confidence_level": 0.95,
+        ...      "target_failure": 0.01, "region": "joint", "correction": "Bonferroni",
+        ...      "pair_confidence_level": 0.975, "design": "fixed"}
+        >>> rows = [{"omega_n": 2.0, "zeta": 0.5, "certified": False, "failure_count": 3,
+        ...          "certificate_episodes": 1000, "failure_upper": 0.0087, "refuted": False},
+        ...         {"omega_n": 6.0, "zeta": 0.5, "certified": True, "failure_count": 0,
+        ...          "certificate_episodes": 1000, "failure_upper": 0.0037, "refuted": False}]
+        >>> print(region_summary(s, rows))  # doctest: +NORMALIZE_WHITESPACE
+        certified region: 1 of 2 pairs (omega_n in [6, 6], zeta in [0.5, 0.5]): failure <= 0.01
+          jointly at 95% over the 2 pairs (Bonferroni: each pair's Clopper-Pearson upper bound
+          at 97.5%), fixed design, 1000 episodes per pair
+          not certified (1): omega_n=2 zeta=0.5 3/1000 failures, bound 0.0087
+          scope: the simulated full-order closed loop from initial conditions drawn from the
+          evaluation distribution (docs/spec.md §6); nothing more
+    """
+    g1, g2 = settings.get("gain_names") or _gains_of(rows)
+    level, target = settings["confidence_level"], settings["target_failure"]
+    pair_lvl = settings.get("pair_confidence_level", level)
+    cert = [r for r in rows if r.get("certified")]
+    where = (f" ({g1} in [{min(r[g1] for r in cert):g}, {max(r[g1] for r in cert):g}], "
+             f"{g2} in [{min(r[g2] for r in cert):g}, {max(r[g2] for r in cert):g}])"
+             if cert else "")
+    if settings.get("region", "per_pair") == "joint":
+        how = (f"jointly at {level:.0%} over the {len(rows)} pairs "
+               f"({settings.get('correction') or 'Bonferroni'}: each pair's Clopper-Pearson "
+               f"upper bound at {pair_lvl:.4g})").replace(f"at {pair_lvl:.4g})",
+                                                         f"at {_pct(pair_lvl)})")
+    else:
+        how = (f"per pair at {level:.0%} (each pair's Clopper-Pearson upper bound on its own; "
+               "the set of certified pairs does not hold jointly)")
+    eps = sorted({r.get("certificate_episodes") for r in rows} - {None})
+    design = settings.get("design", "fixed")
+    if design == "adaptive":
+        per = (f"adaptive design, {sum(r.get('certificate_episodes') or 0 for r in rows)} "
+               "episodes in all")
+    else:
+        per = f"fixed design, {eps[0] if len(eps) == 1 else eps} episodes per pair"
+    lines = [f"certified region: {len(cert)} of {len(rows)} pairs{where}: failure <= "
+             f"{target:g} {how}, {per}"]
+    left = [r for r in rows if not r.get("certified")]
+    if left:
+        items = []
+        for r in left:
+            u = r.get("failure_upper")
+            verdict = ", refuted" if r.get("refuted") else ""
+            items.append(f"{g1}={r[g1]:g} {g2}={r[g2]:g} {r.get('failure_count')}/"
+                         f"{r.get('certificate_episodes')} failures, bound "
+                         f"{'-' if u is None else f'{u:.3g}'}{verdict}")
+        lines.append(f"  not certified ({len(left)}): " + "; ".join(items))
+    n = eps[0] if len(eps) == 1 else None
+    if n and design == "fixed":
+        floor = 1.0 - (1.0 - pair_lvl) ** (1.0 / n)  # the bound with 0 failures
+        if floor > target:
+            need = math.ceil(math.log(1.0 - pair_lvl) / math.log(1.0 - target))
+            lines.append(f"  with {n} episodes per pair even 0 failures only bound the failure "
+                         f"by {floor:.3g}: eval.num_initial_states >= {need} can certify "
+                         f"{target:g}")
+    lines.append("  " + SCOPE)
+    return "\n".join(lines)
+
+
+def _pct(level: float) -> str:
+    """A confidence level as a percentage with the digits it needs (``0.9995`` -> ``99.95%``)."""
+    text = f"{100 * level:.4g}"
+    return f"{text}%"

@@ -31,6 +31,7 @@ from typing import Any
 
 from torchrl.record.loggers import TensorboardLogger
 
+from cascade_rl.reporting.console import region_summary
 from cascade_rl.reporting.report import log_report
 from cascade_rl.tracking import finish, log_metrics, tensorboard_config
 
@@ -69,7 +70,8 @@ def _as_dict(config: Any) -> Any:
 
 
 #: The columns of ``report/grid_main`` after the two gains (the full grid has 28).
-MAIN_COLUMNS = ("failure_probability", "tracking_error", "bound", "bound_fit", "diverged")
+MAIN_COLUMNS = ("certified", "failure_count", "certificate_episodes", "failure_upper",
+                "failure_probability", "tracking_error", "bound", "bound_fit", "diverged")
 
 
 def _cell(v: Any) -> str:
@@ -105,8 +107,10 @@ def log_main_job(results_dir: str | os.PathLike, overrides: Sequence[str],
         metrics: the trainer's ``metrics.json`` (one dict per iteration): every key but
             ``iteration`` becomes a scalar at step ``iteration`` (the tags of the wandb run:
             ``train/*``, ``eval/*``, ``time/fps`` in env-steps/s, ...).
-        report: what :func:`cascade_rl.reporting.report.build_report` returned: the heatmaps
-            become the images ``report/<name>``, the grid the text ``report/grid`` (every
+        report: what :func:`cascade_rl.reporting.report.build_report` returned: the certified
+            heatmap becomes the image ``certificate/certified_region`` and the certified region
+            the text ``certificate/region`` (the main picture, first in TensorBoard), the
+            heatmaps the images ``report/<name>``, the grid the text ``report/grid`` (every
             column) and ``report/grid_main`` (the gains and :data:`MAIN_COLUMNS`, readable in
             the Text tab), plus the ``report/*`` scalars
             (:func:`cascade_rl.reporting.report.log_report`), all at step 0.
@@ -129,6 +133,17 @@ def log_main_job(results_dir: str | os.PathLike, overrides: Sequence[str],
         images = {k.removesuffix(".png"): p for k, p in report["files"].items()
                   if k.endswith(".png")}
         log_report(logger, table, images)
+        if "certified_heatmap" in images:  # the main picture, in a section of its own
+            import matplotlib.image as mpimg
+
+            logger.experiment.add_image(
+                "certificate/certified_region",
+                mpimg.imread(str(images["certified_heatmap"]))[..., :3], global_step=0,
+                dataformats="HWC")
+            logger.experiment.add_text(
+                "certificate/region",
+                "    " + region_summary(table.settings, table.rows).replace("\n", "\n    "),
+                global_step=0)
         cols = [*table.gains, *MAIN_COLUMNS]
         logger.experiment.add_text(
             "report/grid_main", _markdown(cols, [[r.get(k) for k in cols] for r in table.rows]),

@@ -16,18 +16,20 @@ variation part ``L/(1-alpha) beta D``, and reports ``delta_R`` for both routes o
 the data only). Where no positive ``delta_R`` exists it says why (no noise: ``L`` infinite; no
 contraction; saturation; or the transfer term alone exceeds the target) and which term
 dominates (``certify.csv``, columns :data:`TABLE_COLUMNS`, is
-:func:`cascade_rl.reporting.console.format_certify_csv`).
+:func:`format_certify_csv`).
 """
 
 from __future__ import annotations
 
+import csv
+import io
 import math
 from dataclasses import replace
 
 from cascade_rl.safety.bound import NO_CONTRACTION, NO_NOISE, REASONS, certified_delta_r
 
 __all__ = ["ROUTES", "TABLE_COLUMNS", "route_terms", "certify_pair", "certify_rows",
-           "pair_message", "summary_message", "l_unit"]
+           "pair_message", "summary_message", "l_unit", "format_certify_csv"]
 
 #: The two routes of the bound: ``(L, alpha, beta, e0)`` keys of a grid row (``D`` is shared).
 ROUTES = {"analytic": ("L_P", "alpha", "beta", "e0_P"),
@@ -260,3 +262,25 @@ def l_unit(plant, env) -> float | None:
         return float(plant.lipschitz(replace(env, noise_std=1.0)))
     except Exception:  # a plant without a noise model
         return None
+
+
+def _cell(v) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, bool):
+        return str(v).lower()
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    return str(v)
+
+
+def format_certify_csv(pairs: list[dict], gain_names: tuple[str, ...]) -> str:
+    """The CSV text of ``certify.csv``: the gain names, then :data:`TABLE_COLUMNS` (an empty
+    cell is null)."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    cols = list(gain_names) + list(TABLE_COLUMNS)
+    w.writerow(cols)
+    for p in pairs:
+        w.writerow([_cell(p.get(c)) for c in cols])
+    return buf.getvalue()

@@ -9,9 +9,13 @@ bisection on the exact binomial tail (no SciPy needed), vectorised over any shap
 
 from __future__ import annotations
 
+import math
+
 import torch
 
-__all__ = ["binomial_cdf", "clopper_pearson_upper", "clopper_pearson_lower"]
+__all__ = ["binomial_cdf", "clopper_pearson_upper", "clopper_pearson_lower", "REGIONS",
+           "CORRECTION", "pair_level", "zero_failure_n", "binomial_cdf_all",
+           "decision_thresholds"]
 
 
 def binomial_cdf(k: torch.Tensor, n: torch.Tensor, p: torch.Tensor) -> torch.Tensor:
@@ -84,3 +88,78 @@ def clopper_pearson_lower(k, n, confidence: float = 0.95) -> torch.Tensor:
     # P(Bin(n, p) >= k) = 1 - P(<= k - 1) increases in p: solve 1 - cdf(k - 1) = alpha
     lo = _bisect(lambda p: alpha - (1.0 - binomial_cdf(k - 1, n, p)), k.shape)
     return torch.where(k <= 0, torch.zeros_like(lo), lo)
+
+
+#: How a set of per-pair bounds is read: ``"joint"``, a family-wise statement over the pairs
+#: (Bonferroni: each pair at ``1 - (1 - level) / m``); ``"per_pair"``, each pair on its own.
+REGIONS = ("joint", "per_pair")
+#: The name of the family-wise correction of the ``"joint"`` region (printed with it).
+CORRECTION = "Bonferroni"
+
+
+def pair_level(level: float, num_pairs: int, region: str = "joint") -> float:
+    """The per-pair confidence that makes ``num_pairs`` bounds hold as ``region`` says.
+
+    ``"joint"``: ``1 - (1 - level) / num_pairs`` (Bonferroni: the union of the ``m`` pairs'
+    error events has probability at most ``m (1 - level) / m``); ``"per_pair"``: ``level``.
+
+    Examples:
+        >>> round(pair_level(0.95, 99), 6), pair_level(0.95, 99, "per_pair")
+        (0.999495, 0.95)
+    """
+    if region not in REGIONS:
+        raise ValueError(f"region must be one of {list(REGIONS)}, got {region!r}")
+    if num_pairs < 1:
+        raise ValueError(f"num_pairs must be >= 1, got {num_pairs}")
+    return 1.0 - (1.0 - float(level)) / num_pairs if region == "joint" else float(level)
+
+
+def zero_failure_n(level: float, target: float) -> int:
+    """The fewest episodes whose bound at ``level`` certifies ``target`` with 0 failures:
+    ``ceil(ln(1 - level) / ln(1 - target))`` (``u = 1 - (1 - level)^(1/N)``).
+
+    Examples:
+        >>> zero_failure_n(0.95, 0.01), zero_failure_n(pair_level(0.95, 99), 0.01)
+        (299, 756)
+    """
+    n = math.ceil(math.log(1.0 - float(level)) / math.log1p(-float(target)))
+    return n + 1 if 1.0 - (1.0 - level) ** (1.0 / n) > target else n
+
+
+def binomial_cdf_all(n: int, p: float) -> torch.Tensor:
+    """``P(Bin(n, p) <= k)`` for every ``k = 0 .. n`` (float64 ``[n + 1]``), one cumulative sum
+    of the pmf (``O(n)``, for the large ``n`` of strict targets).
+
+    Examples:
+        >>> [round(x, 4) for x in binomial_cdf_all(2, 0.5).tolist()]
+        [0.25, 0.75, 1.0]
+    """
+    k = torch.arange(n + 1, dtype=torch.float64)
+    p = torch.tensor(float(p), dtype=torch.float64)
+    logc = math.lgamma(n + 1) - torch.lgamma(k + 1) - torch.lgamma(n - k + 1)
+    logpmf = logc + k * torch.log(p) + (n - k) * torch.log1p(-p)
+    return torch.cumsum(torch.exp(logpmf), 0).clamp(0.0, 1.0)
+
+
+def decision_thresholds(n: int, target: float, alpha: float) -> tuple[int, int]:
+    """The failure counts that decide a pair after ``n`` episodes at error ``alpha``.
+
+    Returns ``(k_cert, k_refute)``: the Clopper–Pearson upper bound at ``1 - alpha`` is at most
+    ``target`` exactly when ``k <= k_cert`` (``P(Bin(n, target) <= k) <= alpha``; ``-1``: no
+    count certifies), and the lower bound exceeds ``target`` exactly when ``k >= k_refute``
+    (``P(Bin(n, target) >= k) < alpha``; ``n + 1``: no count refutes). Both follow from the
+    bounds' monotonicity in ``p``, so no bisection is needed.
+
+    Examples:
+        >>> decision_thresholds(299, 0.01, 0.05)  # 0 failures certify, 7 refute
+        (0, 7)
+        >>> decision_thresholds(100, 0.01, 0.05)
+        (-1, 4)
+    """
+    cdf = binomial_cdf_all(int(n), float(target))
+    certify = torch.nonzero(cdf <= alpha)
+    k_cert = int(certify[-1]) if certify.numel() else -1
+    tail = 1.0 - torch.cat([torch.zeros(1, dtype=torch.float64), cdf[:-1]])  # P(>= k)
+    refute = torch.nonzero(tail < alpha)
+    k_ref = int(refute[0]) if refute.numel() else int(n) + 1
+    return k_cert, k_ref
