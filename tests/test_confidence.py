@@ -2,6 +2,7 @@
 
 import math
 
+import pytest
 import torch
 
 from cascade_rl.config.settings import compose_settings
@@ -10,8 +11,12 @@ from cascade_rl.evaluation.rollout import evaluation_initial_states
 from cascade_rl.plants import get_plant
 from cascade_rl.safety.confidence import (
     binomial_cdf,
+    binomial_cdf_all,
     clopper_pearson_lower,
     clopper_pearson_upper,
+    decision_thresholds,
+    pair_level,
+    zero_failure_n,
 )
 from cascade_rl.training.checkpoint import DeterministicPolicy
 from cascade_rl.training.models import make_actor
@@ -56,3 +61,26 @@ def test_grid_rows_carry_count_bound_and_certificate():
         assert math.isclose(r["failure_upper"], u) and r["certified"] == (u <= 0.5)
         assert list(r)[:8] == ["omega_n", "zeta", "diverged", "failure_probability",
                                "safe_probability", "failure_count", "failure_upper", "certified"]
+
+
+def test_joint_level_and_zero_failure_n():
+    assert pair_level(0.95, 99) == pytest.approx(1 - 0.05 / 99)
+    assert pair_level(0.95, 99, "per_pair") == 0.95
+    with pytest.raises(ValueError, match="region must be one of"):
+        pair_level(0.95, 99, "both")
+    n = zero_failure_n(pair_level(0.95, 99), 0.01)  # the ln(99/0.05)/0.01 ~ 760
+    assert n == 756
+    assert clopper_pearson_upper(0, n, pair_level(0.95, 99)).item() <= 0.01
+    assert clopper_pearson_upper(0, n - 1, pair_level(0.95, 99)).item() > 0.01
+
+
+def test_decision_thresholds_match_the_bisected_bounds():
+    for n, target, alpha in ((299, 0.01, 0.05), (1000, 0.01, 0.05 / 99), (3000, 2e-3, 1e-4)):
+        k_cert, k_ref = decision_thresholds(n, target, alpha)
+        k = torch.arange(0, 25)
+        u = clopper_pearson_upper(k, n, 1 - alpha)
+        lo = clopper_pearson_lower(k, n, 1 - alpha)
+        assert ((u <= target) == (k <= k_cert)).all(), (n, k_cert)
+        assert ((lo > target) == (k >= k_ref)).all(), (n, k_ref)
+    torch.testing.assert_close(binomial_cdf_all(40, 0.2),
+                               binomial_cdf(torch.arange(41), 40, 0.2))
