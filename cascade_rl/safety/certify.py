@@ -262,3 +262,4 @@ def l_unit(plant, env) -> float | None:
         return float(plant.lipschitz(replace(env, noise_std=1.0)))
     except Exception:  # a plant without a noise model
         return None
+
