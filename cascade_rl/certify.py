@@ -7,7 +7,9 @@
 
 Measures the Theorem-1 terms of the policy at one gain pair (or the product ``gains``) and the
 reduced-order ``delta_R`` that certifies ``target_delta`` (:mod:`cascade_rl.safety.certify`,
-``docs/certify.md``); writes ``certify.json`` and ``certify.csv`` in the run dir.
+``docs/certify.md``); writes ``certify.json`` and ``certify.csv`` in the run dir. It also
+prints the pairs' Monte-Carlo certificate (``confidence``: ``design=adaptive`` decides it in
+rounds of fresh initial conditions, ``docs/certify.md``).
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from cascade_rl import cli
 from cascade_rl.config.schema import CertifyConfig
 from cascade_rl.evaluation import jobs
 from cascade_rl.plants import get_plant
-from cascade_rl.reporting.console import format_certify_table
+from cascade_rl.reporting.console import format_certify_table, region_summary
 from cascade_rl.tracking import finish, log_metrics, make_logger
 from cascade_rl.training.checkpoint import load_eval_policy
 
@@ -46,6 +48,7 @@ def _certify(settings: CertifyConfig, run_dir: Path) -> None:
     print(format_certify_table(doc["pairs"], get_plant(settings.env.plant).gain_names))
     for m in doc["messages"]:
         print(m)
+    print(region_summary(doc["settings"], doc["pairs"]))
     print(f"wrote {run_dir / settings.output} and {run_dir / settings.table}")
 
 

@@ -3,13 +3,17 @@
     python -m cascade_rl.sweep policy=results/policy.pt
     python -m cascade_rl.sweep policy=results/policy.pt grid.omega_n=[2,6] grid.zeta=[0.2,0.5] \\
         report=true
+    python -m cascade_rl.sweep policy=results/policy.pt confidence.design=adaptive \\
+        eval.num_initial_states=100 confidence.target_failure=1e-3
     python -m cascade_rl.sweep env=motor_cart policy=cart.pt grid.k_p=[0,1] report=true
 
 Runs every pair of ``grid`` (the plant's, from ``conf/env/<plant>.yaml``; the quadrotor's is
 the paper's 11 × 9) × the N evaluation initial conditions as one ``[G, N]`` batch
 (:func:`cascade_rl.evaluation.jobs.sweep`, the code path of ``transfer``) and writes
 ``sweep.json`` (``docs/sweep.md`` has the schema); ``report=true`` also writes the table and
-the heatmaps beside it and logs them with ``logger``.
+the heatmaps beside it and logs them with ``logger``. ``confidence.design=adaptive`` takes
+the certificate columns from rounds of fresh initial conditions instead (a pair stops once
+certified or refuted; ``docs/certify.md``), the other columns still from the N conditions.
 """
 
 from __future__ import annotations
@@ -47,9 +51,12 @@ def run(settings: SweepConfig, run_dir: Path, policy, *, echo_region: bool = Tru
         print(note)
     doc = jobs.sweep(settings, run_dir, policy)
     s = doc["settings"]
+    ada = s.get("certificate") or {}
+    extra = (f" and the adaptive certificate's {ada['episodes']} episodes"
+             if s.get("design") == "adaptive" and ada else "")
     print(f"sweep: {s['num_pairs']} pairs x {settings.eval.num_initial_states} initial "
-          f"conditions x {settings.env.max_steps} steps in {s['wall_time_s']:.2f} s; reduced "
-          f"model failure probability {doc['reduced']['failure_probability']:.3f}")
+          f"conditions x {settings.env.max_steps} steps{extra} in {s['wall_time_s']:.2f} s; "
+          f"reduced model failure probability {doc['reduced']['failure_probability']:.3f}")
     print(format_grid(doc["grid"], "failure_probability", "failure probability"))
     if s["noise_std"] > 0:
         print(format_grid(doc["grid"], "bound_coupling",

@@ -153,19 +153,25 @@ def region_summary(settings: dict, rows: list[dict]) -> str:
     where = (f" ({g1} in [{min(r[g1] for r in cert):g}, {max(r[g1] for r in cert):g}], "
              f"{g2} in [{min(r[g2] for r in cert):g}, {max(r[g2] for r in cert):g}])"
              if cert else "")
+    design = settings.get("design", "fixed")
+    plan = settings.get("certificate") or {}
+    looks = len(plan.get("sizes") or ()) if design == "adaptive" else 0
+    bound = (f"error {_pct(1.0 - pair_lvl)} spent over {looks} looks, a Clopper-Pearson "
+             "bound at each look's share" if looks
+             else f"Clopper-Pearson upper bound at {_pct(pair_lvl)}")
     if settings.get("region", "per_pair") == "joint":
         how = (f"jointly at {level:.0%} over the {len(rows)} pairs "
-               f"({settings.get('correction') or 'Bonferroni'}: each pair's Clopper-Pearson "
-               f"upper bound at {pair_lvl:.4g})").replace(f"at {pair_lvl:.4g})",
-                                                         f"at {_pct(pair_lvl)})")
+               f"({settings.get('correction') or 'Bonferroni'}: each pair's {bound})")
     else:
-        how = (f"per pair at {level:.0%} (each pair's Clopper-Pearson upper bound on its own; "
-               "the set of certified pairs does not hold jointly)")
+        how = (f"per pair at {level:.0%} (each pair's {bound}, on its own; the set of "
+               "certified pairs does not hold jointly)")
     eps = sorted({r.get("certificate_episodes") for r in rows} - {None})
-    design = settings.get("design", "fixed")
     if design == "adaptive":
+        refuted = sum(1 for r in rows if r.get("refuted"))
+        undecided = sum(1 for r in rows if not r.get("certified") and not r.get("refuted"))
         per = (f"adaptive design, {sum(r.get('certificate_episodes') or 0 for r in rows)} "
-               "episodes in all")
+               f"episodes in all (looks at {list(plan.get('sizes') or [])} episodes per "
+               f"pair; {refuted} refuted, {undecided} undecided)")
     else:
         per = f"fixed design, {eps[0] if len(eps) == 1 else eps} episodes per pair"
     lines = [f"certified region: {len(cert)} of {len(rows)} pairs{where}: failure <= "

@@ -243,7 +243,12 @@ def _from_multirun(root: Path, files: list[Path]) -> Table:
 def _joint(rows: list[dict], settings: dict) -> list[dict]:
     """A multirun's pairs under the joint statement its jobs asked for: each job bounded its
     own pair (a family of one), so the bounds are recomputed at the Bonferroni level over the
-    ``m`` pairs found (``settings`` updated), as the sweep computes them."""
+    ``m`` pairs found (``settings`` updated), as the sweep computes them. Adaptive jobs'
+    episode counts depend on their data, so their bounds cannot be recomputed at another
+    level: their statement stays per pair (``settings["region"]``)."""
+    if settings.get("design") == "adaptive" and settings.get("region") == "joint":
+        settings.update(region="per_pair", correction=None)
+        return rows
     if settings.get("region") != "joint" or not rows or any(
             r.get("failure_count") is None or not r.get("certificate_episodes") for r in rows):
         return rows
