@@ -1,0 +1,115 @@
+"""The adaptive design end to end: ``sweep`` and ``certify`` with ``confidence.design=adaptive``
+run real closed-loop rounds, stop the decided pairs, and say which statement holds.
+
+The policy is a seeded untrained actor whose 60-step episodes fail about 5 % of the time at
+``omega_n = 0.5`` and about 27 % at ``omega_n = 6``: at target 0.1 the latter are refuted at
+the first look and only the others run the later rounds.
+"""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+from policy_helpers import compose_eval, save_test_policy
+
+from cascade_rl.certify import run_from_config as certify_from_config
+from cascade_rl.config import SweepConfig
+from cascade_rl.config.settings import to_settings
+from cascade_rl.evaluation.adaptive import certify_adaptively
+from cascade_rl.evaluation.jobs import grid_pairs
+from cascade_rl.safety.confidence import clopper_pearson_lower, clopper_pearson_upper
+from cascade_rl.safety.sequential import plan_rounds
+from cascade_rl.sweep import run_from_config
+from cascade_rl.training.checkpoint import load_eval_policy
+
+TARGET = 0.1
+ADAPTIVE = ["env.max_steps=60", "eval.num_initial_states=16", "grid.omega_n=[0.5,6]",
+            "grid.zeta=[0.1,0.5]", "confidence.design=adaptive", "confidence.rounds=3",
+            "confidence.first_round=30", f"confidence.target_failure={TARGET}"]
+
+
+@pytest.fixture(scope="module")
+def policy_file(tmp_path_factory):
+    return save_test_policy(tmp_path_factory.mktemp("policy") / "policy.pt", seed=2)
+
+
+def test_adaptive_sweep_runs_rounds_stops_decided_pairs_and_matches_the_library(
+        tmp_path, policy_file, capsys):
+    cfg = compose_eval("sweep", [f"policy={policy_file}", *ADAPTIVE])
+    assert run_from_config(cfg, tmp_path) == 0
+    out = capsys.readouterr().out
+    doc = json.loads((tmp_path / "sweep.json").read_text())
+    s, rows = doc["settings"], doc["grid"]
+    plan = plan_rounds(TARGET, 0.95, 4, region="joint", rounds=3, first=30)
+    assert s["design"] == "adaptive" and s["region"] == "joint" and s["num_pairs"] == 4
+    cert = s["certificate"]
+    assert cert["sizes"] == list(plan.sizes) and cert["alphas"] == pytest.approx(plan.alphas)
+    assert sum(r["certificate_episodes"] for r in rows) == cert["episodes"]
+    # the saving: a pair decided at the first look does not run the later rounds
+    assert cert["rounds"][0]["pairs"] == 4 and 0 < cert["rounds"][-1]["pairs"] < 4
+    assert any(r["refuted"] and r["certificate_episodes"] == plan.sizes[0] for r in rows)
+    # each decision rests on the bound at the level of the look that made it
+    for row, look in zip(rows, cert["decided_round"]):
+        n = row["certificate_episodes"]
+        assert n == plan.sizes[(look or plan.rounds) - 1]
+        level = 1.0 - plan.alphas[(look or plan.rounds) - 1]
+        k, nt = torch.tensor([row["failure_count"]]), torch.tensor([n])
+        upper = float(clopper_pearson_upper(k, nt, level))
+        lower = float(clopper_pearson_lower(k, nt, level))
+        assert row["failure_upper"] == pytest.approx(upper, rel=1e-9)
+        assert row["certified"] == (upper <= TARGET) and row["refuted"] == (lower > TARGET)
+        assert (look == 0) == (not row["certified"] and not row["refuted"])
+    # the same rounds as the library call (same seed: the same fresh initial conditions)
+    settings = to_settings(cfg, SweepConfig)
+    lib = certify_adaptively(load_eval_policy(policy_file), grid_pairs(settings.grid), plan,
+                             env=settings.env, inner_loop=settings.inner_loop,
+                             seed=settings.eval.seed)
+    for row, pair in zip(rows, lib["pairs"]):
+        assert (row["failure_count"], row["certificate_episodes"]) == (
+            pair["failure_count"], pair["episodes"])
+        assert row["refuted"] == (pair["decision"] == "refuted")
+    assert "round 1/3: 4 pairs x 30 episodes" in out
+    assert ("jointly at 95% over the 4 pairs (Bonferroni: each pair's error 1.25% spent over "
+            "3 looks") in out
+    assert f"looks at {list(plan.sizes)} episodes per pair" in out
+
+
+@pytest.mark.parametrize("region", ["joint", "per_pair"])
+@pytest.mark.parametrize("design", ["fixed", "adaptive"])
+def test_sweep_output_says_which_statement_holds(tmp_path, policy_file, capsys, region, design):
+    cfg = compose_eval("sweep", [f"policy={policy_file}", "env.max_steps=20",
+                                 "eval.num_initial_states=16", "grid.omega_n=[2,6]",
+                                 "grid.zeta=[0.5]", f"confidence.region={region}",
+                                 f"confidence.design={design}", "confidence.rounds=2",
+                                 "confidence.first_round=8", "confidence.target_failure=0.3"])
+    assert run_from_config(cfg, tmp_path) == 0
+    line = next(ln for ln in capsys.readouterr().out.splitlines()
+                if ln.startswith("certified region:"))
+    s = json.loads((tmp_path / "sweep.json").read_text())["settings"]
+    assert (s["region"], s["design"]) == (region, design)
+    if region == "joint":
+        assert s["correction"] == "Bonferroni"
+        assert "jointly at 95% over the 2 pairs (Bonferroni" in line
+    else:
+        assert s["correction"] is None and "per pair at 95%" in line
+        assert "does not hold jointly" in line
+    if design == "adaptive":
+        assert "adaptive design" in line and "spent over 2 looks" in line
+    else:
+        assert "fixed design, 16 episodes per pair" in line and "looks" not in line
+
+
+def test_certify_adaptive_prints_and_writes_the_certificate(tmp_path, policy_file, capsys):
+    cfg = compose_eval("certify", [f"policy={policy_file}", *ADAPTIVE[:2],
+                                   "gains={omega_n: [0.5, 6], zeta: [0.5]}", *ADAPTIVE[4:]])
+    assert certify_from_config(cfg, tmp_path) == 0
+    out = capsys.readouterr().out
+    doc = json.loads((tmp_path / "certify.json").read_text())
+    plan = plan_rounds(TARGET, 0.95, 2, rounds=3, first=30)
+    assert doc["settings"]["design"] == "adaptive"
+    assert doc["settings"]["certificate"]["sizes"] == list(plan.sizes)
+    assert all(p["certificate_episodes"] in plan.sizes for p in doc["pairs"])
+    assert "round 1/3: 2 pairs x 30 episodes" in out
+    assert "certified region:" in out and "adaptive design" in out
