@@ -33,7 +33,7 @@ confidence:
   design: fixed
   rounds: 6
   first_round: 100
-  final_share: 0.5
+  final_share: 0.9
 
 hydra:
   callbacks:

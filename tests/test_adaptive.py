@@ -27,7 +27,8 @@ from cascade_rl.training.checkpoint import load_eval_policy
 TARGET = 0.1
 ADAPTIVE = ["env.max_steps=60", "eval.num_initial_states=16", "grid.omega_n=[0.5,6]",
             "grid.zeta=[0.1,0.5]", "confidence.design=adaptive", "confidence.rounds=3",
-            "confidence.first_round=30", f"confidence.target_failure={TARGET}"]
+            "confidence.first_round=30", "confidence.final_share=0.5",
+            f"confidence.target_failure={TARGET}"]
 
 
 @pytest.fixture(scope="module")
@@ -42,7 +43,7 @@ def test_adaptive_sweep_runs_rounds_stops_decided_pairs_and_matches_the_library(
     out = capsys.readouterr().out
     doc = json.loads((tmp_path / "sweep.json").read_text())
     s, rows = doc["settings"], doc["grid"]
-    plan = plan_rounds(TARGET, 0.95, 4, region="joint", rounds=3, first=30)
+    plan = plan_rounds(TARGET, 0.95, 4, region="joint", rounds=3, first=30, final_share=0.5)
     assert s["design"] == "adaptive" and s["region"] == "joint" and s["num_pairs"] == 4
     cert = s["certificate"]
     assert cert["sizes"] == list(plan.sizes) and cert["alphas"] == pytest.approx(plan.alphas)
@@ -107,9 +108,27 @@ def test_certify_adaptive_prints_and_writes_the_certificate(tmp_path, policy_fil
     assert certify_from_config(cfg, tmp_path) == 0
     out = capsys.readouterr().out
     doc = json.loads((tmp_path / "certify.json").read_text())
-    plan = plan_rounds(TARGET, 0.95, 2, rounds=3, first=30)
+    plan = plan_rounds(TARGET, 0.95, 2, rounds=3, first=30, final_share=0.5)
     assert doc["settings"]["design"] == "adaptive"
     assert doc["settings"]["certificate"]["sizes"] == list(plan.sizes)
     assert all(p["certificate_episodes"] in plan.sizes for p in doc["pairs"])
     assert "round 1/3: 2 pairs x 30 episodes" in out
     assert "certified region:" in out and "adaptive design" in out
+
+
+def test_failure_counts_do_not_depend_on_the_block_size(policy_file):
+    """Blocks that cut across pairs (7 and 13 envs for 3 pairs x 10 conditions, the last one
+    short) count the same failures as one block of everything."""
+    from cascade_rl.evaluation.adaptive import failure_counts, round_initial_states
+    from cascade_rl.plants import get_plant
+    from cascade_rl.plants.quadrotor import QuadrotorEnvConfig, QuadrotorInnerLoopConfig
+
+    policy = load_eval_policy(policy_file)
+    ics = round_initial_states(get_plant("quadrotor"), 10, seed=0, look=1)
+    gains = {"omega_n": [0.5, 2.0, 6.0], "zeta": [0.5, 0.2, 0.5]}
+    kw = {"env": QuadrotorEnvConfig(max_steps=60), "inner_loop": QuadrotorInnerLoopConfig()}
+    whole = failure_counts(policy, gains, ics, max_envs=30, **kw)
+    assert int(whole.sum()) > 0
+    for max_envs in (7, 13):
+        assert failure_counts(policy, gains, ics, max_envs=max_envs, **kw).tolist() == \
+            whole.tolist()

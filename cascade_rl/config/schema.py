@@ -427,7 +427,7 @@ class ConfidenceConfig:
     design: str = "fixed"
     rounds: int = 6
     first_round: int = 100
-    final_share: float = 0.5
+    final_share: float = 0.9
 
     def check(self, p: str) -> None:
         _range(f"{p}.level", self.level, 0, 1, lo_open=True, hi_open=True)
@@ -437,6 +437,9 @@ class ConfidenceConfig:
         _int_range(f"{p}.rounds", self.rounds, 1, 100)
         _int_range(f"{p}.first_round", self.first_round, 1, 10**7)
         _range(f"{p}.final_share", self.final_share, 0, 1, lo_open=True)
+        if self.rounds > 1 and self.final_share == 1:
+            _fail(f"{p}.final_share", self.final_share,
+                  f"< 1 with {p}.rounds={self.rounds} (the earlier looks need some error)")
 
 
 def _int_range(key: str, value, lo: int, hi: int) -> None:

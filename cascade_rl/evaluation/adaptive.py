@@ -1,10 +1,11 @@
 """Adaptive certification on the closed loop: the grid's undecided pairs in rounds, one batch.
 
 :func:`failure_counts` runs ``G`` gain pairs × ``n`` initial conditions as flat batches of at
-most ``max_envs`` envs (pair ``e // n``, initial condition ``e % n``; the last block padded),
-on one closed-loop env per block size whose gains are set per block
+most ``max_envs`` envs (pair ``e // n``, initial condition ``e % n``), on one closed-loop env
+per block size whose gains are set per block
 (:meth:`~cascade_rl.envs.closed_loop.ClosedLoopEnv.set_gains`), so a compiled step is compiled
-once per block size, not once per chunk. :func:`certify_adaptively` drives a
+once per block size, not once per chunk (with ``compile`` the last block is padded to the
+block size; without, it runs at its own size). :func:`certify_adaptively` drives a
 :class:`~cascade_rl.safety.sequential.SequentialCertifier`: each round draws fresh initial
 conditions from the evaluation distribution (seeded by ``seed`` and the round) and runs only
 the still-undecided pairs. Episodes are the sweep's (:func:`rollout_records`, the true cost): a
@@ -105,10 +106,11 @@ def failure_counts(policy, gains: Mapping[str, torch.Tensor | Sequence[float]],
     size = min(int(max_envs), total)
 
     def run(pair: torch.Tensor, ic: torch.Tensor, split: bool = False) -> torch.Tensor:
-        """Failed flags of the flat entries ``(pair, ic)``, padded to the block size (the
-        halves of a split block run at their own size)."""
+        """Failed flags of the flat entries ``(pair, ic)``; with ``compile`` padded to the
+        block size (one compiled step), else at their own size (the halves of a split block
+        run at their own size)."""
         m = pair.numel()
-        block = m if split else size
+        block = m if split or not compile else size
         pad = block - m
         pair_b = torch.cat([pair, pair[-1:].expand(pad)]) if pad else pair
         ic_b = torch.cat([ic, ic[-1:].expand(pad)]) if pad else ic

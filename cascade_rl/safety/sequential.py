@@ -107,7 +107,7 @@ def _pair_alpha(level: float, num_pairs: int, region: str) -> float:
 
 
 def plan_rounds(target: float, level: float, num_pairs: int, *, region: str = "joint",
-                rounds: int = 6, first: int = 100, final_share: float = 0.5) -> RoundPlan:
+                rounds: int = 6, first: int = 100, final_share: float = 0.9) -> RoundPlan:
     """The error-spending plan of :class:`SequentialCertifier` (module docstring).
 
     Args:
@@ -119,20 +119,21 @@ def plan_rounds(target: float, level: float, num_pairs: int, *, region: str = "j
         region: ``"joint"`` (each pair spends ``a / m``) or ``"per_pair"`` (``a``).
         rounds: ``R`` planned looks (>= 1).
         first: episodes per pair in the first round.
-        final_share: the share of a pair's error spent at the last look, in (0, 1]
-            (1 with ``rounds = 1``).
+        final_share: the share of a pair's error spent at the last look, in (0, 1)
+            (ignored with ``rounds = 1``: the whole error at the one look).
 
     A ``first`` at or above the last look's ``n_R`` gives one look (the fixed design).
 
     Examples:
         >>> p = plan_rounds(0.01, 0.95, 99, rounds=4, first=100)
         >>> p.sizes, round(p.spent * 99, 12)
-        ((100, 203, 409, 825), 0.05)
+        ((100, 198, 389, 766), 0.05)
     """
     if int(rounds) < 1:
         raise ValueError(f"rounds must be >= 1, got {rounds}")
-    if not 0.0 < float(final_share) <= 1.0:
-        raise ValueError(f"final_share must be in (0, 1], got {final_share}")
+    if not 0.0 < float(final_share) <= 1.0 or (int(rounds) > 1 and float(final_share) == 1.0):
+        raise ValueError(f"final_share must be in (0, 1] (below 1 with rounds > 1), got "
+                         f"{final_share}")
     if int(first) < 1:
         raise ValueError(f"first must be >= 1, got {first}")
     pair_alpha = _pair_alpha(level, num_pairs, region)
@@ -183,9 +184,9 @@ class SequentialCertifier:
         >>> c.update(torch.tensor([0, 40])); c.status.tolist()
         [0, -1]
         >>> c.pending().tolist(), c.round_episodes()
-        ([0], 387)
+        ([0], 328)
         >>> c.update(torch.tensor([0])); c.status.tolist(), c.episodes.tolist()
-        ([1, -1], [437, 50])
+        ([1, -1], [378, 50])
     """
 
     def __init__(self, plan: RoundPlan):
