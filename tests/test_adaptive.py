@@ -15,7 +15,7 @@ import torch
 from policy_helpers import compose_eval, save_test_policy
 
 from cascade_rl.certify import run_from_config as certify_from_config
-from cascade_rl.config import SweepConfig
+from cascade_rl.config import ConfigError, SweepConfig
 from cascade_rl.config.settings import to_settings
 from cascade_rl.evaluation.adaptive import certify_adaptively
 from cascade_rl.evaluation.jobs import grid_pairs
@@ -132,3 +132,37 @@ def test_failure_counts_do_not_depend_on_the_block_size(policy_file):
     for max_envs in (7, 13):
         assert failure_counts(policy, gains, ics, max_envs=max_envs, **kw).tolist() == \
             whole.tolist()
+
+
+@pytest.mark.parametrize("override, key", [
+    ("confidence.design=sequential", "confidence.design"),
+    ("confidence.region=family", "confidence.region"),
+    ("confidence.rounds=0", "confidence.rounds"),
+    ("confidence.first_round=0", "confidence.first_round"),
+    ("confidence.final_share=0", "confidence.final_share"),
+    ("confidence.final_share=1", "confidence.final_share"),  # the earlier looks need error
+])
+def test_bad_adaptive_settings_are_one_named_error(override, key):
+    with pytest.raises(ConfigError, match=f"invalid config value {key}="):
+        to_settings(compose_eval("sweep", [override]), SweepConfig)
+    if override == "confidence.final_share=1":  # allowed with one look: the fixed design
+        to_settings(compose_eval("sweep", [override, "confidence.rounds=1"]), SweepConfig)
+
+
+def test_a_multirun_of_adaptive_jobs_keeps_the_per_pair_statement():
+    """Each job of a multirun is a family of one; a fixed job's bound is recomputed at the
+    joint level over the pairs found, an adaptive job's (its episodes depend on its data)
+    cannot be, so the statement stays per pair."""
+    from cascade_rl.reporting.table import _joint
+
+    row = {"omega_n": 2.0, "zeta": 0.5, "failure_count": 0, "certificate_episodes": 300,
+           "failure_upper": 0.00994, "certified": True, "refuted": False}
+    base = {"region": "joint", "confidence_level": 0.95, "target_failure": 0.01,
+            "correction": "Bonferroni"}
+    fixed = dict(base, design="fixed")
+    rows = _joint([row, {**row, "omega_n": 6.0}], fixed)
+    # jointly over 2 pairs 0 failures need 368 episodes, per pair 299
+    assert fixed["region"] == "joint" and not any(r["certified"] for r in rows)
+    adaptive = dict(base, design="adaptive")
+    assert _joint([row, {**row, "omega_n": 6.0}], adaptive)[0]["certified"]
+    assert (adaptive["region"], adaptive["correction"]) == ("per_pair", None)
