@@ -168,7 +168,8 @@ def test_main_job_on_the_dashboard(tmp_path, capsys):
             with urllib.request.urlopen(f"{url}/data/plugin/images/individualImage?"
                                         f"{image['query']}", timeout=5) as response:
                 png = response.read()
-            name = tag.removeprefix("report/") + ".png"
+            name = {"certificate/certified_region": "certified_heatmap"}.get(
+                tag, tag.removeprefix("report/")) + ".png"
             assert _png_size(png) == _png_size((results / name).read_bytes())
 
         (grid,) = _json(url, "/data/plugin/text/text", run=run, tag="report/grid/text_summary")

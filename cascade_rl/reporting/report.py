@@ -110,6 +110,9 @@ def _certified_title(table: Table) -> str:
     joint = s.get("region") == "joint"
     how = (f"jointly over {len(table.rows)} pairs ({s.get('correction') or 'Bonferroni'})"
            if joint else "per pair")
+    looks = len((s.get("certificate") or {}).get("sizes") or ())
+    if s.get("design") == "adaptive" and looks:
+        how += f", adaptive design ({looks} looks, error spending)"
     return (f"certified (green): {certified} of {len(table.rows)} pairs, failure <= {target:g} "
             f"at {level:.0%} {how}\nsimulated closed loop, initial conditions from the "
             "evaluation distribution")
