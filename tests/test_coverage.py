@@ -121,3 +121,18 @@ def test_clear_pairs_are_decided_early():
     assert cert.episodes.tolist() == [plan.max_episodes, 100]
     upper, lower = cert.bounds()
     assert float(upper[0]) <= 0.01 < float(lower[1])
+
+
+@pytest.mark.parametrize("region, m", [("joint", 99), ("joint", 4), ("per_pair", 1)])
+@pytest.mark.parametrize("rounds, share", [(2, 0.5), (6, 0.9), (10, 0.3)])
+def test_the_plan_spends_exactly_the_pairs_error(region, m, rounds, share):
+    """The looks' errors sum to ``a / m`` (joint) or ``a`` (per pair), the last look gets its
+    share, and ``n_R`` is the fewest episodes certifying with no failure at that look."""
+    from cascade_rl.safety.confidence import zero_failure_n
+
+    plan = plan_rounds(0.01, LEVEL, m, region=region, rounds=rounds, first=20,
+                       final_share=share)
+    pair = A / (m if region == "joint" else 1)
+    assert plan.spent == pytest.approx(pair, rel=1e-12) and plan.rounds == rounds
+    assert plan.alphas[-1] == pytest.approx(share * pair, rel=1e-12)
+    assert plan.sizes[-1] == zero_failure_n(1.0 - plan.alphas[-1], 0.01)
