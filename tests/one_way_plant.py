@@ -19,11 +19,20 @@ from dataclasses import dataclass
 
 import torch
 
-from cascade_rl.envs import INNER_STATE, OUTER_STATE, CascadeEnvBase, ClosedLoopEnv
-from cascade_rl.plants import CascadePlant, EnvConfig, GainAxis, InnerLoopConfig, PlantLabels
+from cascade_rl.envs import CascadePhysics, ClosedLoopEnv, FullEnv
+from cascade_rl.plants import (
+    CascadePlant,
+    EnvConfig,
+    GainAxis,
+    InnerLoopConfig,
+    PlantLabels,
+    PlantParams,
+    PlantTask,
+    SafetyModel,
+)
 from cascade_rl.plants.motor_cart.physics import error_dynamics
-from cascade_rl.plants.params import PlantParams
-from cascade_rl.safety import lipschitz_tv, lyapunov_certificate
+from cascade_rl.plants.pi_loop import pi_error_state
+from cascade_rl.safety import lipschitz_tv
 from cascade_rl.transforms import PIInnerLoop
 
 H_GOAL, H_MAX = 0.5, 0.8
@@ -38,43 +47,27 @@ class TankParams(PlantParams):
     noise_std: float | torch.Tensor = 0.0
 
 
-class _TankEnv(CascadeEnvBase):
-    def _sample_state(self, shape):
-        return {OUTER_STATE: 0.3 * torch.rand((*shape, 1), generator=self.rng,
-                                              device=self.device)}
-
-    def _reward_cost(self, next_state):
-        h = next_state[OUTER_STATE]
-        return -((h - H_GOAL) ** 2), (h > H_MAX - self.cost_margin).to(h.dtype)
-
-    def _level(self, h, q):
-        nxt = h + self.params.dt * q
-        noise = self._noise(h.shape[:-1], 1)
-        return nxt if noise is None else nxt + self.params.noise_std * noise
+def level_step(h, q, p: TankParams, noise=None):
+    """``h' = h + dt q`` (+ noise): the pre-step inflow (the reduced model passes ``q*``)."""
+    nxt = h + p.dt * q
+    return nxt if noise is None else nxt + p.noise_std * noise
 
 
-class ReducedTankEnv(_TankEnv):
-    def __init__(self, q_max, **kwargs):
-        super().__init__({OUTER_STATE: 1}, torch.tensor([0.0]), torch.tensor([float(q_max)]),
-                         **kwargs)
-
-    def _transition(self, state, action):
-        return {OUTER_STATE: self._level(state[OUTER_STATE], action)}
+def full_step(h, q, u, p: TankParams, noise=None):
+    a = torch.exp(-p.dt / p.tau)
+    return level_step(h, q, p, noise), a * q + (1 - a) * u
 
 
-class FullTankEnv(_TankEnv):
-    def __init__(self, u_max, **kwargs):
-        super().__init__({OUTER_STATE: 1, INNER_STATE: 1}, torch.tensor([0.0]),
-                         torch.tensor([float(u_max)]), **kwargs)
+def reward_cost(h, task, margin):
+    return -((h - H_GOAL) ** 2), (h > H_MAX - margin).to(h.dtype)
 
-    def _sample_state(self, shape):
-        return {**super()._sample_state(shape),
-                INNER_STATE: torch.zeros((*shape, 1), device=self.device)}
 
-    def _transition(self, state, action):
-        h, q = state[OUTER_STATE], state[INNER_STATE]
-        a = torch.exp(-self.params.dt / self.params.tau)
-        return {OUTER_STATE: self._level(h, q), INNER_STATE: a * q + (1 - a) * action}
+def sample_level(shape, generator=None, device=None):
+    return 0.3 * torch.rand((*tuple(shape), 1), generator=generator, device=device)
+
+
+PHYSICS = CascadePhysics(outer_dim=1, inner_dim=1, reduced_step=level_step, full_step=full_step,
+                         sample_outer=sample_level, reward_cost=reward_cost, params=TankParams)
 
 
 @dataclass
@@ -91,70 +84,48 @@ class TankInnerLoopConfig(InnerLoopConfig):
     u_max: float = 2.0
 
 
+def _error_dynamics(gains, env, inner_loop):
+    p = TankParams()  # the pump lag is the cart's first-order lag: the same PI error model
+    return error_dynamics(gains["k_p"], gains["k_i"], float(p.dt), float(p.tau))
+
+
 class OneWayTankPlant(CascadePlant):
     """The tank: level outer loop, PI inflow loop, a pump with ``u in [0, u_max]``."""
 
     name = "one_way_tank"
+    physics = PHYSICS
     env_config = TankEnvConfig
     inner_loop_config = TankInnerLoopConfig
     gains = (GainAxis("k_p", r"$k_p$"), GainAxis("k_i", r"$k_i$ (1/s)"))
+    task = PlantTask(anchor=(H_GOAL,), final_distance=lambda h: (h[..., 0] - H_GOAL).abs())
+    safety = SafetyModel(
+        error_dynamics=_error_dynamics, error_state=pi_error_state,
+        lipschitz=lambda env: lipschitz_tv(env.noise_std, 1.0, float(TankParams().dt), 1.0),
+        control_bounds=lambda il: (0.0, il.u_max))
     labels = PlantLabels(tracking_title=r"mean tracking error $|q - q^*|$ (m/s)",
                          tracking_unit="m/s", cost_text="1{h > 0.8}",
                          saturated_reason="pump command saturated (linear certificate does "
                                           "not apply)")
-    obs_dim = 1
-    reference_index = 0
-    control_index = 0
-    curriculum_anchor = (H_GOAL,)
 
-    def _params(self, env) -> TankParams:
+    def params(self, env) -> TankParams:
         return TankParams(noise_std=env.noise_std)
-
-    def make_reduced_env(self, env, num_envs, *, cost_margin, seed, device="cpu"):
-        return ReducedTankEnv(env.q_max, params=self._params(env), cost_margin=cost_margin,
-                              batch_size=[num_envs], device=device, max_steps=env.max_steps,
-                              seed=seed)
-
-    def make_closed_loop_env(self, env, inner_loop, batch_size, gains, *, seed, device="cpu"):
-        params = self._params(env)
-        base = FullTankEnv(inner_loop.u_max, params=params, batch_size=batch_size,
-                           device=device, max_steps=env.max_steps, seed=seed)
-        spec = ReducedTankEnv(env.q_max, batch_size=base.batch_size).action_spec.to(device)
-        loop = PIInnerLoop(torch.as_tensor(gains["k_p"], device=device),
-                           torch.as_tensor(gains["k_i"], device=device), spec,
-                           dt=float(params.dt), reference_index=[0], control_index=[0],
-                           tracked_index=[0])
-        return ClosedLoopEnv(base, loop.to(device))
-
-    def sample_initial_state(self, shape, generator=None, device=None):
-        return 0.3 * torch.rand((*tuple(shape), 1), generator=generator, device=device)
-
-    def final_distance(self, outer):
-        return (outer[..., 0] - H_GOAL).abs()
 
     def action_bounds(self, env):
         return [0.0], [float(env.q_max)]
 
-    def control_bounds(self, inner_loop):
-        return 0.0, float(inner_loop.u_max)
+    def full_env(self, env, inner_loop, batch_size, seed, device="cpu"):
+        return FullEnv(PHYSICS, torch.tensor([0.0]), torch.tensor([float(inner_loop.u_max)]),
+                       params=self.params(env), batch_size=batch_size, device=device,
+                       max_steps=env.max_steps, seed=seed)
 
-    def certificate(self, gains, *, env, inner_loop, margin):
-        p = self._params(env)
-        A, B = error_dynamics(gains["k_p"], gains["k_i"], float(p.dt), float(p.tau))
-        return lyapunov_certificate(A, B, margin=margin)
-
-    def initial_error_state(self, td, env, gains):
-        # [q_t - q*_t, k_i z_{t-1} - q*_t]: the cart's error state (no feed-forward)
-        space = env.action_spec.space
-        ref = torch.clamp(td.get("action")[..., 0], space.low[..., 0], space.high[..., 0])
-        k_i = env.inner_loop.gains["k_i"] if gains is None else torch.as_tensor(gains["k_i"])
-        k_i = k_i.to(ref)
-        k_i = k_i.reshape(*k_i.shape, *([1] * (ref.ndim - k_i.ndim)))
-        z = td.get("controller_state")[..., 0]
-        return torch.stack([td.get(INNER_STATE)[..., 0] - ref, k_i * z - ref], -1).double()
-
-    def lipschitz(self, env):
-        return lipschitz_tv(env.noise_std, 1.0, float(self._params(env).dt), 1.0)
+    def make_closed_loop_env(self, env, inner_loop, batch_size, gains, *, seed, device="cpu"):
+        base = self.full_env(env, inner_loop, batch_size, seed, device)
+        spec = self.reduced_action_spec(env, base.batch_size, base.device)
+        loop = PIInnerLoop(torch.as_tensor(gains["k_p"], device=device),
+                           torch.as_tensor(gains["k_i"], device=device), spec,
+                           dt=float(TankParams().dt), reference_index=[0], control_index=[0],
+                           tracked_index=[0])
+        return ClosedLoopEnv(base, loop.to(device))
 
     def settings(self, env, inner_loop):
         return {"q_max": float(env.q_max), "u_max": float(inner_loop.u_max), "cost_margin": 0.0}

@@ -3,17 +3,17 @@ inner state and a broken spec are each caught, by name and amount."""
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
 import torch
-from one_way_plant import FullTankEnv, OneWayTankPlant
+from one_way_plant import PHYSICS, OneWayTankPlant, level_step
 
-from cascade_rl.envs import INNER_STATE, OUTER_STATE, ClosedLoopEnv
+from cascade_rl.envs import OUTER_STATE
 from cascade_rl.plants.check import PlantCheckError, check_plant, main
 from cascade_rl.plants.motor_cart import MotorCartPlant
 from cascade_rl.plants.motor_cart.physics import error_dynamics
-from cascade_rl.safety import lyapunov_certificate
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -31,9 +31,8 @@ def test_shipped_plants_pass(plant, monkeypatch):
 class WrongLagCart(MotorCartPlant):
     """Declares error dynamics for a motor lag twice the real one."""
 
-    def certificate(self, gains, *, env, inner_loop, margin):
-        A, B = error_dynamics(gains["k_p"], gains["k_i"], 0.05, 2 * env.motor_time_constant)
-        return lyapunov_certificate(A, B, margin=margin)
+    safety = replace(MotorCartPlant.safety, error_dynamics=lambda gains, env, il: error_dynamics(
+        gains["k_p"], gains["k_i"], 0.05, 2 * env.motor_time_constant))
 
 
 def test_a_wrong_error_model_is_caught():
@@ -42,22 +41,19 @@ def test_a_wrong_error_model_is_caught():
     assert err.value.check == "error_dynamics" and err.value.amount > 1e-2
 
 
-class PostStepFullTank(FullTankEnv):
-    """The outer update reads the post-step inflow (the convention the theorem does not use)."""
-
-    def _transition(self, state, action):
-        nxt = super()._transition(state, action)
-        return {OUTER_STATE: self._level(state[OUTER_STATE], nxt[INNER_STATE]),
-                INNER_STATE: nxt[INNER_STATE]}
+def post_step(h, q, u, p, noise=None):
+    """The outer update on the post-step inflow (the convention the theorem does not use)."""
+    _, q_next = PHYSICS.full_step(h, q, u, p, noise)
+    return level_step(h, q_next, p, noise), q_next
 
 
 class PostStepTank(OneWayTankPlant):
-    def make_closed_loop_env(self, env, inner_loop, batch_size, gains, *, seed, device="cpu"):
-        cl = super().make_closed_loop_env(env, inner_loop, batch_size, gains, seed=seed,
-                                          device=device)
-        base = PostStepFullTank(inner_loop.u_max, params=cl.base_env.params,
-                                batch_size=cl.batch_size, max_steps=env.max_steps, seed=seed)
-        return ClosedLoopEnv(base, cl.inner_loop.clone())
+    physics = replace(PHYSICS, full_step=post_step)
+
+    def full_env(self, env, inner_loop, batch_size, seed, device="cpu"):
+        base = super().full_env(env, inner_loop, batch_size, seed, device)
+        base.physics = self.physics
+        return base
 
 
 def test_an_outer_update_on_the_post_step_inner_state_breaks_the_identity():

@@ -22,7 +22,7 @@ from omegaconf.errors import OmegaConfBaseException
 
 from cascade_rl.config.checks import ConfigError, check_list, fail
 from cascade_rl.config.schema import CertifyConfig, SweepConfig, TrainConfig, TransferConfig
-from cascade_rl.plants import CascadePlant, get_plant
+from cascade_rl.plants import BUILTIN, CascadePlant, EnvConfig, get_plant
 
 __all__ = ["to_settings", "register_configs", "plant_of", "gain_grid", "typed_node", "compose",
            "compose_settings", "CONF_DIR", "COMMANDS"]
@@ -61,6 +61,28 @@ def typed_node(key: str, schema: type, value: Any):
                               f": allowed {allowed}") from None
         msg = str(err).splitlines()[0]
         raise ConfigError(f"invalid config value under {key}: {msg}") from None
+
+
+def _refuse_another_plants_group(name: str, plant: CascadePlant, env) -> None:
+    """``env.plant=X`` over another plant's group file: the ``env`` node still holds that
+    plant's keys, which the user never typed; name the missing group file instead of them.
+
+    Raises:
+        ConfigError: ``env`` holds every key another built-in plant's env schema adds to
+            :class:`~cascade_rl.plants.EnvConfig`, which ``plant``'s schema lacks.
+    """
+    own = {f.name for f in fields(plant.env_config)}
+    stray = sorted(set(env) - own)
+    base = {f.name for f in fields(EnvConfig)}
+    # a whole group file's worth: every key of its own that another plant's schema adds (a
+    # single stray key is a typo or a foreign key the user typed, named as such below)
+    groups = [{f.name for f in fields(get_plant(short).env_config)} - base for short in BUILTIN]
+    if any(g and g <= set(stray) for g in groups):
+        raise ConfigError(
+            f"invalid config value env.plant={name!r}: the env node still holds {stray} from "
+            "another plant's group file; select the plant's own group, env=<file> (conf/env/; "
+            "a plant outside cascade_rl ships one on hydra.searchpath, docs/new_plant.md), "
+            "instead of overriding env.plant alone")
 
 
 def _did_you_mean(name: str, allowed, prefix: str = "") -> str:
@@ -161,6 +183,7 @@ def to_settings(cfg: DictConfig, schema: type):
         plant = get_plant(name)
     except ValueError as err:
         raise ConfigError(f"invalid config value env.plant={name!r}: {err}") from None
+    _refuse_another_plants_group(name, plant, env)
     obj.env = typed_node("env", plant.env_config, env)
     obj.inner_loop = typed_node("inner_loop", plant.inner_loop_config, obj.inner_loop)
     obj.inner_loop.check("inner_loop", plant)

@@ -40,6 +40,9 @@ class CascadePhysics:
         params (callable): ``() -> params``: the default parameters (a dataclass of tensors).
         task (callable): ``() -> task``: the default task (goal and safe set), passed to
             ``reward_cost``.
+        reference_index (int): the cascade's layout: the reduced-action entry that is the inner
+            reference (it stands for the tracked inner state in ``reduced_step``). Defaults to 0.
+        control_index (int): the plant-input entry the inner loop drives. Defaults to 0.
     """
 
     outer_dim: int
@@ -51,3 +54,5 @@ class CascadePhysics:
     params: Callable[[], Any]
     task: Callable[[], Any] = type(None)
     noise_dim: int = 1
+    reference_index: int = 0
+    control_index: int = 0

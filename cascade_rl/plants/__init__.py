@@ -5,8 +5,18 @@ other plant is a :class:`CascadePlant` subclass named by its import path in ``en
 (``docs/new_plant.md``).
 """
 
-from cascade_rl.plants.base import CascadePlant, EnvConfig, GainAxis, InnerLoopConfig, PlantLabels
+from cascade_rl.plants.base import (
+    CascadePlant,
+    EnvConfig,
+    GainAxis,
+    InnerLoopConfig,
+    PlantLabels,
+    PlantTask,
+    SafetyModel,
+    bounded,
+)
+from cascade_rl.plants.params import PlantParams
 from cascade_rl.plants.registry import BUILTIN, get_plant
 
-__all__ = ["CascadePlant", "EnvConfig", "InnerLoopConfig", "GainAxis", "PlantLabels", "BUILTIN",
-           "get_plant"]
+__all__ = ["CascadePlant", "EnvConfig", "InnerLoopConfig", "GainAxis", "PlantLabels", "PlantTask",
+           "SafetyModel", "PlantParams", "bounded", "BUILTIN", "get_plant"]

@@ -10,25 +10,53 @@ import path of its class (``my_pkg.my_plant.MyPlant``) or the short name of a bu
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Mapping
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field, fields
 from typing import ClassVar
 
 import torch
 from tensordict import TensorDictBase
+from torchrl.data import Bounded
 from torchrl.envs import EnvBase
 
 from cascade_rl.config.checks import check_range, fail
 from cascade_rl.envs.closed_loop import ClosedLoopEnv
-from cascade_rl.safety.certificate import ContractionCertificate
+from cascade_rl.envs.physics import CascadePhysics
+from cascade_rl.envs.plant_env import ReducedEnv
+from cascade_rl.safety.certificate import ContractionCertificate, lyapunov_certificate
 
-__all__ = ["CascadePlant", "EnvConfig", "InnerLoopConfig", "GainAxis", "PlantLabels", "as_float64",
-           "as_decimal"]
+__all__ = ["CascadePlant", "EnvConfig", "InnerLoopConfig", "GainAxis", "PlantLabels", "PlantTask",
+           "SafetyModel", "REQUIRED_ATTRIBUTES", "bounded", "as_float64", "as_decimal"]
 
 
 def as_float64(x) -> torch.Tensor:
     """Gains as float64, exactly (a Python float is not rounded through float32 first)."""
     return torch.as_tensor(x, dtype=torch.float64)
+
+
+def bounded(default: float, low: float | None, high: float | None, *, lo_open: bool = False):
+    """A config field whose value :meth:`EnvConfig.check` / :meth:`InnerLoopConfig.check` keep in
+    ``[low, high]`` (``(low, high]`` with ``lo_open``; ``None``: unbounded on that side), with
+    the key, the value and the range named on failure.
+
+    Examples:
+        >>> @dataclass
+        ... class MyEnv(EnvConfig):
+        ...     force_max: float = bounded(2.0, 0, 100, lo_open=True)
+        >>> try:
+        ...     MyEnv(force_max=-1.0).check("env")
+        ... except ValueError as err:
+        ...     print(err)
+        invalid config value env.force_max=-1.0: allowed a finite number in (0, 100]
+    """
+    return field(default=default, metadata={"range": (low, high, lo_open)})
+
+
+def _check_bounded(config, p: str) -> None:
+    for f in fields(config):
+        if "range" in f.metadata:
+            low, high, lo_open = f.metadata["range"]
+            check_range(f"{p}.{f.name}", getattr(config, f.name), low, high, lo_open=lo_open)
 
 
 def as_decimal(x) -> float:
@@ -60,16 +88,19 @@ class EnvConfig:
         check_range(f"{p}.max_steps", self.max_steps, 1, 100_000)
         check_range(f"{p}.noise_std", self.noise_std, 0, 10)
         check_range(f"{p}.cost_margin", self.cost_margin, 0, None)
+        _check_bounded(self, p)
 
 
 @dataclass
 class InnerLoopConfig:
     """Base of a plant's inner-loop config: the gains (named as in :attr:`CascadePlant.gains`)
-    and whatever else the loop needs. ``check`` validates the gains against their axes."""
+    and whatever else the loop needs. ``check`` validates the gains against their axes and the
+    :func:`bounded` fields against their ranges."""
 
     def check(self, p: str, plant: CascadePlant | None = None) -> None:
         for axis in plant.gains if plant is not None else ():
             axis.check(f"{p}.{axis.name}", getattr(self, axis.name))
+        _check_bounded(self, p)
 
 
 @dataclass(frozen=True)
@@ -100,54 +131,106 @@ class PlantLabels:
     saturated_reason: str
 
 
+@dataclass(frozen=True)
+class PlantTask:
+    """What a plant's task declares for training; what is left out is not used.
+
+    Attributes:
+        anchor (tuple of float): the default curriculum anchor (an outer state).
+        final_distance (callable): ``outer [*B, obs_dim] -> [*B]``, the distance to the goal
+            (the unit of the goal coordinates; ``eval.goal_distance`` and ``eval.goal_radius``
+            are in it).
+        wall (tuple, optional): ``(position_index, velocity_index, x_max)``: the safe set
+            ``outer[position_index] <= x_max``, for the training-only look-ahead cost
+            (``shaping.lookahead``); ``None``: no wall, no look-ahead cost.
+        goal_index (tuple of int, optional): the outer-state entries of the goal position, for
+            the goal pull (``shaping.goal_coeff``) and the "trained" criterion's in-goal
+            fraction (``eval.min_in_goal``); ``None``: neither.
+        obs_loc, obs_scale (tuple of float, optional): the networks' fixed observation scaling
+            (where the task's states lie); ``None``: none.
+    """
+
+    anchor: tuple[float, ...]
+    final_distance: Callable[[torch.Tensor], torch.Tensor]
+    wall: tuple[int, int, float] | None = None
+    goal_index: tuple[int, ...] | None = None
+    obs_loc: tuple[float, ...] | None = None
+    obs_scale: tuple[float, ...] | None = None
+
+
+@dataclass(frozen=True)
+class SafetyModel:
+    """What the certificate knows of a plant (``docs/new_plant.md``, "Conventions"); checked by
+    :func:`cascade_rl.plants.check.check_plant`.
+
+    Attributes:
+        error_dynamics (callable): ``(gains {name: [G]}, env, inner_loop) -> (A [G, n, n],
+            B [G, n])``, float64: the unsaturated inner loop's exact
+            ``xi_{t+1} = A xi_t + B (r_{t+1} - r_t)``.
+        error_state (callable): ``(td, env, gains) -> xi [*B, n]`` (float64) from step ``t``'s
+            closed-loop tensordict (``gains`` ``[G]`` for a ``[G, N]`` batch; ``None``: the
+            env's own).
+        lipschitz (callable): ``env -> L``: the TV Lipschitz constant of the reduced kernel per
+            unit of tracking error.
+        control_bounds (callable): ``inner_loop -> (low, high)`` of the inner loop's control
+            input: outside them the loop saturates and the linear model does not apply (each
+            side on its own: a one-way actuator has ``low = 0``).
+        transition_gap (callable, optional): ``(td, env) -> (gap, residual)``, the coupling
+            bound's inputs (see :meth:`CascadePlant.transition_gap`); ``None``: no such model.
+    """
+
+    error_dynamics: Callable
+    error_state: Callable
+    lipschitz: Callable
+    control_bounds: Callable
+    transition_gap: Callable | None = None
+
+
+#: What a plant class must declare: the class attributes and the methods (``get_plant`` names
+#: every missing one at once).
+REQUIRED_ATTRIBUTES = ("name", "physics", "env_config", "inner_loop_config", "gains", "labels",
+                       "task", "safety")
+
+
 class CascadePlant(ABC):
     """A cascade plant as training, transfer, sweep, certify and report see it.
 
+    A plant declares its physics (the generic envs' functions, sizes and layout), two config
+    schemas, its gains, three small frozen groups (task, safety model, labels) and four methods
+    (:meth:`params`, :meth:`action_bounds`, :meth:`make_closed_loop_env`, :meth:`settings`);
+    the rest is derived here.
+
     Class attributes:
         name (str): short name, used in file names and messages.
+        physics (CascadePhysics): the dynamics the generic envs step; its ``outer_dim`` is the
+            observation size, its ``sample_outer`` the initial-state law, its
+            ``reference_index``/``control_index`` the cascade's layout.
         env_config (type): the plant's :class:`EnvConfig` subclass (the ``env`` config node).
         inner_loop_config (type): its :class:`InnerLoopConfig` subclass (``inner_loop``).
-        gains (tuple of GainAxis): the two inner-loop gains, in grid order (heatmap x, y).
+        gains (tuple of GainAxis): the inner-loop gains, in grid order (heatmap x, y).
+        task (PlantTask): anchor, distance, wall, goal entries, observation scaling.
+        safety (SafetyModel): error dynamics and state, Lipschitz constant, control bounds,
+            transition gap.
         labels (PlantLabels): text for the report.
-        obs_dim (int): size of the outer state and of ``"observation"``.
-        reference_index (int): entry of the reduced action that is the inner reference.
-        control_index (int): entry of the plant action driven by the inner loop.
-        curriculum_anchor (tuple of float): default curriculum anchor (an outer state).
-        obs_loc, obs_scale (tuple of float): fixed observation scaling of the networks.
-        wall (tuple, optional): ``(position_index, velocity_index, x_max)`` of the task's
-            wall (safe set ``outer[position_index] <= x_max``), for the training-only
-            look-ahead cost (``shaping.lookahead``); ``None``: the plant has no such wall.
-        goal_index (tuple of int, optional): the outer-state entries whose distance to the
-            goal the task rewards, for the goal shaping (``shaping.goal_coeff``).
     """
 
     name: ClassVar[str]
+    physics: ClassVar[CascadePhysics]
     env_config: ClassVar[type[EnvConfig]]
     inner_loop_config: ClassVar[type[InnerLoopConfig]]
-    gains: ClassVar[tuple[GainAxis, GainAxis]]
+    gains: ClassVar[tuple[GainAxis, ...]]
+    task: ClassVar[PlantTask]
+    safety: ClassVar[SafetyModel]
     labels: ClassVar[PlantLabels]
-    obs_dim: ClassVar[int]
-    reference_index: ClassVar[int]
-    control_index: ClassVar[int]
-    curriculum_anchor: ClassVar[tuple[float, ...]]
-    obs_loc: ClassVar[tuple[float, ...] | None] = None
-    obs_scale: ClassVar[tuple[float, ...] | None] = None
-    wall: ClassVar[tuple[int, int, float] | None] = None
-    goal_index: ClassVar[tuple[int, ...] | None] = None
 
-    @property
-    def gain_names(self) -> tuple[str, ...]:
-        return tuple(axis.name for axis in self.gains)
-
-    def gain_values(self, inner_loop: InnerLoopConfig) -> dict[str, float]:
-        """The gain pair of an inner-loop config, name -> value."""
-        return {name: float(getattr(inner_loop, name)) for name in self.gain_names}
-
-    # ------------------------------------------------------------------------------- envs
+    # ----------------------------------------------------------------------- declared
     @abstractmethod
-    def make_reduced_env(self, env: EnvConfig, num_envs: int, *, cost_margin: float,
-                         seed: int, device="cpu") -> EnvBase:
-        """The reduced-order env (a :class:`~cascade_rl.envs.CascadeEnvBase`)."""
+    def params(self, env: EnvConfig):
+        """The physics' parameters for an env config (e.g. its ``noise_std``)."""
+
+    @abstractmethod
+    def action_bounds(self, env: EnvConfig) -> tuple[list[float], list[float]]:
+        """The reduced action's bounds ``(low, high)`` (the env clips to them)."""
 
     @abstractmethod
     def make_closed_loop_env(self, env: EnvConfig, inner_loop: InnerLoopConfig, batch_size,
@@ -157,44 +240,91 @@ class CascadePlant(ABC):
         true cost (no training margin)."""
 
     @abstractmethod
+    def settings(self, env: EnvConfig, inner_loop: InnerLoopConfig) -> dict:
+        """The plant's entries of the ``"settings"`` block of ``transfer``/``sweep`` JSON."""
+
+    # ------------------------------------------------------------------------ derived
+    @property
+    def gain_names(self) -> tuple[str, ...]:
+        return tuple(axis.name for axis in self.gains)
+
+    def gain_values(self, inner_loop: InnerLoopConfig) -> dict[str, float]:
+        """The gain pair of an inner-loop config, name -> value."""
+        return {name: float(getattr(inner_loop, name)) for name in self.gain_names}
+
+    @property
+    def obs_dim(self) -> int:
+        """Size of the outer state and of ``"observation"``."""
+        return self.physics.outer_dim
+
+    @property
+    def reference_index(self) -> int:
+        """Entry of the reduced action that is the inner reference."""
+        return self.physics.reference_index
+
+    @property
+    def control_index(self) -> int:
+        """Entry of the plant action driven by the inner loop."""
+        return self.physics.control_index
+
+    @property
+    def curriculum_anchor(self) -> tuple[float, ...]:
+        return self.task.anchor
+
+    @property
+    def wall(self) -> tuple[int, int, float] | None:
+        return self.task.wall
+
+    @property
+    def goal_index(self) -> tuple[int, ...] | None:
+        return self.task.goal_index
+
+    def make_reduced_env(self, env: EnvConfig, num_envs: int, *, cost_margin: float,
+                         seed: int, device="cpu") -> EnvBase:
+        """The reduced-order env: :class:`~cascade_rl.envs.plant_env.ReducedEnv` of the
+        physics, clipped to :meth:`action_bounds`."""
+        low, high = self.action_bounds(env)
+        return ReducedEnv(self.physics, torch.tensor(low), torch.tensor(high),
+                          params=self.params(env), batch_size=[num_envs], device=device,
+                          max_steps=env.max_steps, cost_margin=cost_margin, seed=seed)
+
+    def reduced_action_spec(self, env: EnvConfig, batch_size, device=None) -> Bounded:
+        """The reduced action's spec ``[*batch_size, n_a]`` from :meth:`action_bounds`: what a
+        closed loop's inner loop clips the policy's action to (its action spec)."""
+        low, high = (torch.tensor(b, device=device) for b in self.action_bounds(env))
+        return Bounded(low.expand(*batch_size, -1).clone(), high.expand(*batch_size, -1).clone(),
+                       device=device)
+
     def sample_initial_state(self, shape, generator=None, device=None) -> torch.Tensor:
         """Outer initial states ``[*shape, obs_dim]`` (training and evaluation)."""
+        return self.physics.sample_outer(shape, generator, device)
 
-    @abstractmethod
     def final_distance(self, outer: torch.Tensor) -> torch.Tensor:
         """Distance of outer states ``[*B, obs_dim]`` to the goal, ``[*B]``."""
+        return self.task.final_distance(outer)
 
-    @abstractmethod
-    def action_bounds(self, env: EnvConfig) -> tuple[list[float], list[float]]:
-        """The reduced action's bounds ``(low, high)`` (the env clips to them)."""
-
-    # ------------------------------------------------------------------------ bound terms
-    @abstractmethod
     def control_bounds(self, inner_loop: InnerLoopConfig) -> tuple[float, float]:
-        """The plant's bounds ``(low, high)`` of the inner loop's control input (the entry at
-        :attr:`control_index`): the full env clips the command to them, and a command below
-        ``low`` or above ``high`` is saturation, where the linear certificate does not apply.
-        ``low`` and ``high`` are separate: a one-way actuator has ``low = 0``."""
+        """The bounds ``(low, high)`` of the inner loop's control input (the entry at
+        :attr:`control_index`): a command below ``low`` or above ``high`` is saturation, where
+        the linear certificate does not apply."""
+        low, high = self.safety.control_bounds(inner_loop)
+        return float(low), float(high)
 
-    @abstractmethod
     def certificate(self, gains: Mapping[str, torch.Tensor], *, env: EnvConfig,
                     inner_loop: InnerLoopConfig, margin: float) -> ContractionCertificate:
         """Lyapunov certificate of the inner loop's linear error dynamics, per gain ``[G]``."""
+        A, B = self.safety.error_dynamics(gains, env, inner_loop)
+        return lyapunov_certificate(A, B, margin=margin)
 
-    @abstractmethod
     def initial_error_state(self, td: TensorDictBase, env: ClosedLoopEnv,
                             gains: Mapping[str, torch.Tensor] | None) -> torch.Tensor:
-        """The certificate's error state ``xi_0`` ``[*B, n]`` (float64) from the first step's
-        tensordict of a closed-loop rollout (``gains`` ``[G]`` for a ``[G, N]`` batch;
-        ``None``: the env's own)."""
+        """The certificate's error state ``xi_t`` ``[*B, n]`` (float64) from a closed-loop
+        step's tensordict (the rollout's first, or any: :func:`check_plant` uses every step)."""
+        return self.safety.error_state(td, env, gains)
 
-    @abstractmethod
     def lipschitz(self, env: EnvConfig) -> torch.Tensor:
         """TV Lipschitz constant of the reduced kernel per unit of tracking error."""
-
-    @abstractmethod
-    def settings(self, env: EnvConfig, inner_loop: InnerLoopConfig) -> dict:
-        """The plant's entries of the ``"settings"`` block of ``transfer``/``sweep`` JSON."""
+        return self.safety.lipschitz(env)
 
     def transition_gap(self, td: TensorDictBase,
                        env: EnvConfig) -> tuple[torch.Tensor, torch.Tensor] | None:
@@ -210,7 +340,8 @@ class CascadePlant(ABC):
         realised noise (``noise_std`` times the standard-normal draw). See
         :mod:`cascade_rl.safety.coupling`.
         """
-        return None
+        gap = self.safety.transition_gap
+        return None if gap is None else gap(td, env)
 
     def policy_bounds(self, env: EnvConfig, output_bound=None,
                       output_low=None) -> tuple[list[float], list[float]]:
@@ -245,6 +376,6 @@ class CascadePlant(ABC):
         """Observation size and scaling for :func:`~cascade_rl.training.models.make_actor` and
         ``make_critic``."""
         kw = {"obs_dim": self.obs_dim}
-        if self.obs_loc is not None:
-            kw.update(obs_loc=list(self.obs_loc), obs_scale=list(self.obs_scale))
+        if self.task.obs_loc is not None:
+            kw.update(obs_loc=list(self.task.obs_loc), obs_scale=list(self.task.obs_scale))
         return kw

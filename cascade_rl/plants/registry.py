@@ -16,7 +16,7 @@ from __future__ import annotations
 import functools
 import importlib
 
-from cascade_rl.plants.base import CascadePlant
+from cascade_rl.plants.base import REQUIRED_ATTRIBUTES, CascadePlant
 
 __all__ = ["BUILTIN", "get_plant"]
 
@@ -33,7 +33,8 @@ def get_plant(plant: str) -> CascadePlant:
     per name.
 
     Raises:
-        ValueError: the name does not import, or is not a :class:`CascadePlant` subclass.
+        ValueError: the name does not import, is not a :class:`CascadePlant` subclass, or the
+            class leaves out something a plant declares (every missing piece named at once).
     """
     path = BUILTIN.get(plant, plant)
     module_name, sep, attr = path.rpartition(":") if ":" in path else path.rpartition(".")
@@ -47,4 +48,9 @@ def get_plant(plant: str) -> CascadePlant:
                          "or an importable 'package.module.ClassName'") from None
     if not (isinstance(cls, type) and issubclass(cls, CascadePlant)):
         raise ValueError(f"plant {plant!r} is {cls!r}, not a CascadePlant subclass")
+    missing = [a for a in REQUIRED_ATTRIBUTES if not hasattr(cls, a)]
+    missing += [f"{m}()" for m in sorted(getattr(cls, "__abstractmethods__", ()))]
+    if missing:
+        raise ValueError(f"plant {plant!r} ({cls.__name__}) does not declare "
+                         f"{', '.join(missing)} (docs/new_plant.md, 'The plant class')")
     return cls()

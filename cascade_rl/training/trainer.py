@@ -67,24 +67,18 @@ def make_reduced_env(cfg: TrainConfig, num_envs: int, *, cost_margin: float,
 
 def shaping_transforms(cfg: TrainConfig, plant, anchor: list[float]) -> list:
     """The training env's task shaping (``cfg.shaping``): a :class:`LookaheadCost` and/or a
-    :class:`GoalShaping` (none when both are off).
+    :class:`GoalShaping` (none when both are off). What the plant does not declare is off: no
+    ``wall``, no look-ahead cost; no ``goal_index``, no goal pull.
 
     Raises:
-        ConfigError: shaping asked of a plant without the ``wall``/``goal_index`` it needs, or a
-            ``goal_target`` of the wrong length.
+        ConfigError: a ``goal_target`` of the wrong length.
     """
     s, out = cfg.shaping, []
-    if s.lookahead > 0:
-        if plant.wall is None:
-            raise ConfigError(f"invalid config value shaping.lookahead={s.lookahead!r}: allowed "
-                              f"0 for {plant.name} (the plant declares no wall)")
+    if s.lookahead > 0 and plant.wall is not None:
         pos, vel, x_max = plant.wall
         out.append(LookaheadCost(pos, vel, x_max, horizon=s.lookahead,
                                  margin=cfg.env.cost_margin))
-    if s.goal_coeff > 0:
-        if plant.goal_index is None:
-            raise ConfigError(f"invalid config value shaping.goal_coeff={s.goal_coeff!r}: "
-                              f"allowed 0 for {plant.name} (the plant declares no goal entries)")
+    if s.goal_coeff > 0 and plant.goal_index is not None:
         index = list(plant.goal_index)
         target = ([anchor[i] for i in index] if s.goal_target is None
                   else list(s.goal_target))
@@ -376,7 +370,8 @@ class PPOLagrangianTrainer:
             "eval/reference_variation": m["reference_variation"].mean().item(),
             "eval/trained": float(
                 is_trained(m, self.cfg.lagrangian.delta, ev.goal_distance)
-                and in_goal >= ev.min_in_goal and (
+                # no in-goal part for a plant that declares no goal entries
+                and (in_goal >= ev.min_in_goal or self.plant.goal_index is None) and (
                     # a reference-variation constraint is part of "trained" (docs/certify.md)
                     self.cfg.constraint.kind != "lagrangian"
                     or m["reference_variation"].mean().item() <= self.cfg.constraint.d_max)),

@@ -4,8 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from cascade_rl.config.checks import check_range
-from cascade_rl.plants.base import EnvConfig, InnerLoopConfig
+from cascade_rl.plants.base import EnvConfig, InnerLoopConfig, bounded
 
 __all__ = ["MotorCartEnvConfig", "MotorCartInnerLoopConfig"]
 
@@ -21,14 +20,9 @@ class MotorCartEnvConfig(EnvConfig):
 
     plant: str = "motor_cart"
     max_steps: int = 100
-    force_max: float = 2.0
-    motor_time_constant: float = 0.1
-
-    def check(self, p: str) -> None:
-        super().check(p)
-        check_range(f"{p}.cost_margin", self.cost_margin, 0, 1)
-        check_range(f"{p}.force_max", self.force_max, 0, 1000, lo_open=True)
-        check_range(f"{p}.motor_time_constant", self.motor_time_constant, 0, 100, lo_open=True)
+    cost_margin: float = bounded(0.0, 0, 1)
+    force_max: float = bounded(2.0, 0, 1000, lo_open=True)
+    motor_time_constant: float = bounded(0.1, 0, 100, lo_open=True)
 
 
 @dataclass
@@ -43,8 +37,4 @@ class MotorCartInnerLoopConfig(InnerLoopConfig):
 
     k_p: float = 1.0
     k_i: float = 8.0
-    command_max: float = 10.0
-
-    def check(self, p: str, plant=None) -> None:
-        super().check(p, plant)
-        check_range(f"{p}.command_max", self.command_max, 0, 1e38, lo_open=True)
+    command_max: float = bounded(10.0, 0, 1e38, lo_open=True)

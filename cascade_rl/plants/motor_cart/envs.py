@@ -119,15 +119,10 @@ def make_closed_loop_env(
     k_p: float | torch.Tensor = 1.0,
     k_i: float | torch.Tensor = 8.0,
     *,
-    device: torch.device | str = "cpu",
-    params: cart.MotorCartParams | None = None,
-    task: cart.MotorCartTask | None = None,
-    max_steps: int = 100,
     force_max: float = 2.0,
-    command_max: float = 10.0,
     feedforward: float = 0.0,
-    cost_margin: float = 0.0,
-    seed: int | None = None,
+    params: cart.MotorCartParams | None = None,
+    **kwargs,
 ) -> ClosedLoopEnv:
     """The closed-loop full-order cart, whose action spec is the reduced cart's ``[f*]``.
 
@@ -142,10 +137,11 @@ def make_closed_loop_env(
         k_i (float or Tensor): integral gain in 1/s, scalar or ``[*B]``. Defaults to 8.
 
     Keyword Args:
-        device, params, task, max_steps, command_max, cost_margin, seed: see
-            :class:`FullMotorCartEnv`.
         force_max (float): bound of the force reference in N. Defaults to 2.
         feedforward (float): reference feed-forward of the PI law. Defaults to 0.
+        params (MotorCartParams, optional): physics (a scalar ``dt``: the integrator's step).
+        **kwargs: :class:`FullMotorCartEnv`'s (``device``, ``task``, ``max_steps``,
+            ``command_max``, ``cost_margin``, ``seed``).
 
     Examples:
         >>> from torchrl.envs.utils import check_env_specs
@@ -157,9 +153,7 @@ def make_closed_loop_env(
         tensor([0.5000, 1.0000, 2.0000])
     """
     params = params or cart.MotorCartParams()
-    base = FullMotorCartEnv(batch_size=batch_size, device=device, params=params, task=task,
-                            max_steps=max_steps, command_max=command_max,
-                            cost_margin=cost_margin, seed=seed)
+    base = FullMotorCartEnv(batch_size=batch_size, params=params, **kwargs)
     check_gain_shapes({"k_p": k_p, "k_i": k_i}, base.batch_size)
     spec = reduced_action_spec(base.batch_size, force_max, base.device)
     dt = params.dt

@@ -5,8 +5,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from cascade_rl.config.checks import check_choice, check_range
-from cascade_rl.plants.base import EnvConfig, InnerLoopConfig
+from cascade_rl.config.checks import check_choice
+from cascade_rl.plants.base import EnvConfig, InnerLoopConfig, bounded
 
 __all__ = ["QuadrotorEnvConfig", "QuadrotorInnerLoopConfig"]
 
@@ -21,14 +21,9 @@ class QuadrotorEnvConfig(EnvConfig):
     """
 
     plant: str = "quadrotor"
-    dF_max: float = 5.0
-    theta_max: float = 0.5
-
-    def check(self, p: str) -> None:
-        super().check(p)
-        check_range(f"{p}.cost_margin", self.cost_margin, 0, 9)
-        check_range(f"{p}.dF_max", self.dF_max, 0, 9.81, lo_open=True)
-        check_range(f"{p}.theta_max", self.theta_max, 0, math.pi / 2, lo_open=True)
+    cost_margin: float = bounded(0.0, 0, 9)
+    dF_max: float = bounded(5.0, 0, 9.81, lo_open=True)
+    theta_max: float = bounded(0.5, 0, math.pi / 2, lo_open=True)
 
 
 @dataclass
@@ -46,12 +41,10 @@ class QuadrotorInnerLoopConfig(InnerLoopConfig):
 
     omega_n: float = 6.0
     zeta: float = 0.7
-    time_constant: float = 0.1
+    time_constant: float = bounded(0.1, 0, None, lo_open=True)
     reset_mode: str = "hold"
-    moment_max: float = 10.0
+    moment_max: float = bounded(10.0, 0, 1e38, lo_open=True)
 
     def check(self, p: str, plant=None) -> None:
         super().check(p, plant)
-        check_range(f"{p}.time_constant", self.time_constant, 0, None, lo_open=True)
         check_choice(f"{p}.reset_mode", self.reset_mode, ("hold", "zero"))
-        check_range(f"{p}.moment_max", self.moment_max, 0, 1e38, lo_open=True)

@@ -51,10 +51,10 @@ def _reward_cost(outer, task, margin):
 
 #: The planar quadrotor's physics for the generic envs: outer ``[p_x, v_x, p_z, v_z]``, inner
 #: ``[theta, theta_dot]``; reduced action ``[dF, theta*]``, plant input ``[F, M]``.
-PHYSICS = CascadePhysics(outer_dim=4, inner_dim=2, reduced_step=_reduced_step,
+PHYSICS = CascadePhysics(outer_dim=4, inner_dim=2, reduced_step=_reduced_step, reference_index=1,
                          full_step=_full_step, sample_outer=quad.sample_initial_state,
                          reward_cost=_reward_cost, params=quad.QuadrotorParams,
-                         task=quad.QuadrotorTask, noise_dim=2)
+                         task=quad.QuadrotorTask, noise_dim=2, control_index=1)
 
 
 def reduced_action_spec(batch_size: Sequence[int], dF_max: float = 5.0, theta_max: float = 0.5,
@@ -142,17 +142,12 @@ def make_closed_loop_env(
     omega_n: float | torch.Tensor = 6.0,
     zeta: float | torch.Tensor = 0.7,
     *,
-    device: torch.device | str = "cpu",
-    params: quad.QuadrotorParams | None = None,
-    task: quad.QuadrotorTask | None = None,
-    max_steps: int = 200,
     dF_max: float = 5.0,
     theta_max: float = 0.5,
-    moment_max: float = 10.0,
     time_constant: float = 0.1,
     reset_mode: str = "hold",
-    cost_margin: float = 0.0,
-    seed: int | None = None,
+    params: quad.QuadrotorParams | None = None,
+    **kwargs,
 ) -> ClosedLoopEnv:
     """The closed-loop full-order quadrotor; its action spec is the reduced env's ``[dF, theta*]``.
 
@@ -167,11 +162,14 @@ def make_closed_loop_env(
         zeta (float or Tensor): damping ratio, scalar or ``[*B]``. Defaults to 0.7.
 
     Keyword Args:
-        device, params, task, max_steps, dF_max, moment_max, cost_margin, seed: see
-            :class:`FullQuadrotorEnv`.
+        dF_max (float): thrust bound around hover in N (the env's and the policy's). Defaults
+            to 5.
         theta_max (float): bound of the pitch reference in rad. Defaults to 0.5.
         time_constant (float): reference-rate filter ``T_f`` in s. Defaults to 0.1.
         reset_mode (str): filter reset convention, ``"hold"`` or ``"zero"``. Defaults to ``"hold"``.
+        params (QuadrotorParams, optional): physics.
+        **kwargs: :class:`FullQuadrotorEnv`'s (``device``, ``task``, ``max_steps``,
+            ``moment_max``, ``cost_margin``, ``seed``).
 
     Examples:
         >>> from torchrl.envs.utils import check_env_specs
@@ -183,9 +181,7 @@ def make_closed_loop_env(
         tensor([2., 4., 6., 8.])
     """
     params = params or quad.QuadrotorParams()
-    base = FullQuadrotorEnv(batch_size=batch_size, device=device, params=params, task=task,
-                            max_steps=max_steps, dF_max=dF_max, moment_max=moment_max,
-                            cost_margin=cost_margin, seed=seed)
+    base = FullQuadrotorEnv(batch_size=batch_size, params=params, dF_max=dF_max, **kwargs)
     check_gain_shapes({"omega_n": omega_n, "zeta": zeta}, base.batch_size)
     inner = PDInnerLoop(
         torch.as_tensor(omega_n, device=base.device),

@@ -1,0 +1,72 @@
+"""The plant interface: what a plant declares, what is derived from it, and the named errors for
+what is missing (cascade_rl/plants/base.py, registry.py; the config's plant selection)."""
+
+from __future__ import annotations
+
+import sys
+import types
+
+import pytest
+import torch
+from one_way_plant import PHYSICS, OneWayTankPlant
+
+from cascade_rl.config import ConfigError
+from cascade_rl.config.settings import compose_settings
+from cascade_rl.envs import ReducedEnv
+from cascade_rl.plants import CascadePlant, get_plant
+from cascade_rl.training.trainer import shaping_transforms
+
+TANK = "one_way_plant.OneWayTankPlant"
+
+
+def test_what_the_envs_know_is_derived_from_the_physics():
+    plant = get_plant(TANK)
+    env = plant.env_config()
+    assert plant.obs_dim == PHYSICS.outer_dim == 1
+    assert (plant.reference_index, plant.control_index) == (0, 0)
+    red = plant.make_reduced_env(env, 3, cost_margin=0.0, seed=0)
+    assert isinstance(red, ReducedEnv) and red.batch_size == (3,)
+    assert red.action_spec.space.low.tolist() == [[0.0]] * 3  # one-sided, from action_bounds
+    gen = torch.Generator().manual_seed(1)
+    want = PHYSICS.sample_outer((5,), torch.Generator().manual_seed(1))
+    assert torch.equal(plant.sample_initial_state((5,), gen), want)
+    spec = plant.reduced_action_spec(env, (2, 4))
+    assert spec.shape == (2, 4, 1) and spec.space.high.unique().tolist() == [1.0]
+
+
+def test_every_missing_piece_is_named_at_once(monkeypatch):
+    class HalfPlant(CascadePlant):  # a name and physics, nothing else
+        name = "half"
+        physics = PHYSICS
+
+    module = types.ModuleType("half_plant")
+    module.HalfPlant = HalfPlant
+    monkeypatch.setitem(sys.modules, "half_plant", module)
+    with pytest.raises(ValueError) as err:
+        get_plant("half_plant.HalfPlant")
+    msg = str(err.value)
+    for piece in ("env_config", "inner_loop_config", "gains", "labels", "task", "safety",
+                  "params()", "action_bounds()", "make_closed_loop_env()", "settings()"):
+        assert piece in msg, piece
+    assert "physics" not in msg.split("declare")[1]
+
+
+def test_shaping_follows_from_what_the_plant_declares():
+    cfg = compose_settings("train", ["shaping.lookahead=1.0", "shaping.goal_coeff=0.5"])
+    quad = get_plant("quadrotor")
+    assert len(shaping_transforms(cfg, quad, list(quad.curriculum_anchor))) == 2
+    tank = OneWayTankPlant()  # no wall, no goal entries: no look-ahead cost, no goal pull
+    assert tank.wall is None and tank.goal_index is None
+    assert shaping_transforms(cfg, tank, [0.5]) == []
+
+
+def test_env_plant_without_its_group_file_names_the_group_not_the_other_plants_keys():
+    with pytest.raises(ConfigError) as err:
+        compose_settings("train", ["env.plant=motor_cart"])
+    msg = str(err.value)
+    assert "unknown config key" not in msg
+    assert "env.plant='motor_cart'" in msg and "group" in msg and "env=<file>" in msg
+    assert "['dF_max', 'theta_max']" in msg  # what it still holds, and where it came from
+    # a genuine typo under the plant's own group still names the key
+    with pytest.raises(ConfigError, match="unknown config key env.force_mx"):
+        compose_settings("train", ["env=motor_cart", "+env.force_mx=1.0"])
