@@ -32,6 +32,8 @@ def test_what_the_envs_know_is_derived_from_the_physics():
     assert torch.equal(plant.sample_initial_state((5,), gen), want)
     spec = plant.reduced_action_spec(env, (2, 4))
     assert spec.shape == (2, 4, 1) and spec.space.high.unique().tolist() == [1.0]
+    # no observation scaling declared: none (not the networks' default, the quadrotor's)
+    assert plant.network_kwargs() == {"obs_dim": 1, "obs_loc": [0.0], "obs_scale": [1.0]}
 
 
 def test_every_missing_piece_is_named_at_once(monkeypatch):
@@ -70,3 +72,28 @@ def test_env_plant_without_its_group_file_names_the_group_not_the_other_plants_k
     # a genuine typo under the plant's own group still names the key
     with pytest.raises(ConfigError, match="unknown config key env.force_mx"):
         compose_settings("train", ["env=motor_cart", "+env.force_mx=1.0"])
+
+
+@pytest.mark.parametrize("goal_index", [None, (0,)])
+def test_the_in_goal_part_of_trained_follows_from_the_goal_entries(goal_index, tmp_path,
+                                                                   monkeypatch):
+    from one_way_plant import TankEnvConfig
+    from policy_helpers import small_train_cfg
+
+    from cascade_rl.plants import PlantTask
+    from cascade_rl.training.trainer import PPOLagrangianTrainer
+
+    # a tank that declares the goal entries, or not; an unreachable in-goal fraction and a
+    # distance criterion every policy meets, so "trained" is the in-goal part alone
+    monkeypatch.setattr(OneWayTankPlant, "task", PlantTask(
+        anchor=(0.5,), final_distance=OneWayTankPlant.task.final_distance,
+        goal_index=goal_index))
+    cfg = small_train_cfg(**{"eval.min_in_goal": 1.0, "eval.goal_distance": 100.0,
+                             "eval.goal_radius": 1e-9, "eval.num_initial_states": 8,
+                             "shaping.lookahead": 0.0, "shaping.goal_coeff": 0.0,
+                             "lagrangian.delta": 0.99})
+    cfg.env = TankEnvConfig(num_envs=4, max_steps=20)
+    cfg.actor.output_bound = cfg.actor.output_low = None
+    m = PPOLagrangianTrainer(cfg, tmp_path).evaluate()
+    assert m["eval/in_goal"] == 0.0  # no episode ends within 1e-9 of the goal
+    assert m["eval/trained"] == (1.0 if goal_index is None else 0.0)

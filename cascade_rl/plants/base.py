@@ -374,8 +374,9 @@ class CascadePlant(ABC):
 
     def network_kwargs(self) -> dict:
         """Observation size and scaling for :func:`~cascade_rl.training.models.make_actor` and
-        ``make_critic``."""
-        kw = {"obs_dim": self.obs_dim}
-        if self.task.obs_loc is not None:
-            kw.update(obs_loc=list(self.task.obs_loc), obs_scale=list(self.task.obs_scale))
-        return kw
+        ``make_critic``: the task's scaling, or none (loc 0, scale 1; not the networks' own
+        default, which is the quadrotor's)."""
+        n, task = self.obs_dim, self.task
+        return {"obs_dim": n,
+                "obs_loc": [0.0] * n if task.obs_loc is None else list(task.obs_loc),
+                "obs_scale": [1.0] * n if task.obs_scale is None else list(task.obs_scale)}
