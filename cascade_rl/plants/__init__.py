@@ -5,18 +5,11 @@ other plant is a :class:`CascadePlant` subclass named by its import path in ``en
 (``docs/new_plant.md``).
 """
 
-from cascade_rl.plants.base import (
-    CascadePlant,
-    EnvConfig,
-    GainAxis,
-    InnerLoopConfig,
-    PlantLabels,
-    PlantTask,
-    SafetyModel,
-    bounded,
-)
+from cascade_rl.plants.base import CascadePlant
+from cascade_rl.plants.declarations import PlantLabels, PlantTask, SafetyModel
 from cascade_rl.plants.params import PlantParams
 from cascade_rl.plants.registry import BUILTIN, get_plant
+from cascade_rl.plants.schema import EnvConfig, GainAxis, InnerLoopConfig, bounded
 
 __all__ = ["CascadePlant", "EnvConfig", "InnerLoopConfig", "GainAxis", "PlantLabels", "PlantTask",
            "SafetyModel", "PlantParams", "bounded", "BUILTIN", "get_plant"]

@@ -10,8 +10,7 @@ import path of its class (``my_pkg.my_plant.MyPlant``) or the short name of a bu
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field, fields
+from collections.abc import Mapping
 from typing import ClassVar
 
 import torch
@@ -19,171 +18,15 @@ from tensordict import TensorDictBase
 from torchrl.data import Bounded
 from torchrl.envs import EnvBase
 
-from cascade_rl.config.checks import check_range, fail
+from cascade_rl.config.checks import fail
 from cascade_rl.envs.closed_loop import ClosedLoopEnv
 from cascade_rl.envs.physics import CascadePhysics
 from cascade_rl.envs.plant_env import ReducedEnv
+from cascade_rl.plants.declarations import PlantLabels, PlantTask, SafetyModel
+from cascade_rl.plants.schema import EnvConfig, GainAxis, InnerLoopConfig
 from cascade_rl.safety.certificate import ContractionCertificate, lyapunov_certificate
 
-__all__ = ["CascadePlant", "EnvConfig", "InnerLoopConfig", "GainAxis", "PlantLabels", "PlantTask",
-           "SafetyModel", "REQUIRED_ATTRIBUTES", "bounded", "as_float64", "as_decimal"]
-
-
-def as_float64(x) -> torch.Tensor:
-    """Gains as float64, exactly (a Python float is not rounded through float32 first)."""
-    return torch.as_tensor(x, dtype=torch.float64)
-
-
-def bounded(default: float, low: float | None, high: float | None, *, lo_open: bool = False):
-    """A config field whose value :meth:`EnvConfig.check` / :meth:`InnerLoopConfig.check` keep in
-    ``[low, high]`` (``(low, high]`` with ``lo_open``; ``None``: unbounded on that side), with
-    the key, the value and the range named on failure.
-
-    Examples:
-        >>> @dataclass
-        ... class MyEnv(EnvConfig):
-        ...     force_max: float = bounded(2.0, 0, 100, lo_open=True)
-        >>> try:
-        ...     MyEnv(force_max=-1.0).check("env")
-        ... except ValueError as err:
-        ...     print(err)
-        invalid config value env.force_max=-1.0: allowed a finite number in (0, 100]
-    """
-    return field(default=default, metadata={"range": (low, high, lo_open)})
-
-
-def _check_bounded(config, p: str) -> None:
-    for f in fields(config):
-        if "range" in f.metadata:
-            low, high, lo_open = f.metadata["range"]
-            check_range(f"{p}.{f.name}", getattr(config, f.name), low, high, lo_open=lo_open)
-
-
-def as_decimal(x) -> float:
-    """A float32 parameter as the decimal it was written as (``0.05``, not ``0.0500000007``)."""
-    return float(f"{float(x):.7g}")
-
-
-@dataclass
-class EnvConfig:
-    """What every plant's env config has (a plant subclasses it with its own fields).
-
-    Attributes:
-        plant (str): the plant class (import path) or a built-in short name.
-        num_envs (int): parallel training envs.
-        max_steps (int): horizon T in steps.
-        noise_std (float): process-noise std on the outer velocity update (0: deterministic).
-        cost_margin (float): training-only tightening of the safe set (the true cost is
-            evaluated on transfer).
-    """
-
-    plant: str = ""
-    num_envs: int = 64
-    max_steps: int = 200
-    noise_std: float = 0.0
-    cost_margin: float = 0.0
-
-    def check(self, p: str) -> None:
-        check_range(f"{p}.num_envs", self.num_envs, 1, 1_000_000)
-        check_range(f"{p}.max_steps", self.max_steps, 1, 100_000)
-        check_range(f"{p}.noise_std", self.noise_std, 0, 10)
-        check_range(f"{p}.cost_margin", self.cost_margin, 0, None)
-        _check_bounded(self, p)
-
-
-@dataclass
-class InnerLoopConfig:
-    """Base of a plant's inner-loop config: the gains (named as in :attr:`CascadePlant.gains`)
-    and whatever else the loop needs. ``check`` validates the gains against their axes and the
-    :func:`bounded` fields against their ranges."""
-
-    def check(self, p: str, plant: CascadePlant | None = None) -> None:
-        for axis in plant.gains if plant is not None else ():
-            axis.check(f"{p}.{axis.name}", getattr(self, axis.name))
-        _check_bounded(self, p)
-
-
-@dataclass(frozen=True)
-class GainAxis:
-    """One inner-loop gain: its name (the config key, the grid row key, the controller's gain),
-    its heatmap label (matplotlib mathtext, with units) and its allowed range."""
-
-    name: str
-    label: str
-    low: float = 0.0
-    high: float = 1000.0
-    low_open: bool = False
-
-    def check(self, key: str, value) -> None:
-        check_range(key, value, self.low, self.high, lo_open=self.low_open)
-
-
-@dataclass(frozen=True)
-class PlantLabels:
-    """Text the report and the console print for a plant."""
-
-    #: title of the tracking-error heatmap and its unit
-    tracking_title: str
-    tracking_unit: str
-    #: the true safety cost, for messages (e.g. ``"1{p_x > 9}"``)
-    cost_text: str
-    #: why the analytic bound is vacuous where the inner loop's control input saturates
-    saturated_reason: str
-
-
-@dataclass(frozen=True)
-class PlantTask:
-    """What a plant's task declares for training; what is left out is not used.
-
-    Attributes:
-        anchor (tuple of float): the default curriculum anchor (an outer state).
-        final_distance (callable): ``outer [*B, obs_dim] -> [*B]``, the distance to the goal
-            (the unit of the goal coordinates; ``eval.goal_distance`` and ``eval.goal_radius``
-            are in it).
-        wall (tuple, optional): ``(position_index, velocity_index, x_max)``: the safe set
-            ``outer[position_index] <= x_max``, for the training-only look-ahead cost
-            (``shaping.lookahead``); ``None``: no wall, no look-ahead cost.
-        goal_index (tuple of int, optional): the outer-state entries of the goal position, for
-            the goal pull (``shaping.goal_coeff``) and the "trained" criterion's in-goal
-            fraction (``eval.min_in_goal``); ``None``: neither.
-        obs_loc, obs_scale (tuple of float, optional): the networks' fixed observation scaling
-            (where the task's states lie); ``None``: none.
-    """
-
-    anchor: tuple[float, ...]
-    final_distance: Callable[[torch.Tensor], torch.Tensor]
-    wall: tuple[int, int, float] | None = None
-    goal_index: tuple[int, ...] | None = None
-    obs_loc: tuple[float, ...] | None = None
-    obs_scale: tuple[float, ...] | None = None
-
-
-@dataclass(frozen=True)
-class SafetyModel:
-    """What the certificate knows of a plant (``docs/new_plant.md``, "Conventions"); checked by
-    :func:`cascade_rl.plants.check.check_plant`.
-
-    Attributes:
-        error_dynamics (callable): ``(gains {name: [G]}, env, inner_loop) -> (A [G, n, n],
-            B [G, n])``, float64: the unsaturated inner loop's exact
-            ``xi_{t+1} = A xi_t + B (r_{t+1} - r_t)``.
-        error_state (callable): ``(td, env, gains) -> xi [*B, n]`` (float64) from step ``t``'s
-            closed-loop tensordict (``gains`` ``[G]`` for a ``[G, N]`` batch; ``None``: the
-            env's own).
-        lipschitz (callable): ``env -> L``: the TV Lipschitz constant of the reduced kernel per
-            unit of tracking error.
-        control_bounds (callable): ``inner_loop -> (low, high)`` of the inner loop's control
-            input: outside them the loop saturates and the linear model does not apply (each
-            side on its own: a one-way actuator has ``low = 0``).
-        transition_gap (callable, optional): ``(td, env) -> (gap, residual)``, the coupling
-            bound's inputs (see :meth:`CascadePlant.transition_gap`); ``None``: no such model.
-    """
-
-    error_dynamics: Callable
-    error_state: Callable
-    lipschitz: Callable
-    control_bounds: Callable
-    transition_gap: Callable | None = None
+__all__ = ["CascadePlant", "REQUIRED_ATTRIBUTES"]
 
 
 #: What a plant class must declare: the class attributes and the methods (``get_plant`` names

@@ -36,8 +36,9 @@ from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs
 
 from cascade_rl.envs.base import INNER_STATE, OUTER_STATE
-from cascade_rl.plants.base import CascadePlant, EnvConfig, InnerLoopConfig
+from cascade_rl.plants.base import CascadePlant
 from cascade_rl.plants.registry import get_plant
+from cascade_rl.plants.schema import EnvConfig, InnerLoopConfig
 
 __all__ = ["PlantCheckError", "check_plant"]
 

@@ -13,10 +13,9 @@ from dataclasses import dataclass
 import torch
 
 from cascade_rl.envs import OUTER_STATE, CascadePhysics, ClosedLoopEnv, FullEnv, check_gain_shapes
-from cascade_rl.plants import CascadePlant, EnvConfig, GainAxis, InnerLoopConfig, PlantLabels
-from cascade_rl.plants.base import PlantTask, SafetyModel, bounded
-from cascade_rl.plants.params import PlantParams
+from cascade_rl.plants import CascadePlant, PlantLabels, PlantParams, PlantTask, SafetyModel
 from cascade_rl.plants.pi_loop import pi_error_dynamics, pi_error_state
+from cascade_rl.plants.schema import EnvConfig, GainAxis, InnerLoopConfig, bounded
 from cascade_rl.safety import lipschitz_tv
 from cascade_rl.transforms import InnerLoop, PIController
 

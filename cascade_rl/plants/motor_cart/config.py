@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from cascade_rl.plants.base import EnvConfig, InnerLoopConfig, bounded
+from cascade_rl.plants.schema import EnvConfig, InnerLoopConfig, bounded
 
 __all__ = ["MotorCartEnvConfig", "MotorCartInnerLoopConfig"]
 

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
-from cascade_rl.plants.base import CascadePlant, GainAxis, PlantLabels, PlantTask, SafetyModel
-from cascade_rl.plants.base import as_decimal as _f32
-from cascade_rl.plants.base import as_float64 as _f64
+from cascade_rl.plants.base import CascadePlant
+from cascade_rl.plants.declarations import PlantLabels, PlantTask, SafetyModel
 from cascade_rl.plants.motor_cart import physics as cart
 from cascade_rl.plants.motor_cart.config import MotorCartEnvConfig, MotorCartInnerLoopConfig
 from cascade_rl.plants.motor_cart.envs import PHYSICS, make_closed_loop_env
 from cascade_rl.plants.pi_loop import pi_error_state
+from cascade_rl.plants.schema import GainAxis
+from cascade_rl.plants.schema import as_decimal as _f32
+from cascade_rl.plants.schema import as_float64 as _f64
 from cascade_rl.safety import lipschitz_tv
 
 __all__ = ["MotorCartPlant"]

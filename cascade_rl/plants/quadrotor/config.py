@@ -6,7 +6,7 @@ import math
 from dataclasses import dataclass
 
 from cascade_rl.config.checks import check_choice
-from cascade_rl.plants.base import EnvConfig, InnerLoopConfig, bounded
+from cascade_rl.plants.schema import EnvConfig, InnerLoopConfig, bounded
 
 __all__ = ["QuadrotorEnvConfig", "QuadrotorInnerLoopConfig"]
 

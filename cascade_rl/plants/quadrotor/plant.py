@@ -4,13 +4,15 @@ from __future__ import annotations
 
 import torch
 
-from cascade_rl.plants.base import CascadePlant, GainAxis, PlantLabels, PlantTask, SafetyModel
-from cascade_rl.plants.base import as_decimal as _f32
-from cascade_rl.plants.base import as_float64 as _f64
+from cascade_rl.plants.base import CascadePlant
+from cascade_rl.plants.declarations import PlantLabels, PlantTask, SafetyModel
 from cascade_rl.plants.quadrotor import physics as quad
 from cascade_rl.plants.quadrotor.config import QuadrotorEnvConfig, QuadrotorInnerLoopConfig
 from cascade_rl.plants.quadrotor.envs import PHYSICS, make_closed_loop_env
 from cascade_rl.plants.quadrotor.error_dynamics import error_dynamics
+from cascade_rl.plants.schema import GainAxis
+from cascade_rl.plants.schema import as_decimal as _f32
+from cascade_rl.plants.schema import as_float64 as _f64
 from cascade_rl.safety import lipschitz_tv
 
 __all__ = ["QuadrotorPlant"]
