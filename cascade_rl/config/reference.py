@@ -82,8 +82,8 @@ DESCRIPTIONS: dict[str, str] = {
     "exploration.start": "iteration at which the log-std ceiling starts to fall",
     "exploration.end": "iteration at which it reaches final_log_std (> start)",
     # shaping (training-only, docs/transfer.md)
-    "shaping.lookahead": "s; the training cost also counts a step whose position this far ahead at the current velocity crosses the tightened wall (0: off)",
-    "shaping.goal_coeff": "training reward -goal_coeff ||p - goal_target|| per step, linear in the distance (0: off)",
+    "shaping.lookahead": "s; the training cost also counts a step whose position this far ahead at the current velocity crosses the tightened wall (0: off; off for a plant that declares no wall)",
+    "shaping.goal_coeff": "training reward -goal_coeff ||p - goal_target|| per step, linear in the distance (0: off; off for a plant that declares no goal entries)",
     "shaping.goal_target": "the position the goal shaping pulls toward (the plant's goal entries, quadrotor `[p_x, p_z]`); null: the curriculum anchor's",
     # logger
     "logger.backend": "`wandb` (offline by default), `csv`, `tensorboard` or `none`",
@@ -95,7 +95,7 @@ DESCRIPTIONS: dict[str, str] = {
     "eval.seed": "seed of the N initial conditions (the same set for every gain pair)",
     "eval.every": "evaluate the deterministic policy every this many iterations",
     "eval.goal_distance": "'ends near the goal': mean final distance bound (the plant's outer-state units)",
-    "eval.min_in_goal": "'trained' also needs this fraction of the evaluation episodes to end within goal_radius of the goal (0: not required)",
+    "eval.min_in_goal": "'trained' also needs this fraction of the evaluation episodes to end within goal_radius of the goal (0: not required; not for a plant that declares no goal entries)",
     "eval.goal_radius": "the goal ball's radius for min_in_goal (the task's bonus radius: 0.1)",
     # constraint (reference-variation control, docs/certify.md)
     "constraint.kind": "reference-variation control: `none`, `lagrangian` (a second constraint D <= d_max, own multiplier) or `penalty` (fixed coeff)",
