@@ -16,8 +16,8 @@ __all__ = ["ObservationScaler", "make_actor", "make_critic", "GaussianHead", "ac
            "TensorActor"]
 
 #: Default affine scaling: the quadrotor's outer state (centre of the arena, typical spread). The
-#: plants pass their own (``CascadePlant.obs_loc``/``obs_scale``, saved in the policy file's spec);
-#: the default only serves policy files written before the spec carried them.
+#: plants pass their own (``PlantTask.obs_loc``/``obs_scale``, or loc 0 and scale 1; saved in
+#: the policy file's spec); the default only serves policy files written before the spec had them.
 OBS_LOC = (5.0, 0.0, 5.0, 0.0)
 OBS_SCALE = (4.0, 1.5, 4.0, 1.5)
 
