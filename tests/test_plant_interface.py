@@ -37,9 +37,10 @@ def test_what_the_envs_know_is_derived_from_the_physics():
 
 
 def test_every_missing_piece_is_named_at_once(monkeypatch):
-    class HalfPlant(CascadePlant):  # a name and physics, nothing else
+    class HalfPlant(CascadePlant):  # a name and physics, a task of the wrong kind, nothing else
         name = "half"
         physics = PHYSICS
+        task = {"anchor": (0.5,)}
 
     module = types.ModuleType("half_plant")
     module.HalfPlant = HalfPlant
@@ -51,6 +52,7 @@ def test_every_missing_piece_is_named_at_once(monkeypatch):
                   "params()", "action_bounds()", "make_closed_loop_env()", "settings()"):
         assert piece in msg, piece
     assert "physics" not in msg.split("declare")[1]
+    assert "task (a PlantTask, got dict)" in msg
 
 
 def test_shaping_follows_from_what_the_plant_declares():

@@ -26,13 +26,41 @@ from cascade_rl.plants.declarations import PlantLabels, PlantTask, SafetyModel
 from cascade_rl.plants.schema import EnvConfig, GainAxis, InnerLoopConfig
 from cascade_rl.safety.certificate import ContractionCertificate, lyapunov_certificate
 
-__all__ = ["CascadePlant", "REQUIRED_ATTRIBUTES"]
+__all__ = ["CascadePlant", "REQUIRED_ATTRIBUTES", "declaration_errors"]
 
 
 #: What a plant class must declare: the class attributes and the methods (``get_plant`` names
 #: every missing one at once).
 REQUIRED_ATTRIBUTES = ("name", "physics", "env_config", "inner_loop_config", "gains", "labels",
                        "task", "safety")
+
+#: What each declared class attribute must be: a test of the value and its description.
+_KINDS = {
+    "name": (lambda v: isinstance(v, str) and bool(v), "a non-empty str"),
+    "physics": (lambda v: isinstance(v, CascadePhysics), "a CascadePhysics"),
+    "env_config": (lambda v: isinstance(v, type) and issubclass(v, EnvConfig),
+                   "an EnvConfig subclass"),
+    "inner_loop_config": (lambda v: isinstance(v, type) and issubclass(v, InnerLoopConfig),
+                          "an InnerLoopConfig subclass"),
+    "gains": (lambda v: isinstance(v, tuple) and bool(v)
+              and all(isinstance(a, GainAxis) for a in v), "a non-empty tuple of GainAxis"),
+    "labels": (lambda v: isinstance(v, PlantLabels), "a PlantLabels"),
+    "task": (lambda v: isinstance(v, PlantTask), "a PlantTask"),
+    "safety": (lambda v: isinstance(v, SafetyModel), "a SafetyModel"),
+}
+
+
+def declaration_errors(cls: type) -> list[str]:
+    """What a :class:`CascadePlant` subclass leaves out or declares as the wrong kind, every
+    piece at once: ``"task"`` (missing), ``"params()"`` (a missing method), ``"gains (a
+    non-empty tuple of GainAxis, got list)"``."""
+    errors = []
+    for attr in REQUIRED_ATTRIBUTES:
+        if not hasattr(cls, attr):
+            errors.append(attr)
+        elif not _KINDS[attr][0](getattr(cls, attr)):
+            errors.append(f"{attr} ({_KINDS[attr][1]}, got {type(getattr(cls, attr)).__name__})")
+    return errors + [f"{m}()" for m in sorted(getattr(cls, "__abstractmethods__", ()))]
 
 
 class CascadePlant(ABC):

@@ -16,7 +16,7 @@ from __future__ import annotations
 import functools
 import importlib
 
-from cascade_rl.plants.base import REQUIRED_ATTRIBUTES, CascadePlant
+from cascade_rl.plants.base import CascadePlant, declaration_errors
 
 __all__ = ["BUILTIN", "get_plant"]
 
@@ -34,7 +34,8 @@ def get_plant(plant: str) -> CascadePlant:
 
     Raises:
         ValueError: the name does not import, is not a :class:`CascadePlant` subclass, or the
-            class leaves out something a plant declares (every missing piece named at once).
+            class leaves out something a plant declares or declares it as the wrong kind (every
+            such piece named at once).
     """
     path = BUILTIN.get(plant, plant)
     module_name, sep, attr = path.rpartition(":") if ":" in path else path.rpartition(".")
@@ -48,9 +49,8 @@ def get_plant(plant: str) -> CascadePlant:
                          "or an importable 'package.module.ClassName'") from None
     if not (isinstance(cls, type) and issubclass(cls, CascadePlant)):
         raise ValueError(f"plant {plant!r} is {cls!r}, not a CascadePlant subclass")
-    missing = [a for a in REQUIRED_ATTRIBUTES if not hasattr(cls, a)]
-    missing += [f"{m}()" for m in sorted(getattr(cls, "__abstractmethods__", ()))]
-    if missing:
+    errors = declaration_errors(cls)
+    if errors:
         raise ValueError(f"plant {plant!r} ({cls.__name__}) does not declare "
-                         f"{', '.join(missing)} (docs/new_plant.md, 'The plant class')")
+                         f"{', '.join(errors)} (docs/new_plant.md, 'The plant class')")
     return cls()
