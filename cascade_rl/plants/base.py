@@ -11,143 +11,97 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from collections.abc import Mapping
-from dataclasses import dataclass
 from typing import ClassVar
 
 import torch
 from tensordict import TensorDictBase
+from torchrl.data import Bounded
 from torchrl.envs import EnvBase
 
-from cascade_rl.config.checks import check_range, fail
+from cascade_rl.config.checks import fail
 from cascade_rl.envs.closed_loop import ClosedLoopEnv
-from cascade_rl.safety.certificate import ContractionCertificate
+from cascade_rl.envs.physics import CascadePhysics
+from cascade_rl.envs.plant_env import ReducedEnv
+from cascade_rl.plants.declarations import PlantLabels, PlantTask, SafetyModel
+from cascade_rl.plants.schema import EnvConfig, GainAxis, InnerLoopConfig
+from cascade_rl.safety.certificate import ContractionCertificate, lyapunov_certificate
 
-__all__ = ["CascadePlant", "EnvConfig", "InnerLoopConfig", "GainAxis", "PlantLabels", "as_float64",
-           "as_decimal"]
-
-
-def as_float64(x) -> torch.Tensor:
-    """Gains as float64, exactly (a Python float is not rounded through float32 first)."""
-    return torch.as_tensor(x, dtype=torch.float64)
+__all__ = ["CascadePlant", "REQUIRED_ATTRIBUTES", "declaration_errors"]
 
 
-def as_decimal(x) -> float:
-    """A float32 parameter as the decimal it was written as (``0.05``, not ``0.0500000007``)."""
-    return float(f"{float(x):.7g}")
+#: What a plant class must declare: the class attributes and the methods (``get_plant`` names
+#: every missing one at once).
+REQUIRED_ATTRIBUTES = ("name", "physics", "env_config", "inner_loop_config", "gains", "labels",
+                       "task", "safety")
+
+#: What each declared class attribute must be: a test of the value and its description.
+_KINDS = {
+    "name": (lambda v: isinstance(v, str) and bool(v), "a non-empty str"),
+    "physics": (lambda v: isinstance(v, CascadePhysics), "a CascadePhysics"),
+    "env_config": (lambda v: isinstance(v, type) and issubclass(v, EnvConfig),
+                   "an EnvConfig subclass"),
+    "inner_loop_config": (lambda v: isinstance(v, type) and issubclass(v, InnerLoopConfig),
+                          "an InnerLoopConfig subclass"),
+    "gains": (lambda v: isinstance(v, tuple) and bool(v)
+              and all(isinstance(a, GainAxis) for a in v), "a non-empty tuple of GainAxis"),
+    "labels": (lambda v: isinstance(v, PlantLabels), "a PlantLabels"),
+    "task": (lambda v: isinstance(v, PlantTask), "a PlantTask"),
+    "safety": (lambda v: isinstance(v, SafetyModel), "a SafetyModel"),
+}
 
 
-@dataclass
-class EnvConfig:
-    """What every plant's env config has (a plant subclasses it with its own fields).
-
-    Attributes:
-        plant (str): the plant class (import path) or a built-in short name.
-        num_envs (int): parallel training envs.
-        max_steps (int): horizon T in steps.
-        noise_std (float): process-noise std on the outer velocity update (0: deterministic).
-        cost_margin (float): training-only tightening of the safe set (the true cost is
-            evaluated on transfer).
-    """
-
-    plant: str = ""
-    num_envs: int = 64
-    max_steps: int = 200
-    noise_std: float = 0.0
-    cost_margin: float = 0.0
-
-    def check(self, p: str) -> None:
-        check_range(f"{p}.num_envs", self.num_envs, 1, 1_000_000)
-        check_range(f"{p}.max_steps", self.max_steps, 1, 100_000)
-        check_range(f"{p}.noise_std", self.noise_std, 0, 10)
-        check_range(f"{p}.cost_margin", self.cost_margin, 0, None)
-
-
-@dataclass
-class InnerLoopConfig:
-    """Base of a plant's inner-loop config: the gains (named as in :attr:`CascadePlant.gains`)
-    and whatever else the loop needs. ``check`` validates the gains against their axes."""
-
-    def check(self, p: str, plant: CascadePlant | None = None) -> None:
-        for axis in plant.gains if plant is not None else ():
-            axis.check(f"{p}.{axis.name}", getattr(self, axis.name))
-
-
-@dataclass(frozen=True)
-class GainAxis:
-    """One inner-loop gain: its name (the config key, the grid row key, the controller's gain),
-    its heatmap label (matplotlib mathtext, with units) and its allowed range."""
-
-    name: str
-    label: str
-    low: float = 0.0
-    high: float = 1000.0
-    low_open: bool = False
-
-    def check(self, key: str, value) -> None:
-        check_range(key, value, self.low, self.high, lo_open=self.low_open)
-
-
-@dataclass(frozen=True)
-class PlantLabels:
-    """Text the report and the console print for a plant."""
-
-    #: title of the tracking-error heatmap and its unit
-    tracking_title: str
-    tracking_unit: str
-    #: the true safety cost, for messages (e.g. ``"1{p_x > 9}"``)
-    cost_text: str
-    #: why the analytic bound is vacuous where the inner loop's control input saturates
-    saturated_reason: str
+def declaration_errors(cls: type) -> list[str]:
+    """What a :class:`CascadePlant` subclass leaves out or declares as the wrong kind, every
+    piece at once: ``"task"`` (missing), ``"params()"`` (a missing method), ``"gains (a
+    non-empty tuple of GainAxis, got list)"``."""
+    errors = []
+    for attr in REQUIRED_ATTRIBUTES:
+        if not hasattr(cls, attr):
+            errors.append(attr)
+        elif not _KINDS[attr][0](getattr(cls, attr)):
+            errors.append(f"{attr} ({_KINDS[attr][1]}, got {type(getattr(cls, attr)).__name__})")
+    return errors + [f"{m}()" for m in sorted(getattr(cls, "__abstractmethods__", ()))]
 
 
 class CascadePlant(ABC):
     """A cascade plant as training, transfer, sweep, certify and report see it.
 
+    A plant declares its physics (the generic envs' functions, sizes and layout), two config
+    schemas, its gains, three small frozen groups (task, safety model, labels) and four methods
+    (:meth:`params`, :meth:`action_bounds`, :meth:`make_closed_loop_env`, :meth:`settings`);
+    the rest is derived here.
+
     Class attributes:
         name (str): short name, used in file names and messages.
+        physics (CascadePhysics): the dynamics the generic envs step; its ``outer_dim`` is the
+            observation size, its ``sample_outer`` the initial-state law, its
+            ``reference_index``/``control_index`` the cascade's layout.
         env_config (type): the plant's :class:`EnvConfig` subclass (the ``env`` config node).
         inner_loop_config (type): its :class:`InnerLoopConfig` subclass (``inner_loop``).
-        gains (tuple of GainAxis): the two inner-loop gains, in grid order (heatmap x, y).
+        gains (tuple of GainAxis): the inner-loop gains, in grid order (heatmap x, y).
+        task (PlantTask): anchor, distance, wall, goal entries, observation scaling.
+        safety (SafetyModel): error dynamics and state, Lipschitz constant, control bounds,
+            transition gap.
         labels (PlantLabels): text for the report.
-        obs_dim (int): size of the outer state and of ``"observation"``.
-        reference_index (int): entry of the reduced action that is the inner reference.
-        control_index (int): entry of the plant action driven by the inner loop.
-        curriculum_anchor (tuple of float): default curriculum anchor (an outer state).
-        obs_loc, obs_scale (tuple of float): fixed observation scaling of the networks.
-        wall (tuple, optional): ``(position_index, velocity_index, x_max)`` of the task's
-            wall (safe set ``outer[position_index] <= x_max``), for the training-only
-            look-ahead cost (``shaping.lookahead``); ``None``: the plant has no such wall.
-        goal_index (tuple of int, optional): the outer-state entries whose distance to the
-            goal the task rewards, for the goal shaping (``shaping.goal_coeff``).
     """
 
     name: ClassVar[str]
+    physics: ClassVar[CascadePhysics]
     env_config: ClassVar[type[EnvConfig]]
     inner_loop_config: ClassVar[type[InnerLoopConfig]]
-    gains: ClassVar[tuple[GainAxis, GainAxis]]
+    gains: ClassVar[tuple[GainAxis, ...]]
+    task: ClassVar[PlantTask]
+    safety: ClassVar[SafetyModel]
     labels: ClassVar[PlantLabels]
-    obs_dim: ClassVar[int]
-    reference_index: ClassVar[int]
-    control_index: ClassVar[int]
-    curriculum_anchor: ClassVar[tuple[float, ...]]
-    obs_loc: ClassVar[tuple[float, ...] | None] = None
-    obs_scale: ClassVar[tuple[float, ...] | None] = None
-    wall: ClassVar[tuple[int, int, float] | None] = None
-    goal_index: ClassVar[tuple[int, ...] | None] = None
 
-    @property
-    def gain_names(self) -> tuple[str, ...]:
-        return tuple(axis.name for axis in self.gains)
-
-    def gain_values(self, inner_loop: InnerLoopConfig) -> dict[str, float]:
-        """The gain pair of an inner-loop config, name -> value."""
-        return {name: float(getattr(inner_loop, name)) for name in self.gain_names}
-
-    # ------------------------------------------------------------------------------- envs
+    # ----------------------------------------------------------------------- declared
     @abstractmethod
-    def make_reduced_env(self, env: EnvConfig, num_envs: int, *, cost_margin: float,
-                         seed: int, device="cpu") -> EnvBase:
-        """The reduced-order env (a :class:`~cascade_rl.envs.CascadeEnvBase`)."""
+    def params(self, env: EnvConfig):
+        """The physics' parameters for an env config (e.g. its ``noise_std``)."""
+
+    @abstractmethod
+    def action_bounds(self, env: EnvConfig) -> tuple[list[float], list[float]]:
+        """The reduced action's bounds ``(low, high)`` (the env clips to them)."""
 
     @abstractmethod
     def make_closed_loop_env(self, env: EnvConfig, inner_loop: InnerLoopConfig, batch_size,
@@ -157,44 +111,91 @@ class CascadePlant(ABC):
         true cost (no training margin)."""
 
     @abstractmethod
+    def settings(self, env: EnvConfig, inner_loop: InnerLoopConfig) -> dict:
+        """The plant's entries of the ``"settings"`` block of ``transfer``/``sweep`` JSON."""
+
+    # ------------------------------------------------------------------------ derived
+    @property
+    def gain_names(self) -> tuple[str, ...]:
+        return tuple(axis.name for axis in self.gains)
+
+    def gain_values(self, inner_loop: InnerLoopConfig) -> dict[str, float]:
+        """The gain pair of an inner-loop config, name -> value."""
+        return {name: float(getattr(inner_loop, name)) for name in self.gain_names}
+
+    @property
+    def obs_dim(self) -> int:
+        """Size of the outer state and of ``"observation"``."""
+        return self.physics.outer_dim
+
+    @property
+    def reference_index(self) -> int:
+        """Entry of the reduced action that is the inner reference."""
+        return self.physics.reference_index
+
+    @property
+    def control_index(self) -> int:
+        """Entry of the plant action driven by the inner loop."""
+        return self.physics.control_index
+
+    @property
+    def curriculum_anchor(self) -> tuple[float, ...]:
+        return self.task.anchor
+
+    @property
+    def wall(self) -> tuple[int, int, float] | None:
+        return self.task.wall
+
+    @property
+    def goal_index(self) -> tuple[int, ...] | None:
+        return self.task.goal_index
+
+    def make_reduced_env(self, env: EnvConfig, num_envs: int, *, cost_margin: float,
+                         seed: int, device="cpu") -> EnvBase:
+        """The reduced-order env: :class:`~cascade_rl.envs.plant_env.ReducedEnv` of the
+        physics, clipped to :meth:`action_bounds`."""
+        low, high = self.action_bounds(env)
+        return ReducedEnv(self.physics, torch.tensor(low), torch.tensor(high),
+                          params=self.params(env), batch_size=[num_envs], device=device,
+                          max_steps=env.max_steps, cost_margin=cost_margin, seed=seed)
+
+    def reduced_action_spec(self, env: EnvConfig, batch_size, device=None) -> Bounded:
+        """The reduced action's spec ``[*batch_size, n_a]`` from :meth:`action_bounds`: what a
+        closed loop's inner loop clips the policy's action to (its action spec)."""
+        low, high = (torch.tensor(b, device=device) for b in self.action_bounds(env))
+        return Bounded(low.expand(*batch_size, -1).clone(), high.expand(*batch_size, -1).clone(),
+                       device=device)
+
     def sample_initial_state(self, shape, generator=None, device=None) -> torch.Tensor:
         """Outer initial states ``[*shape, obs_dim]`` (training and evaluation)."""
+        return self.physics.sample_outer(shape, generator, device)
 
-    @abstractmethod
     def final_distance(self, outer: torch.Tensor) -> torch.Tensor:
         """Distance of outer states ``[*B, obs_dim]`` to the goal, ``[*B]``."""
+        return self.task.final_distance(outer)
 
-    @abstractmethod
-    def action_bounds(self, env: EnvConfig) -> tuple[list[float], list[float]]:
-        """The reduced action's bounds ``(low, high)`` (the env clips to them)."""
-
-    # ------------------------------------------------------------------------ bound terms
-    @abstractmethod
     def control_bounds(self, inner_loop: InnerLoopConfig) -> tuple[float, float]:
-        """The plant's bounds ``(low, high)`` of the inner loop's control input (the entry at
-        :attr:`control_index`): the full env clips the command to them, and a command below
-        ``low`` or above ``high`` is saturation, where the linear certificate does not apply.
-        ``low`` and ``high`` are separate: a one-way actuator has ``low = 0``."""
+        """The bounds ``(low, high)`` of the inner loop's control input (the entry at
+        :attr:`control_index`): a command below ``low`` or above ``high`` is saturation, where
+        the linear certificate does not apply."""
+        low, high = self.safety.control_bounds(inner_loop)
+        return float(low), float(high)
 
-    @abstractmethod
     def certificate(self, gains: Mapping[str, torch.Tensor], *, env: EnvConfig,
                     inner_loop: InnerLoopConfig, margin: float) -> ContractionCertificate:
         """Lyapunov certificate of the inner loop's linear error dynamics, per gain ``[G]``."""
+        A, B = self.safety.error_dynamics(gains, env, inner_loop)
+        return lyapunov_certificate(A, B, margin=margin)
 
-    @abstractmethod
     def initial_error_state(self, td: TensorDictBase, env: ClosedLoopEnv,
                             gains: Mapping[str, torch.Tensor] | None) -> torch.Tensor:
-        """The certificate's error state ``xi_0`` ``[*B, n]`` (float64) from the first step's
-        tensordict of a closed-loop rollout (``gains`` ``[G]`` for a ``[G, N]`` batch;
-        ``None``: the env's own)."""
+        """The certificate's error state ``xi_t`` ``[*B, n]`` (float64) from a closed-loop
+        step's tensordict (the rollout's first, or any: :func:`check_plant` uses every step)."""
+        return self.safety.error_state(td, env, gains)
 
-    @abstractmethod
     def lipschitz(self, env: EnvConfig) -> torch.Tensor:
         """TV Lipschitz constant of the reduced kernel per unit of tracking error."""
-
-    @abstractmethod
-    def settings(self, env: EnvConfig, inner_loop: InnerLoopConfig) -> dict:
-        """The plant's entries of the ``"settings"`` block of ``transfer``/``sweep`` JSON."""
+        return self.safety.lipschitz(env)
 
     def transition_gap(self, td: TensorDictBase,
                        env: EnvConfig) -> tuple[torch.Tensor, torch.Tensor] | None:
@@ -210,7 +211,8 @@ class CascadePlant(ABC):
         realised noise (``noise_std`` times the standard-normal draw). See
         :mod:`cascade_rl.safety.coupling`.
         """
-        return None
+        gap = self.safety.transition_gap
+        return None if gap is None else gap(td, env)
 
     def policy_bounds(self, env: EnvConfig, output_bound=None,
                       output_low=None) -> tuple[list[float], list[float]]:
@@ -243,8 +245,9 @@ class CascadePlant(ABC):
 
     def network_kwargs(self) -> dict:
         """Observation size and scaling for :func:`~cascade_rl.policy.network.make_actor` and
-        ``make_critic``."""
-        kw = {"obs_dim": self.obs_dim}
-        if self.obs_loc is not None:
-            kw.update(obs_loc=list(self.obs_loc), obs_scale=list(self.obs_scale))
-        return kw
+        ``make_critic``: the task's scaling, or none (loc 0, scale 1; not the networks' own
+        default, which is the quadrotor's)."""
+        n, task = self.obs_dim, self.task
+        return {"obs_dim": n,
+                "obs_loc": [0.0] * n if task.obs_loc is None else list(task.obs_loc),
+                "obs_scale": [1.0] * n if task.obs_scale is None else list(task.obs_scale)}

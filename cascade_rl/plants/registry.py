@@ -25,7 +25,7 @@ from __future__ import annotations
 import functools
 import importlib
 
-from cascade_rl.plants.base import CascadePlant
+from cascade_rl.plants.base import CascadePlant, declaration_errors
 
 __all__ = ["BUILTIN", "get_plant", "plant_path", "same_plant"]
 
@@ -61,7 +61,9 @@ def get_plant(plant: str) -> CascadePlant:
     config), never on a name read from a file: use :func:`same_plant` for those.
 
     Raises:
-        ValueError: the name does not import, or is not a :class:`CascadePlant` subclass.
+        ValueError: the name does not import, is not a :class:`CascadePlant` subclass, or the
+            class leaves out something a plant declares or declares it as the wrong kind (every
+            such piece named at once).
     """
     path = BUILTIN.get(plant, plant)
     module_name, sep, attr = path.rpartition(":") if ":" in path else path.rpartition(".")
@@ -75,4 +77,8 @@ def get_plant(plant: str) -> CascadePlant:
                          "or an importable 'package.module.ClassName'") from None
     if not (isinstance(cls, type) and issubclass(cls, CascadePlant)):
         raise ValueError(f"plant {plant!r} is {cls!r}, not a CascadePlant subclass")
+    errors = declaration_errors(cls)
+    if errors:
+        raise ValueError(f"plant {plant!r} ({cls.__name__}) does not declare "
+                         f"{', '.join(errors)} (docs/new_plant.md, 'The plant class')")
     return cls()
