@@ -130,7 +130,7 @@ def transfer(cfg: TransferConfig, run_dir: str | Path, policy) -> dict:
 
     Returns:
         ``{"settings", "result"}`` (the result keyed as
-        :func:`~cascade_rl.evaluation.gain_grid.pair_keys`).
+        :func:`~cascade_rl.evaluation.grid_rows.pair_keys`).
     """
     gains = {k: [v] for k, v in get_plant(cfg.env.plant).gain_values(cfg.inner_loop).items()}
     (pair,), settings, wall = _evaluate(cfg, policy, gains)

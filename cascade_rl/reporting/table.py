@@ -3,7 +3,7 @@
 The source is a batched sweep's output (holds ``sweep.json``), a Hydra multirun of
 ``cascade_rl.transfer`` (holds ``*/transfer.json`` at any depth), or one of those JSON files.
 Both give the same :class:`Table` (rows keyed as the plant's
-:func:`~cascade_rl.evaluation.gain_grid.grid_keys`), written as ``table.csv`` and
+:func:`~cascade_rl.evaluation.grid_rows.grid_keys`), written as ``table.csv`` and
 ``table.json`` (``{"source", "settings", "reduced", "grid", "missing", "warnings"}``). Gain
 pairs of a multirun without a result (a failed or deleted job) are listed under
 ``"missing"``. Everything comes from the result files (the gain names and the plant's labels

@@ -24,7 +24,7 @@ def train_memory_bytes(cfg: TrainConfig) -> dict[str, int]:
     """A generous estimate of what training ``cfg`` needs, in bytes: ``"rollout"`` (one
     iteration's ``num_envs x max_steps`` frames and the evaluation's
     ``eval.num_initial_states x max_steps``, at the sweep's
-    :data:`~cascade_rl.evaluation.gain_grid.BYTES_PER_ENV_STEP`) and ``"networks"`` (actor,
+    :data:`~cascade_rl.config.memory.BYTES_PER_ENV_STEP`) and ``"networks"`` (actor,
     critic and cost critic of ``actor.hidden``: weights, gradients and two Adam moments, plus a
     minibatch's activations).
 
