@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import functools
 import json
 import os
 import sys
@@ -373,26 +374,25 @@ class Command:
         if not user_subdir:  # the command writes the record (below), after its checks
             sys.argv += ["hydra.output_subdir=null", "++hydra.job_logging.handlers.file.delay=true"]
 
-        def record(run_dir: Path) -> None:
+        def record(run_dir: Path, cfg: DictConfig) -> None:
             hc = HydraConfig.get()
             hydra_node = OmegaConf.create({"hydra": OmegaConf.to_container(hc)})
             hydra_node.hydra.output_subdir = RECORD_DIR
             folder = Path(run_dir) / RECORD_DIR
-            atomic_write_text(OmegaConf.to_yaml(task_cfg), folder / "config.yaml")
+            atomic_write_text(OmegaConf.to_yaml(cfg), folder / "config.yaml")
             atomic_write_text(OmegaConf.to_yaml(hydra_node), folder / "hydra.yaml")
             atomic_write_text(OmegaConf.to_yaml(hc.overrides.task), folder / "overrides.yaml")
 
-        task_cfg = None
-
         def task(cfg: DictConfig) -> None:
-            nonlocal task_cfg
-            task_cfg = cfg
+            # the job's config passed on, not kept in a closure cell: a launcher that pickles
+            # this function (joblib, submitit) runs it in another process
             hc = HydraConfig.get()
             multirun = hc.mode == RunMode.MULTIRUN
-            self._record = None if user_subdir or multirun else record
+            self._record = (None if user_subdir or multirun
+                            else functools.partial(record, cfg=cfg))
             if multirun and not user_subdir:
                 with contextlib.suppress(OSError):  # a job dir that cannot be written fails
-                    record(Path(hc.runtime.output_dir))  # below, with its reason
+                    record(Path(hc.runtime.output_dir), cfg)  # below, with its reason
             code = self.run_from_config(cfg, hc.runtime.output_dir)
             if code and multirun:  # FailedJobs lists every failed job
                 atomic_write_json({"job": hc.job.num, "overrides": list(hc.overrides.task),

@@ -45,8 +45,7 @@ def main(argv: list[str] | None = None) -> dict:
     try:
         with cli.error_boundary():  # every input before any work
             cli.refuse_empty_grids(args.sweep)
-            train_cfg = compose_settings("train", args.overrides)
-            train_cfg.progress = False
+            train_cfg = compose_settings("train", args.overrides)  # progress: lines off a tty
             sweep_cfg = compose_settings("sweep", [f"policy={results / 'policy.pt'}",
                                                    *args.sweep])
             if sweep_cfg.env.plant != train_cfg.env.plant:  # the policy would not fit

@@ -122,11 +122,15 @@ def test_sweep_and_report_with_the_cart_gain_names(tmp_path, policy_file, capsys
     assert "failure probability (rows k_i, columns k_p):" in capsys.readouterr().out
     # the library call gives the same rows, and batched equals pair by pair
     ics = evaluation_initial_states(CART, 16)
+    joint = 1.0 - 0.05 / 4  # the sweep's default region: jointly over its 4 pairs (Bonferroni)
+    assert doc["settings"]["pair_confidence_level"] == pytest.approx(joint)
     lib = evaluate_gain_grid(load_policy(policy_file), cart_gains([0.0, 2.0], [8.0, 1.0]), ics,
-                             env=ENV, inner_loop=MotorCartInnerLoopConfig())
+                             env=ENV, inner_loop=MotorCartInnerLoopConfig(),
+                             certify_confidence=joint)
     for row, (kp, ki) in zip(lib, [(0.0, 8.0), (2.0, 1.0)]):
         (single,) = evaluate_gain_grid(load_policy(policy_file), cart_gains([kp], [ki]), ics,
-                                       env=ENV, inner_loop=MotorCartInnerLoopConfig())
+                                       env=ENV, inner_loop=MotorCartInnerLoopConfig(),
+                                       certify_confidence=joint)
         assert row == single
         (swept,) = [r for r in doc["grid"] if (r["k_p"], r["k_i"]) == (kp, ki)]
         assert swept == {k: row[k] for k in grid_keys(CART)}

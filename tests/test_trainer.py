@@ -40,6 +40,21 @@ def test_two_iterations_finite_losses_and_checkpoint(tmp_path, capsys):
             assert math.isfinite(h[k])
 
 
+def test_the_main_job_prints_training_progress_off_a_terminal(tmp_path, capsys):
+    """``make run > log``: the main job's training prints its progress lines too (then the
+    sweep's summary), so a log or CI shows the run moving."""
+    from cascade_rl.main import main
+
+    main(["--results", str(tmp_path / "r"), "algo.iterations=2", "env.num_envs=4",
+          "env.max_steps=20", "eval.num_initial_states=4", "logger=none",
+          "--sweep", "grid.omega_n=[2,6]", "--sweep", "grid.zeta=[0.5]",
+          "--sweep", "eval.num_initial_states=8", "--sweep", "env.max_steps=20"])
+    out = capsys.readouterr().out.splitlines()
+    lines = [ln.split(" (")[0] for ln in out if ln.startswith("train: iteration")]
+    assert lines == ["train: iteration 1/2", "train: iteration 2/2"], out[:20]
+    assert any(ln.startswith("certified region: ") for ln in out), out
+
+
 @pytest.mark.parametrize("anchor, direction", [([9.5, 0.0, 9.0, 0.0], 1),
                                                ([2.0, 0.0, 5.0, 0.0], -1)])
 def test_lambda_moves_with_violations(anchor, direction, tmp_path):
