@@ -52,7 +52,7 @@ def test_the_main_job_prints_training_progress_off_a_terminal(tmp_path, capsys):
     out = capsys.readouterr().out.splitlines()
     lines = [ln.split(" (")[0] for ln in out if ln.startswith("train: iteration")]
     assert lines == ["train: iteration 1/2", "train: iteration 2/2"], out[:20]
-    assert any(ln.startswith("certified region: ") for ln in out), out
+    assert any(ln.strip().startswith("certified region: ") for ln in out), out
 
 
 @pytest.mark.parametrize("anchor, direction", [([9.5, 0.0, 9.0, 0.0], 1),
