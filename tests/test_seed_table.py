@@ -61,6 +61,8 @@ def test_the_report_of_a_seed_multirun_judges_every_seed(multirun, tmp_path):
         assert r["pairs_failing"] == sum(g["failure_probability"] > 0 for g in r["grid"])
         assert r["pairs_failing_outside"] + r["pairs_failing_inside"] == r["pairs_failing"]
         assert r["task_done"] is False  # an untrained policy ends far from the goal
+        assert r["certificate"] == {"region": "joint", "level": 0.95, "target_failure": 0.01,
+                                    "pairs": 4}  # the sweep config's statement: joint
     assert doc["rows"][0]["grid"] != doc["rows"][1]["grid"]  # two seeds, two policies
     d = [r["D"] for r in doc["rows"]]
     assert doc["stats"]["D"]["mean"] == pytest.approx(sum(d) / 2)
@@ -75,6 +77,16 @@ def test_the_report_of_a_seed_multirun_judges_every_seed(multirun, tmp_path):
     assert report_cmd.main([str(multirun), *JUDGE, "--output", str(tmp_path / "again")]) == 0
     assert json.loads((tmp_path / "again" / "seeds.json").read_text())["rows"] == doc["rows"]
     assert kept == {j: (Path(j) / seeds.JUDGEMENT_FILE).stat().st_mtime_ns for j in kept}
+    assert "certified pairs (jointly at 95 %, ≤ 0.01)" in table
+
+    # another statement is judged again, and the table says which one holds
+    per_pair = [*JUDGE, "--sweep", "confidence.region=per_pair"]
+    assert report_cmd.main([str(multirun), *per_pair, "--output", str(tmp_path / "pp")]) == 0
+    rows = json.loads((tmp_path / "pp" / "seeds.json").read_text())["rows"]
+    assert {r["certificate"]["region"] for r in rows} == {"per_pair"}
+    assert all(r["certified_pairs"] >= j["certified_pairs"] for r, j in zip(rows, doc["rows"]))
+    text = (tmp_path / "pp" / "seeds.md").read_text()
+    assert "certified pairs (per pair at 95 %, ≤ 0.01)" in text
 
 
 @pytest.mark.slow

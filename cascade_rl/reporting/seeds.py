@@ -12,7 +12,8 @@ initial conditions drawn from the plant's distribution with a seed no training u
   ball (final distance < the job's ``eval.goal_radius``), mean final distance, mean reference
   variation ``D``;
 - on the sweep config's gain grid (no noise, the same ``n`` initial conditions at every pair):
-  failing pairs, certified pairs (95 %, failure <= 0.01) and their region, the worst pair and,
+  failing pairs, certified pairs (the sweep config's ``confidence``: jointly over the grid at
+  95 %, failure <= 0.01, by default) and their region, the worst pair and,
   for the quadrotor's ``(omega_n, zeta)`` grid, the paper's region (``omega_n <= 5`` and
   ``zeta <= 0.6``: failing pairs inside and outside it, the worst pair outside it) and whether
   the transfer target of docs/transfer.md holds (0 failures at every pair with ``omega_n >= 6``,
@@ -110,6 +111,7 @@ def judge(policy_path: str | Path, sweep, *, n: int, eval_seed: int, goal_radius
     )
     from cascade_rl.plants import get_plant
     from cascade_rl.policy.file import load_eval_policy
+    from cascade_rl.safety.confidence import pair_level
 
     env = sweep.env
     plant = get_plant(env.plant)
@@ -124,8 +126,12 @@ def judge(policy_path: str | Path, sweep, *, n: int, eval_seed: int, goal_radius
         "D": fig["reference_variation"].mean().item(),
     }
     t0 = time.perf_counter()
-    rows = evaluate_gain_grid(policy, grid_pairs(sweep.grid), ics, env=env,
-                              inner_loop=sweep.inner_loop, seed=eval_seed)
+    pairs, conf = grid_pairs(sweep.grid), sweep.confidence
+    m = len(next(iter(pairs.values()))) if pairs else 1
+    rows = evaluate_gain_grid(policy, pairs, ics, env=env, inner_loop=sweep.inner_loop,
+                              seed=eval_seed, confidence=conf.level,
+                              target_failure=conf.target_failure,
+                              certify_confidence=pair_level(conf.level, m, conf.region))
     out["grid_seconds"] = time.perf_counter() - t0
     names = list(plant.gain_names)
     cert = [r for r in rows if r["certified"]]
@@ -135,6 +141,8 @@ def judge(policy_path: str | Path, sweep, *, n: int, eval_seed: int, goal_radius
         "pairs_failing": sum(r[P] > 0 for r in rows),
         "worst": {**{g: worst[g] for g in names}, P: worst[P]},
         "certified_pairs": len(cert),
+        "certificate": {"region": conf.region, "level": conf.level,
+                        "target_failure": conf.target_failure, "pairs": m},
         "certified_region": {g: [min(r[g] for r in cert), max(r[g] for r in cert)]
                              for g in names} if cert else None,
         "closed_loop_D": sum(r["D"] for r in rows) / len(rows),
@@ -222,8 +230,10 @@ def seed_rows(root: str | Path, compose, *, n: int = 1000, eval_seed: int = 9999
     rows = []
     for (job, cfg, overrides, policy), sweep in zip(done, sweeps):
         summary = _read_json(job / SUMMARY_FILE)
+        conf = sweep.confidence  # a judgement kept under another statement is judged again
         key = {"n": n, "eval_seed": eval_seed, "sweep_overrides": list(sweep_overrides),
-               "policy_mtime_ns": policy.stat().st_mtime_ns}
+               "policy_mtime_ns": policy.stat().st_mtime_ns,
+               "confidence": [conf.region, conf.level, conf.target_failure]}
         kept = job / JUDGEMENT_FILE
         judged = _read_json(kept) if kept.is_file() else None
         if judged is None or judged.get("key") != key:
@@ -275,10 +285,14 @@ def markdown(rows: list[dict], stats: dict) -> str:
     """The per-seed table (docs/transfer.md's columns), then one line per figure (mean,
     spread) and the counts. On a grid without the paper's region the pair columns count every
     pair."""
+    c = next((r["certificate"] for r in rows if r.get("certificate")), None)
+    statement = ("95 %, ≤ 0.01" if c is None else  # judgements kept before the statement was
+                 f"{'jointly' if c['region'] == 'joint' else 'per pair'} at "
+                 f"{100 * c['level']:g} %, ≤ {c['target_failure']:g}")
     head = ("| seed | time to trained (s) | trained at | reduced failure | in ball | "
             "final distance (m) | D (rad) | pairs failing outside / inside | worst pair outside"
-            " | max failure ω_n ≥ 6 | rank corr. failure–tracking | certified pairs (95 %, ≤ "
-            "0.01): region | task done | transfer holds |")
+            f" | max failure ω_n ≥ 6 | rank corr. failure–tracking | certified pairs "
+            f"({statement}): region | task done | transfer holds |")
     lines = [head, "|" + " --- |" * 14]
     for r in rows:
         w = r.get("worst_outside") or r["worst"]
