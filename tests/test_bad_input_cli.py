@@ -356,3 +356,31 @@ def test_bad_input_is_one_error_line_and_exit_2(case, results):
     assert res.stderr.splitlines() == [line], res.explain()  # that line and nothing else
     # nothing written: neither the run dir (a .hydra/ record included) nor any result file
     assert not out.exists(), sorted(out.rglob("*"))
+
+
+@pytest.mark.parametrize("name, out", [("sweep", "sweep.json"), ("transfer", "transfer.json")])
+def test_a_full_disk_is_one_line_naming_the_file_and_the_old_result_stays(
+        name, out, tmp_path, monkeypatch, capsys):
+    import errno
+    import os
+
+    import cascade_rl.io
+
+    good = save_test_policy(tmp_path / "p.pt")
+    overrides = [f"policy={good}", *SMALL, "grid.omega_n=[2,6]", "grid.zeta=[0.5]"][
+        : None if name == "sweep" else -2]
+    run_dir = tmp_path / "run"
+    assert COMMANDS[name].run_from_config(compose(name, overrides), run_dir) == 0
+    before = (run_dir / out).read_bytes()
+    capsys.readouterr()
+
+    def full(fd):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(cascade_rl.io.os, "fsync", full)
+    line = _refused_by_body(name, overrides, run_dir, capsys)
+    monkeypatch.undo()
+    assert "No space left on device" in line and "ENOSPC" in line, line
+    assert str(run_dir) in line, line
+    assert (run_dir / out).read_bytes() == before  # the previous result intact
+    assert not [p for p in os.listdir(run_dir) if p.endswith(".tmp")]  # no temporary file left

@@ -71,9 +71,10 @@ def certify_pair(row: dict, target_delta: float, route: str = "analytic", *,
     """The certified reduced-order tolerance at one gain pair, for one route of the bound.
 
     Args:
-        row (dict): a per-pair dict of :func:`~cascade_rl.gain_grid.evaluate_gain_grid` (the
-            keys of :data:`ROUTES`, ``D``, ``diverged``, ``bound_reason``, ``c_e`` for the
-            analytic route, and optionally ``reduced_failure_probability``).
+        row (dict): a per-pair dict of
+            :func:`~cascade_rl.evaluation.gain_grid.evaluate_gain_grid` (the keys of
+            :data:`ROUTES`, ``D``, ``diverged``, ``bound_reason``, ``c_e`` for the analytic
+            route, and optionally ``reduced_failure_probability``).
         target_delta (float): the desired full-order failure probability.
         route (str): ``"analytic"`` or ``"fitted"``.
 
