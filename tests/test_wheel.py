@@ -37,6 +37,17 @@ def _run(args: list, cwd: Path, env: dict, timeout: float = 600) -> subprocess.C
     return proc
 
 
+def _build_artefacts() -> set[str]:
+    """The checkout's build leftovers (an editable install's ``*.egg-info`` may already be
+    there: ``make venv`` makes it)."""
+    return {p.name for p in (*ROOT.glob("*.egg-info"), ROOT / "build", ROOT / "dist")
+            if p.exists()}
+
+
+#: What the checkout held before any wheel was built: the build must add nothing to it.
+BEFORE = _build_artefacts()
+
+
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory) -> Path:
     src = tmp_path_factory.mktemp("src")
@@ -110,4 +121,4 @@ def test_an_installed_wheel_runs_every_command_from_an_empty_folder(wheel, tmp_p
     assert "`train`" in reference and "quadrotor" in reference
     script("cascade-report", "sweep")
     assert (work / "sweep" / "table.csv").is_file()
-    assert not (ROOT / "build").exists() and not list(ROOT.glob("*.egg-info"))
+    assert _build_artefacts() == BEFORE  # built from a copy: nothing left in the checkout
