@@ -384,3 +384,22 @@ def test_a_full_disk_is_one_line_naming_the_file_and_the_old_result_stays(
     assert str(run_dir) in line, line
     assert (run_dir / out).read_bytes() == before  # the previous result intact
     assert not [p for p in os.listdir(run_dir) if p.endswith(".tmp")]  # no temporary file left
+
+
+def test_a_full_disk_in_make_run_is_one_line(tmp_path, monkeypatch, capsys):
+    import errno
+
+    import cascade_rl.io
+    from cascade_rl.main import main
+
+    def full(fd):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(cascade_rl.io.os, "fsync", full)
+    with pytest.raises(SystemExit) as stop:
+        main(["--results", str(tmp_path / "r"), *SMALL_TRAIN, "--sweep", "grid.omega_n=[2]",
+              "--sweep", "grid.zeta=[0.5]"])
+    errors = _errors(capsys)
+    assert stop.value.code == 2 and len(errors) == 1, errors
+    assert "No space left on device" in errors[0] and "ENOSPC" in errors[0]
+    assert str(tmp_path / "r") in errors[0]  # the file it could not write
