@@ -134,6 +134,30 @@ def test_failure_counts_do_not_depend_on_the_block_size(policy_file):
             whole.tolist()
 
 
+@pytest.mark.slow
+def test_compiled_rounds_of_many_sizes_share_a_few_compiled_steps(policy_file):
+    """Nine rounds of nine batch sizes with the compiled step: the blocks come in power-of-two
+    sizes, so dynamo compiles a few steps, not one per round (one per round hit its recompile
+    limit of 8 and failed the run), and the decisions are those of the eager step."""
+    from cascade_rl.evaluation.adaptive import certify_adaptively
+    from cascade_rl.plants.quadrotor import QuadrotorEnvConfig, QuadrotorInnerLoopConfig
+
+    torch._dynamo.reset()
+    policy = load_eval_policy(policy_file)
+    gains = {"omega_n": [0.5, 6.0], "zeta": [0.5, 0.5]}
+    plan = plan_rounds(0.05, 0.95, 2, rounds=9, first=3, final_share=0.5)
+    assert len(set(plan.sizes)) == 9
+    kw = {"env": QuadrotorEnvConfig(max_steps=30), "inner_loop": QuadrotorInnerLoopConfig(),
+          "max_envs": 256}
+    compiled = certify_adaptively(policy, gains, plan, compile=True, **kw)
+    eager = certify_adaptively(policy, gains, plan, **kw)
+    def decisions(out):
+        return [(p["decision"], p["failure_count"], p["episodes"]) for p in out["pairs"]]
+
+    assert len(compiled["rounds"]) >= 5, compiled["rounds"]  # several sizes were compiled
+    assert decisions(compiled) == decisions(eager)
+
+
 @pytest.mark.parametrize("override, key", [
     ("confidence.design=sequential", "confidence.design"),
     ("confidence.region=family", "confidence.region"),

@@ -4,8 +4,9 @@
 most ``max_envs`` envs (pair ``e // n``, initial condition ``e % n``), on one closed-loop env
 per block size whose gains are set per block
 (:meth:`~cascade_rl.envs.closed_loop.ClosedLoopEnv.set_gains`), so a compiled step is compiled
-once per block size, not once per chunk (with ``compile`` the last block is padded to the
-block size; without, it runs at its own size). :func:`certify_adaptively` drives a
+once per block size, not once per chunk (with ``compile`` every block is padded to one of at
+most four sizes, :func:`_block_size`, so the rounds' varying sizes share a few compiled steps;
+without, a block runs at its own size). :func:`certify_adaptively` drives a
 :class:`~cascade_rl.safety.sequential.SequentialCertifier`: each round draws fresh initial
 conditions from the evaluation distribution (seeded by ``seed`` and the round) and runs only
 the still-undecided pairs. Episodes are the sweep's (:func:`rollout_records`, the true cost): a
@@ -51,6 +52,23 @@ class _Envs:
                 self.env, self.inner_loop, (size,), gains, seed=self.seed + len(self.envs),
                 device=self.device)
         return self.envs[size]
+
+
+def _block_size(total: int, max_envs: int, compile: bool) -> int:
+    """The flat block size for ``total`` envs: eager, ``min(max_envs, total)``; compiled, a
+    power of two in ``[max_envs / 8, max_envs]`` (capped at ``max_envs``), so that the rounds'
+    varying sizes share at most four compiled steps (one per size would hit dynamo's recompile
+    limit of 8 and fail the run).
+
+    Examples:
+        >>> [_block_size(t, 2**15, True) for t in (120, 9900, 13205, 31350, 74844)]
+        [4096, 16384, 16384, 32768, 32768]
+        >>> _block_size(120, 2**15, False)
+        120
+    """
+    if not compile:
+        return min(max_envs, total)
+    return min(max_envs, max(1 << (total - 1).bit_length(), max(1, max_envs // 8)))
 
 
 def failure_counts(policy, gains: Mapping[str, torch.Tensor | Sequence[float]],
@@ -103,7 +121,7 @@ def failure_counts(policy, gains: Mapping[str, torch.Tensor | Sequence[float]],
     envs = _envs or _Envs(plant, env, inner_loop, seed, device,
                           {k: float(v[0]) for k, v in values.items()})
     total = g * n
-    size = min(int(max_envs), total)
+    size = _block_size(total, int(max_envs), compile)
 
     def run(pair: torch.Tensor, ic: torch.Tensor, split: bool = False) -> torch.Tensor:
         """Failed flags of the flat entries ``(pair, ic)``; with ``compile`` padded to the
@@ -118,7 +136,8 @@ def failure_counts(policy, gains: Mapping[str, torch.Tensor | Sequence[float]],
         cl.set_gains({k: v[pair_b].to(cl.device) for k, v in values.items()})
         try:
             records = rollout_records(cl, policy, initial_states[ic_b].to(cl.device),
-                                      plant=plant, steps=env.max_steps, compile=compile)
+                                      plant=plant, steps=env.max_steps,
+                                      compile=compile and not split)  # halves: eager
         except ValueError as err:
             if "non-finite" not in str(err):
                 raise
