@@ -139,7 +139,8 @@ def region_summary(settings: dict, rows: list[dict]) -> str:
         ...         {"omega_n": 6.0, "zeta": 0.5, "certified": True, "failure_count": 0,
         ...          "certificate_episodes": 1000, "failure_upper": 0.0037, "refuted": False}]
         >>> print(region_summary(s, rows))  # doctest: +NORMALIZE_WHITESPACE
-        certified region: 1 of 2 pairs (omega_n in [6, 6], zeta in [0.5, 0.5]): failure <= 0.01
+        certified region: 1 of 2 pairs (spanning omega_n in [6, 6], zeta in [0.5, 0.5]; the pairs
+          not certified are listed below): failure <= 0.01
           jointly at 95% over the 2 pairs (Bonferroni: each pair's Clopper-Pearson upper bound
           at 97.5%), fixed design, 1000 episodes per pair
           not certified (1): omega_n=2 zeta=0.5 3/1000 failures, bound 0.0087
@@ -150,9 +151,9 @@ def region_summary(settings: dict, rows: list[dict]) -> str:
     level, target = settings["confidence_level"], settings["target_failure"]
     pair_lvl = settings.get("pair_confidence_level", level)
     cert = [r for r in rows if r.get("certified")]
-    where = (f" ({g1} in [{min(r[g1] for r in cert):g}, {max(r[g1] for r in cert):g}], "
-             f"{g2} in [{min(r[g2] for r in cert):g}, {max(r[g2] for r in cert):g}])"
-             if cert else "")
+    where = (f" (spanning {g1} in [{min(r[g1] for r in cert):g}, {max(r[g1] for r in cert):g}], "
+             f"{g2} in [{min(r[g2] for r in cert):g}, {max(r[g2] for r in cert):g}]; the "
+             "pairs not certified are listed below)" if cert else "")
     design = settings.get("design", "fixed")
     plan = settings.get("certificate") or {}
     looks = len(plan.get("sizes") or ()) if design == "adaptive" else 0
