@@ -358,13 +358,22 @@ def test_bad_input_is_one_error_line_and_exit_2(case, results):
     assert not out.exists(), sorted(out.rglob("*"))
 
 
+def _fill_the_disk(monkeypatch) -> None:
+    """Every atomic write's ``fsync`` fails as on a full disk (``ENOSPC``)."""
+    import errno
+
+    import cascade_rl.io
+
+    def full(fd):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(cascade_rl.io.os, "fsync", full)
+
+
 @pytest.mark.parametrize("name, out", [("sweep", "sweep.json"), ("transfer", "transfer.json")])
 def test_a_full_disk_is_one_line_naming_the_file_and_the_old_result_stays(
         name, out, tmp_path, monkeypatch, capsys):
-    import errno
     import os
-
-    import cascade_rl.io
 
     good = save_test_policy(tmp_path / "p.pt")
     overrides = [f"policy={good}", *SMALL, "grid.omega_n=[2,6]", "grid.zeta=[0.5]"][
@@ -374,10 +383,7 @@ def test_a_full_disk_is_one_line_naming_the_file_and_the_old_result_stays(
     before = (run_dir / out).read_bytes()
     capsys.readouterr()
 
-    def full(fd):
-        raise OSError(errno.ENOSPC, "No space left on device")
-
-    monkeypatch.setattr(cascade_rl.io.os, "fsync", full)
+    _fill_the_disk(monkeypatch)
     line = _refused_by_body(name, overrides, run_dir, capsys)
     monkeypatch.undo()
     assert "No space left on device" in line and "ENOSPC" in line, line
@@ -387,15 +393,9 @@ def test_a_full_disk_is_one_line_naming_the_file_and_the_old_result_stays(
 
 
 def test_a_full_disk_in_make_run_is_one_line(tmp_path, monkeypatch, capsys):
-    import errno
-
-    import cascade_rl.io
     from cascade_rl.main import main
 
-    def full(fd):
-        raise OSError(errno.ENOSPC, "No space left on device")
-
-    monkeypatch.setattr(cascade_rl.io.os, "fsync", full)
+    _fill_the_disk(monkeypatch)
     with pytest.raises(SystemExit) as stop:
         main(["--results", str(tmp_path / "r"), *SMALL_TRAIN, "--sweep", "grid.omega_n=[2]",
               "--sweep", "grid.zeta=[0.5]"])

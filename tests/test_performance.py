@@ -14,7 +14,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _reference_outer(state, thrust, pitch, p, noise=None):
-    """The outer step as plain stacked column expressions (the previous implementation)."""
+    """The outer step written out column by column: the reference the vectorised physics must
+    match."""
     dt, f = p.dt, thrust.squeeze(-1) / p.mass
     pitch = pitch.squeeze(-1)
     px, vx, pz, vz = state.unbind(-1)

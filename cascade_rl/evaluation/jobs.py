@@ -31,7 +31,7 @@ from cascade_rl.safety.confidence import CORRECTION, pair_level
 from cascade_rl.safety.sequential import plan_rounds
 
 __all__ = ["transfer", "sweep", "certify", "reduced_block", "grid_pairs",
-           "certificate_settings"]
+           "certificate_settings", "certificate_kwargs"]
 
 
 def grid_pairs(grid: dict[str, list[float]]) -> dict[str, list[float]]:
@@ -56,6 +56,14 @@ def reduced_block(reduced: dict, delta: float) -> dict:
     return out
 
 
+def certificate_kwargs(conf, num_pairs: int) -> dict:
+    """:func:`~cascade_rl.evaluation.gain_grid.evaluate_gain_grid`'s certificate arguments for
+    ``conf`` (a :class:`~cascade_rl.config.schema.ConfidenceConfig`) over ``num_pairs`` pairs:
+    the level, the target and the per-pair level its region statement needs."""
+    return {"confidence": conf.level, "target_failure": conf.target_failure,
+            "certify_confidence": pair_level(conf.level, max(num_pairs, 1), conf.region)}
+
+
 def _evaluate(cfg, policy, gains: dict[str, list[float]]) -> tuple[list[dict], dict, float]:
     torch.set_num_threads(cfg.threads)
     plant = get_plant(cfg.env.plant)
@@ -66,8 +74,7 @@ def _evaluate(cfg, policy, gains: dict[str, list[float]]) -> tuple[list[dict], d
     rows = evaluate_gain_grid(
         policy, gains, ics, env=cfg.env, inner_loop=cfg.inner_loop, delta=cfg.delta,
         lyapunov_margin=cfg.lyapunov_margin, seed=cfg.eval.seed, device=cfg.device,
-        confidence=conf.level, target_failure=conf.target_failure, compile=cfg.compile,
-        certify_confidence=pair_level(conf.level, max(num_pairs, 1), conf.region),
+        compile=cfg.compile, **certificate_kwargs(conf, num_pairs),
     )
     wall = time.perf_counter() - t0
     settings = run_settings(

@@ -103,7 +103,7 @@ def judge(policy_path: str | Path, sweep, *, n: int, eval_seed: int, goal_radius
     """The reduced-model and gain-grid figures of one trained policy (the module doc), on the
     composed sweep settings ``sweep`` (a :class:`~cascade_rl.config.schema.SweepConfig`)."""
     from cascade_rl.evaluation.gain_grid import evaluate_gain_grid
-    from cascade_rl.evaluation.jobs import grid_pairs
+    from cascade_rl.evaluation.jobs import certificate_kwargs, grid_pairs
     from cascade_rl.evaluation.rollout import (
         episode_figures,
         evaluation_initial_states,
@@ -111,7 +111,6 @@ def judge(policy_path: str | Path, sweep, *, n: int, eval_seed: int, goal_radius
     )
     from cascade_rl.plants import get_plant
     from cascade_rl.policy.file import load_eval_policy
-    from cascade_rl.safety.confidence import pair_level
 
     env = sweep.env
     plant = get_plant(env.plant)
@@ -129,9 +128,7 @@ def judge(policy_path: str | Path, sweep, *, n: int, eval_seed: int, goal_radius
     pairs, conf = grid_pairs(sweep.grid), sweep.confidence
     m = len(next(iter(pairs.values()))) if pairs else 1
     rows = evaluate_gain_grid(policy, pairs, ics, env=env, inner_loop=sweep.inner_loop,
-                              seed=eval_seed, confidence=conf.level,
-                              target_failure=conf.target_failure,
-                              certify_confidence=pair_level(conf.level, m, conf.region))
+                              seed=eval_seed, **certificate_kwargs(conf, m))
     out["grid_seconds"] = time.perf_counter() - t0
     names = list(plant.gain_names)
     cert = [r for r in rows if r["certified"]]
@@ -193,10 +190,6 @@ def _paper_region(rows: list[dict]) -> dict:
     return out
 
 
-def _read_json(path: Path):
-    return read_json_file(path)
-
-
 def seed_rows(root: str | Path, compose, *, n: int = 1000, eval_seed: int = 99991,
               sweep_overrides: list[str] = ()) -> tuple[list[dict], list[dict]]:
     """``(rows, missing)``: one judged row per finished training job under ``root`` (seed,
@@ -222,20 +215,20 @@ def seed_rows(root: str | Path, compose, *, n: int = 1000, eval_seed: int = 9999
         if (job / SUMMARY_FILE).is_file() and policy.is_file():
             done.append((job, cfg, overrides, policy))
             continue
-        why = ("failed: " + _read_json(job / "job_failed.json")["error"]
+        why = ("failed: " + read_json_file(job / "job_failed.json")["error"]
                if (job / "job_failed.json").is_file() else f"no {SUMMARY_FILE} (unfinished)")
         missing.append({"job": str(job), "overrides": overrides, "why": why})
     sweeps = [_sweep_settings(compose, policy, str(cfg.env.plant), sweep_overrides)
               for _, cfg, _, policy in done]  # every job's sweep settings, before any work
     rows = []
     for (job, cfg, overrides, policy), sweep in zip(done, sweeps):
-        summary = _read_json(job / SUMMARY_FILE)
+        summary = read_json_file(job / SUMMARY_FILE)
         conf = sweep.confidence  # a judgement kept under another statement is judged again
         key = {"n": n, "eval_seed": eval_seed, "sweep_overrides": list(sweep_overrides),
                "policy_mtime_ns": policy.stat().st_mtime_ns,
                "confidence": [conf.region, conf.level, conf.target_failure]}
         kept = job / JUDGEMENT_FILE
-        judged = _read_json(kept) if kept.is_file() else None
+        judged = read_json_file(kept) if kept.is_file() else None
         if judged is None or judged.get("key") != key:
             judged = {"key": key, **judge(policy, sweep, n=n, eval_seed=eval_seed,
                                           goal_radius=float(cfg.eval.goal_radius))}
