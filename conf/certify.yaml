@@ -9,6 +9,7 @@ defaults:
   - certify_schema
   - env: quadrotor_paper
   - logger: none
+  - mismatch: none
   - _self_
 
 policy: results/policy.pt

@@ -10,6 +10,7 @@ defaults:
   - sweep_schema
   - env: quadrotor_paper
   - logger: none
+  - mismatch: none
   - _self_
 
 policy: results/policy.pt

@@ -14,6 +14,7 @@ defaults:
   - eval: default
   - optional eval_plant: ${eval}_${env}  # a plant's own take (eval_plant/)
   - constraint: none
+  - mismatch@domain_randomisation: none  # per-episode draws of the reduced model's params
   - _self_
   - experiment: null  # a preset of the above (experiment/: paper, previous_default)
 

@@ -7,6 +7,7 @@ defaults:
   - transfer_schema
   - env: quadrotor_paper
   - logger: none
+  - mismatch: none
   - _self_
 
 policy: results/policy.pt

@@ -11,6 +11,7 @@ from cascade_rl.config.checks import ConfigError, check_choice, check_range
 from cascade_rl.config.checks import fail as _fail
 from cascade_rl.config.common import EvalConfig, LoggerConfig, check_device
 from cascade_rl.config.memory import check_grid_memory
+from cascade_rl.config.mismatch import MismatchConfig
 
 __all__ = ["ConfidenceConfig", "EvaluationCommandConfig", "TransferConfig", "SweepConfig",
            "CertifyConfig"]
@@ -76,6 +77,9 @@ class EvaluationCommandConfig:
     delta: float = 0.025
     lyapunov_margin: float = 0.2
     confidence: ConfidenceConfig = field(default_factory=ConfidenceConfig)
+    #: the deployed plant's distribution (``conf/mismatch/``; default: the nominal plant):
+    #: each episode runs on its own plant drawn with its initial condition (docs/mismatch.md)
+    mismatch: MismatchConfig = field(default_factory=MismatchConfig)
     output: str = "result.json"
     device: str = "cpu"
     threads: int = 1

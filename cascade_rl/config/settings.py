@@ -202,8 +202,31 @@ def to_settings(cfg: DictConfig, schema: type):
     actor = getattr(obj, "actor", None)
     if actor is not None:
         plant.policy_bounds(obj.env, actor.output_bound, actor.output_low)
+    _check_mismatch(plant, obj)
     obj.check()
     return obj
+
+
+def _check_mismatch(plant: CascadePlant, obj) -> None:
+    """The mismatch distributions of ``obj`` (``mismatch``, ``domain_randomisation``, a
+    ladder's ``levels``) against the plant's declared parameters and bounds
+    (:func:`~cascade_rl.plants.mismatch.resolve_mismatch`); domain randomisation draws the
+    reduced model's parameters only."""
+    from cascade_rl.plants.mismatch import resolve_mismatch
+
+    if getattr(obj, "mismatch", None) is not None:
+        resolve_mismatch(plant, obj.env, obj.mismatch, "mismatch")
+    for i, level in enumerate(getattr(obj, "levels", None) or ()):
+        resolve_mismatch(plant, obj.env, level, f"levels[{i}]")
+    dr = getattr(obj, "domain_randomisation", None)
+    if dr is not None:
+        resolve_mismatch(plant, obj.env, dr, "domain_randomisation")
+        for key, zero in (("actuator_lag", 0.0), ("measurement_delay", 0),
+                          ("measurement_noise", 0.0)):
+            if getattr(dr, key) not in (zero, [zero, zero]):
+                fail(f"domain_randomisation.{key}", getattr(dr, key),
+                     f"{zero} (the reduced model the policy trains on has no inner loop; "
+                     "domain randomisation draws its params only)")
 
 
 def _conf_dir() -> Path:

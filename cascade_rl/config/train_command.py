@@ -11,6 +11,7 @@ from cascade_rl.config.checks import ConfigError, check_range
 from cascade_rl.config.checks import fail as _fail
 from cascade_rl.config.common import MAX_SEED, EvalConfig, LoggerConfig, check_device
 from cascade_rl.config.constraint import NO_NOISE_CERTIFICATE, ConstraintConfig, SafetyConfig
+from cascade_rl.config.mismatch import MismatchConfig
 from cascade_rl.config.training import (
     AlgoConfig,
     CurriculumConfig,
@@ -57,6 +58,10 @@ class TrainConfig:
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     inner_loop: Any = None
     grid: Any = None
+    #: domain randomisation: the reduced model's parameters drawn per episode at reset from
+    #: this distribution (the language of ``mismatch=``, ``conf/mismatch/``; its parameters
+    #: only, the reduced model has no inner loop to lag, delay or measure; docs/mismatch.md)
+    domain_randomisation: MismatchConfig = field(default_factory=MismatchConfig)
 
     def check(self, p: str = "") -> None:
         _range("seed", self.seed, 0, MAX_SEED)
