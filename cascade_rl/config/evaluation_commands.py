@@ -4,6 +4,7 @@ and each command's own (:class:`TransferConfig`, :class:`SweepConfig`, :class:`C
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -11,10 +12,10 @@ from cascade_rl.config.checks import ConfigError, check_choice, check_range
 from cascade_rl.config.checks import fail as _fail
 from cascade_rl.config.common import EvalConfig, LoggerConfig, check_device
 from cascade_rl.config.memory import check_grid_memory
-from cascade_rl.config.mismatch import MismatchConfig
+from cascade_rl.config.mismatch import DEFAULT_LADDER, MismatchConfig
 
 __all__ = ["ConfidenceConfig", "EvaluationCommandConfig", "TransferConfig", "SweepConfig",
-           "CertifyConfig"]
+           "CertifyConfig", "LadderConfig"]
 
 _range, _choice = check_range, check_choice
 
@@ -131,3 +132,22 @@ class CertifyConfig(EvaluationCommandConfig):
     def check(self, p: str = "") -> None:
         _range("target_delta", self.target_delta, 0, 1, lo_open=True, hi_open=True)
         super().check(p)
+
+
+@dataclass
+class LadderConfig(SweepConfig):
+    """``python -m cascade_rl.ladder``: the sweep's certificate at each of ``levels``."""
+
+    levels: list[MismatchConfig] = field(
+        default_factory=lambda: [dataclasses.replace(m) for m in DEFAULT_LADDER],
+        metadata={"help": "the mismatch levels, in order (each as `mismatch=`; their names "
+                          "label the picture); the default: cascade_rl.config.mismatch.DEFAULT_LADDER"})
+    output: str = "ladder.json"
+
+    def check(self, p: str = "") -> None:
+        super().check(p)
+        if not self.levels:
+            _fail("levels", self.levels, "a non-empty list of mismatch distributions")
+        names = [m.name for m in self.levels]
+        if len(set(names)) != len(names):
+            _fail("levels", names, "levels with distinct names")

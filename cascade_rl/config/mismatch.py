@@ -30,7 +30,7 @@ from typing import Any
 
 from cascade_rl.config.checks import fail
 
-__all__ = ["MismatchConfig", "check_mismatch_shape", "scalar_range"]
+__all__ = ["MismatchConfig", "check_mismatch_shape", "scalar_range", "DEFAULT_LADDER"]
 
 
 @dataclass
@@ -128,3 +128,23 @@ def check_mismatch_shape(cfg: MismatchConfig, p: str) -> None:
     scalar_range(f"{p}.actuator_lag", cfg.actuator_lag, unit="s")
     scalar_range(f"{p}.measurement_delay", cfg.measurement_delay, integer=True)
     scalar_range(f"{p}.measurement_noise", cfg.measurement_noise)
+
+
+def _level(name: str, rel: float = 0.0, lag: float = 0.0, noise: float = 0.0,
+           delay: int = 0) -> MismatchConfig:
+    params = {"mass": rel, "inertia": rel} if rel else {}
+    return MismatchConfig(name=name, params=params, actuator_lag=lag, measurement_delay=delay,
+                          measurement_noise=noise)
+
+
+#: The default ladder (quadrotor parameter names): one component at a time, then together.
+DEFAULT_LADDER = (
+    _level("none"),
+    _level("mass_inertia_10", rel=0.1), _level("mass_inertia_20", rel=0.2),
+    _level("mass_inertia_30", rel=0.3),
+    _level("lag_20ms", lag=0.02), _level("lag_40ms", lag=0.04),
+    _level("noise_0.01", noise=0.01), _level("noise_0.02", noise=0.02),
+    _level("delay_1", delay=1),
+    _level("flight", rel=0.2, lag=0.02, noise=0.01),
+    _level("severe", rel=0.3, lag=0.04, noise=0.02, delay=1),
+)

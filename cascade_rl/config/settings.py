@@ -21,6 +21,7 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from cascade_rl.config.checks import ConfigError, check_list, fail
+from cascade_rl.config.evaluation_commands import LadderConfig
 from cascade_rl.config.schema import CertifyConfig, SweepConfig, TrainConfig, TransferConfig
 from cascade_rl.plants import BUILTIN, CascadePlant, EnvConfig, get_plant
 
@@ -29,7 +30,8 @@ __all__ = ["to_settings", "register_configs", "plant_of", "gain_grid", "typed_no
 
 #: name of each command's schema in the ConfigStore (the ``defaults`` of ``conf/<command>.yaml``)
 SCHEMAS = {"train_schema": TrainConfig, "transfer_schema": TransferConfig,
-           "sweep_schema": SweepConfig, "certify_schema": CertifyConfig}
+           "sweep_schema": SweepConfig, "certify_schema": CertifyConfig,
+           "ladder_schema": LadderConfig}
 
 
 def register_configs() -> None:
@@ -242,7 +244,7 @@ def _conf_dir() -> Path:
 CONF_DIR = _conf_dir()
 #: Each command's config (``conf/<name>.yaml``) -> its schema.
 COMMANDS = {"train": TrainConfig, "transfer": TransferConfig, "sweep": SweepConfig,
-            "certify": CertifyConfig}
+            "certify": CertifyConfig, "ladder": LadderConfig}
 
 
 def compose(name: str, overrides: Sequence[str] = (), *, hydra_config: bool = False) -> DictConfig:

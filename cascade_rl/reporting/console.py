@@ -9,7 +9,8 @@ from cascade_rl.evaluation.certify_csv import format_certify_csv
 from cascade_rl.reporting.table import Table, _axes, _gains_of, _row_key, _sorted
 
 __all__ = ["format_pair", "format_certify_table", "format_certify_csv", "cost_margin_note",
-           "format_grid", "bound_summary", "region_summary", "BOUND_ROUTES", "SCOPE"]
+           "format_grid", "bound_summary", "region_summary", "scope_line", "BOUND_ROUTES",
+           "SCOPE"]
 
 #: What the Monte-Carlo certificate is about (printed with it).
 SCOPE = ("scope: the simulated full-order closed loop from initial conditions drawn from the "
@@ -195,8 +196,30 @@ def region_summary(settings: dict, rows: list[dict]) -> str:
             lines.append(f"  with {n} episodes per pair even 0 failures only bound the failure "
                          f"by {floor:.3g}: eval.num_initial_states >= {need} can certify "
                          f"{target:g}")
-    lines.append("  " + SCOPE)
+    lines.append("  " + scope_line(settings))
     return "\n".join(lines)
+
+
+def scope_line(settings: dict) -> str:
+    """:data:`SCOPE`, or under a declared mismatch (``settings["mismatch"]``, not nominal) the
+    scope over the joint distribution of initial condition and plant (``docs/certify.md``,
+    "Under a declared mismatch").
+
+    Examples:
+        >>> print(scope_line({"mismatch": {"nominal": False, "description":
+        ...       "mismatch=x: mass ~ U[0.8, 1.2] kg"}}))  # doctest: +NORMALIZE_WHITESPACE
+        scope: the simulated full-order closed loop, each episode's plant drawn from
+        mismatch=x: mass ~ U[0.8, 1.2] kg, its initial condition from the evaluation
+        distribution (docs/spec.md §6); the controller designed from the nominal model;
+        nothing more
+    """
+    m = settings.get("mismatch") or {}
+    if not m or m.get("nominal", True):
+        return SCOPE
+    return ("scope: the simulated full-order closed loop, each episode's plant drawn from "
+            f"{m['description'].split('; each episode')[0]}, its initial condition from the "
+            "evaluation distribution (docs/spec.md §6); the controller designed from the "
+            "nominal model; nothing more")
 
 
 def _pct(level: float) -> str:

@@ -115,7 +115,18 @@ def _certified_title(table: Table) -> str:
         how += f", adaptive design ({looks} looks, error spending)"
     return (f"certified (green): {certified} of {len(table.rows)} pairs, failure <= {target:g} "
             f"at {level:.0%} {how}\nsimulated closed loop, initial conditions from the "
-            "evaluation distribution")
+            "evaluation distribution" + _plant_line(s))
+
+
+def _plant_line(settings: dict) -> str:
+    """The title line naming a declared mismatch (``""`` for the nominal plant)."""
+    m = settings.get("mismatch") or {}
+    if not m or m.get("nominal", True):
+        return ""
+    import textwrap
+
+    text = m["description"].split("; each episode")[0]
+    return "\n" + textwrap.fill(f"plant drawn per episode: {text}", 90)
 
 
 # ------------------------------------------------------------------------------------ main
@@ -160,7 +171,8 @@ def build_report(source: str | Path, out_dir: str | Path | None = None, *,
             cmap="Reds", vmin=0.0, vmax=1.0, outline="certified")
     images["failure_heatmap"] = plot_heatmap(
         table, "failure_probability", out_dir / "failure_heatmap.png",
-        title="failure probability (full-order closed loop)", label="failure probability",
+        title="failure probability (full-order closed loop)" + _plant_line(table.settings),
+        label="failure probability",
         cmap="Reds", vmin=0.0, vmax=1.0)
     images["tracking_error_heatmap"] = plot_heatmap(
         table, "tracking_error", out_dir / "tracking_error_heatmap.png",

@@ -1,0 +1,28 @@
+# python -m cascade_rl.ladder policy=PATH [levels=...] [key=value ...]
+# The sweep's certificate (conf/sweep.yaml's statement) at each mismatch level of `levels`
+# (default: cascade_rl.config.mismatch.DEFAULT_LADDER); writes ladder.json, ladder.md,
+# ladder.png and levels/<k>_<name>.json in the run dir (docs/mismatch.md).
+defaults:
+  - ladder_schema
+  - env: quadrotor_paper
+  - logger: none
+  - _self_
+
+policy: results/policy.pt
+delta: 0.025
+lyapunov_margin: 0.2
+device: cpu
+threads: 1
+eval:
+  num_initial_states: 1000
+  seed: 2024
+
+hydra:
+  callbacks:
+    failed_jobs:
+      _target_: cascade_rl.cli.FailedJobs
+  run:
+    dir: outputs/ladder/${now:%Y-%m-%d_%H-%M-%S}
+  job:
+    name: ladder
+    chdir: false
