@@ -11,6 +11,12 @@ and the training run under ``DIR/train/``, its TensorBoard run under ``DIR/dashb
 Extra arguments are Hydra
 overrides of the training config (e.g. ``actor=full_range``); ``--sweep`` (repeatable) overrides
 the sweep config (e.g. ``--sweep grid.omega_n=[2,6] --sweep eval.num_initial_states=16``).
+
+Besides the nominal region, the main job certifies the region under the default mismatch
+``--mismatch flight`` (``conf/mismatch/flight.yaml``: mass and inertia ±20 %, a 20 ms actuator
+lag, 0.01 measurement noise; each episode's plant drawn with its initial condition,
+``docs/mismatch.md``) with the same sweep settings, into ``DIR/mismatch/`` (its ``sweep.json``,
+table and heatmaps), and prints both regions; ``--mismatch none`` skips it.
 """
 
 from __future__ import annotations
@@ -24,6 +30,7 @@ from cascade_rl import cli
 from cascade_rl import sweep as sweep_cmd
 from cascade_rl.config.checks import ConfigError
 from cascade_rl.config.settings import compose_settings
+from cascade_rl.evaluation import jobs
 from cascade_rl.io import atomic_write
 from cascade_rl.policy.file import load_eval_policy
 from cascade_rl.reporting import dashboard
@@ -39,6 +46,9 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--results", default="results", help="output folder (default: results)")
     ap.add_argument("--sweep", action="append", default=[], metavar="OVERRIDE",
                     help="Hydra override of the sweep config (repeatable), e.g. grid.omega_n=[2,6]")
+    ap.add_argument("--mismatch", default="flight", metavar="OPTION",
+                    help="the mismatch the region is also certified under (conf/mismatch/; "
+                         "default: flight; none: the nominal region only)")
     ap.add_argument("overrides", nargs="*", help="Hydra overrides of the training config")
     args = ap.parse_intermixed_args(argv)
     results = Path(args.results)
@@ -48,6 +58,11 @@ def main(argv: list[str] | None = None) -> dict:
             train_cfg = compose_settings("train", args.overrides)  # progress: lines off a tty
             sweep_cfg = compose_settings("sweep", [f"policy={results / 'policy.pt'}",
                                                    *args.sweep])
+            mismatch_cfg = None
+            if args.mismatch != "none":
+                mismatch_cfg = compose_settings("sweep", [
+                    f"policy={results / 'policy.pt'}", *args.sweep,
+                    f"mismatch={args.mismatch}", f"output={MISMATCH_DIR}/sweep.json"])
             if sweep_cfg.env.plant != train_cfg.env.plant:  # the policy would not fit
                 raise ConfigError(
                     f"invalid config value --sweep env.plant={sweep_cfg.env.plant!r}: the sweep "
@@ -60,12 +75,16 @@ def main(argv: list[str] | None = None) -> dict:
         sys.exit(cli.EXIT_BAD_INPUT)
     try:
         with cli.error_boundary():  # a full disk or a folder in the way: one line, exit 2
-            return _main_job(args, results, train_cfg, sweep_cfg, trainer)
+            return _main_job(args, results, train_cfg, sweep_cfg, trainer, mismatch_cfg)
     except cli.BadInput:
         sys.exit(cli.EXIT_BAD_INPUT)
 
 
-def _main_job(args, results: Path, train_cfg, sweep_cfg, trainer) -> dict:
+#: Where the region under the declared mismatch goes (below ``--results``).
+MISMATCH_DIR = "mismatch"
+
+
+def _main_job(args, results: Path, train_cfg, sweep_cfg, trainer, mismatch_cfg=None) -> dict:
     """Train, sweep, report and the summary (the inputs are checked)."""
     results.mkdir(parents=True, exist_ok=True)
 
@@ -78,6 +97,10 @@ def _main_job(args, results: Path, train_cfg, sweep_cfg, trainer) -> dict:
     policy = load_eval_policy(results / "policy.pt", sweep_cfg.device)
     doc = sweep_cmd.run(sweep_cfg, results, policy, echo_region=False)
     report = build_report(results / sweep_cfg.output, results, echo=False)
+    mismatched = None
+    if mismatch_cfg is not None:  # the same policy, the same sweep, each episode's plant drawn
+        mismatched = jobs.sweep(mismatch_cfg, results, policy)
+        build_report(results / mismatch_cfg.output, results / MISMATCH_DIR, echo=False)
     board = dashboard.log_main_job(results, args.overrides, args.sweep, report=report,
                                    configs={"train": train_cfg, "sweep": sweep_cfg},
                                    metrics=results / "train" / "metrics.json", summary=summary)
@@ -98,15 +121,19 @@ def _main_job(args, results: Path, train_cfg, sweep_cfg, trainer) -> dict:
         g1, g2 = doc["settings"]["gain_names"]
         print(f"    failing pairs span {g1} <= {max(r[g1] for r in failing):g}, "
               f"{g2} in [{min(r[g2] for r in failing):g}, {max(r[g2] for r in failing):g}]")
-    print("  " + region_summary(doc["settings"], rows).replace("\n", "\n  "))
+    print("  nominal plant: " + region_summary(doc["settings"], rows).replace("\n", "\n  "))
+    if mismatched is not None:
+        print("  under the declared mismatch: " + region_summary(
+            mismatched["settings"], mismatched["grid"]).replace("\n", "\n  "))
     unit = doc["settings"].get("labels", {}).get("tracking_unit", "")
     print(format_grid(rows, "tracking_error", f"tracking error ({unit})" if unit
                       else "tracking error"))
     print(f"  results in {results.resolve()}: "
-          + ", ".join(sorted(["policy.pt", *(p.name for p in report['files'].values())])))
+          + ", ".join(sorted(["policy.pt", *(p.name for p in report['files'].values())]))
+          + (f"; under the mismatch: {MISMATCH_DIR}/" if mismatched is not None else ""))
     print(dashboard.how_to_look(board, results / "train"))
     print("=" * 78)
-    return {"train": summary, "sweep": doc, "dashboard": board}
+    return {"train": summary, "sweep": doc, "mismatch": mismatched, "dashboard": board}
 
 
 def console_main() -> None:
