@@ -25,6 +25,7 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
+from cascade_rl.config.mismatch import MismatchConfig
 from cascade_rl.config.schema import CertifyConfig, SweepConfig, TrainConfig, TransferConfig
 from cascade_rl.plants import BUILTIN, CascadePlant, get_plant
 
@@ -144,6 +145,11 @@ DESCRIPTIONS: dict[str, str] = {
     "target_delta": "target full-order failure probability the certified delta_R is computed for",
     "table": "CSV table written in the run dir (`certify.csv`)",
 }
+# the mismatch distribution's keys, from its fields' help (``mismatch``: transfer, sweep,
+# certify; ``domain_randomisation``: train)
+DESCRIPTIONS.update({f"{group}.{f.name}": f.metadata["help"]
+                     for group in ("mismatch", "domain_randomisation")
+                     for f in dataclasses.fields(MismatchConfig)})
 
 #: The keys of :class:`~cascade_rl.plants.EnvConfig` (every plant's ``env``), unless the plant
 #: describes them itself in :data:`PLANT_DESCRIPTIONS`.

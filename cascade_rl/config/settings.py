@@ -204,8 +204,8 @@ def to_settings(cfg: DictConfig, schema: type):
     actor = getattr(obj, "actor", None)
     if actor is not None:
         plant.policy_bounds(obj.env, actor.output_bound, actor.output_low)
-    _check_mismatch(plant, obj)
     obj.check()
+    _check_mismatch(plant, obj)
     return obj
 
 

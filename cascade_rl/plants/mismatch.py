@@ -162,7 +162,7 @@ def resolve_mismatch(plant, env, cfg: MismatchConfig | None, key: str = "mismatc
         return MismatchDistribution()
     check_mismatch_shape(cfg, key)
     nominal = plant.params(env)
-    decl = _declarations(type(nominal))
+    decl = _declarations(type(nominal)) if cfg.params else {}
     varying = [n for n, d in decl.items() if d[4]]
     params = []
     for name, spec in cfg.params.items():
