@@ -29,6 +29,7 @@ from cascade_rl.plants import (
     PlantParams,
     PlantTask,
     SafetyModel,
+    param,
 )
 from cascade_rl.plants.motor_cart.physics import error_dynamics
 from cascade_rl.plants.pi_loop import pi_error_state
@@ -42,9 +43,10 @@ H_GOAL, H_MAX = 0.5, 0.8
 class TankParams(PlantParams):
     """``dt`` (s), pump lag ``tau`` (s), level noise (m per step)."""
 
-    dt: float | torch.Tensor = 0.05
-    tau: float | torch.Tensor = 0.1
-    noise_std: float | torch.Tensor = 0.0
+    dt: float | torch.Tensor = param(0.05, unit="s", certificate=True)
+    tau: float | torch.Tensor = param(0.1, unit="s", varies=True, certificate=True)
+    noise_std: float | torch.Tensor = param(0.0, unit="m per step", low_open=False,
+                                            varies=True, certificate=True)
 
 
 def level_step(h, q, p: TankParams, noise=None):

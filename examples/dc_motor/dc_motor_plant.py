@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import torch
 
 from cascade_rl.envs import OUTER_STATE, CascadePhysics, ClosedLoopEnv, FullEnv, check_gain_shapes
-from cascade_rl.plants import CascadePlant, PlantLabels, PlantParams, PlantTask, SafetyModel
+from cascade_rl.plants import CascadePlant, PlantLabels, PlantParams, PlantTask, SafetyModel, param
 from cascade_rl.plants.pi_loop import pi_error_dynamics, pi_error_state
 from cascade_rl.plants.schema import EnvConfig, GainAxis, InnerLoopConfig, bounded
 from cascade_rl.safety import lipschitz_tv
@@ -26,14 +26,17 @@ W_GOAL, W_MAX = 10.0, 12.0
 class MotorParams(PlantParams):
     """SI units; each field a float or a tensor broadcastable to the batch."""
 
-    inertia: float | torch.Tensor = 0.01        # J, kg m^2
-    friction: float | torch.Tensor = 0.001      # b, N m s
-    torque_constant: float | torch.Tensor = 0.05  # K_t, N m / A
-    emf_constant: float | torch.Tensor = 0.05   # K_e, V s / rad
-    resistance: float | torch.Tensor = 1.0      # R, ohm
-    inductance: float | torch.Tensor = 0.5      # L, H
-    dt: float | torch.Tensor = 0.05             # s
-    noise_std: float | torch.Tensor = 0.0       # rad/s per step on the speed update
+    inertia: float | torch.Tensor = param(0.01, unit="kg m^2", varies=True, certificate=True)
+    friction: float | torch.Tensor = param(0.001, unit="N m s", varies=True)
+    torque_constant: float | torch.Tensor = param(0.05, unit="N m/A", varies=True,
+                                                  certificate=True)
+    emf_constant: float | torch.Tensor = param(0.05, unit="V s/rad", varies=True,
+                                               certificate=True)
+    resistance: float | torch.Tensor = param(1.0, unit="ohm", varies=True, certificate=True)
+    inductance: float | torch.Tensor = param(0.5, unit="H", varies=True, certificate=True)
+    dt: float | torch.Tensor = param(0.05, unit="s", certificate=True)
+    noise_std: float | torch.Tensor = param(0.0, unit="rad/s per step", low_open=False,
+                                            varies=True, certificate=True)
 
 
 def outer_step(w, i, p: MotorParams, noise=None):

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import torch
 
 from cascade_rl.plants.goal_task import GoalTask, goal_reward, wall_cost
-from cascade_rl.plants.params import PlantParams
+from cascade_rl.plants.params import PlantParams, param
 
 __all__ = [
     "MotorCartParams",
@@ -57,10 +57,12 @@ class MotorCartParams(PlantParams):
         0.6065
     """
 
-    mass: float | torch.Tensor = 1.0
-    motor_time_constant: float | torch.Tensor = 0.1
-    dt: float | torch.Tensor = 0.05
-    noise_std: float | torch.Tensor = 0.0
+    mass: float | torch.Tensor = param(1.0, unit="kg", varies=True, certificate=True)
+    motor_time_constant: float | torch.Tensor = param(0.1, unit="s", varies=True,
+                                                      certificate=True)
+    dt: float | torch.Tensor = param(0.05, unit="s", certificate=True)
+    noise_std: float | torch.Tensor = param(0.0, unit="m/s per step", low_open=False,
+                                            varies=True, certificate=True)
 
     @property
     def motor_pole(self) -> torch.Tensor:

@@ -108,8 +108,8 @@ class FullQuadrotorEnv(FullEnv):
         moment_max (float): pitch-moment bound in N·m. Defaults to 10 (our choice: far above
             what the paper's gain grid commands, so it never binds there).
         max_steps (int): horizon T. Defaults to 200.
-        params (QuadrotorParams, optional): physics; the thrust bounds need a scalar hover
-            thrust.
+        params (QuadrotorParams, optional): physics; with per-env masses (``[*B]`` fields) the
+            thrust bounds are per env, ``[m_b g - dF_max, m_b g + dF_max]``.
         **kwargs: as :class:`ReducedQuadrotorEnv`.
 
     Examples:
@@ -126,14 +126,16 @@ class FullQuadrotorEnv(FullEnv):
         dF_max = float(check_positive("dF_max", dF_max))
         moment_max = float(check_positive("moment_max", moment_max))
         hover = (params or quad.QuadrotorParams()).hover_thrust
-        if hover.ndim:
-            raise ValueError(
-                "FullQuadrotorEnv's thrust bounds need a scalar mass and gravity; per-env masses "
-                "are supported by ReducedQuadrotorEnv and the physics functions"
-            )
-        hover = float(hover)
-        super().__init__(PHYSICS, torch.tensor([hover - dF_max, -moment_max]),
-                         torch.tensor([hover + dF_max, moment_max]), params=params,
+        if hover.ndim:  # per-env masses: the thrust bounds [*B, 2] follow each env's hover
+            hover = hover.unsqueeze(-1)
+            moment = torch.full_like(hover, moment_max)
+            low = torch.cat((hover - dF_max, -moment), -1)
+            high = torch.cat((hover + dF_max, moment), -1)
+        else:
+            hover = float(hover)
+            low = torch.tensor([hover - dF_max, -moment_max])
+            high = torch.tensor([hover + dF_max, moment_max])
+        super().__init__(PHYSICS, low, high, params=params,
                          max_steps=max_steps, **kwargs)
 
 

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import torch
 
 from cascade_rl.plants.goal_task import GoalTask, goal_reward, wall_cost
-from cascade_rl.plants.params import PlantParams
+from cascade_rl.plants.params import PlantParams, param
 
 __all__ = [
     "QuadrotorParams",
@@ -35,7 +35,9 @@ __all__ = [
 
 @dataclass
 class QuadrotorParams(PlantParams):
-    """Physical parameters; each field a float or a tensor broadcastable to the batch shape ``B``.
+    """Physical parameters; each field a float or a tensor broadcastable to the batch shape ``B``
+    (declared with :func:`~cascade_rl.plants.params.param`: mass and inertia may be drawn by a
+    mismatch distribution, and the certificate's terms use every field).
 
     Args:
         mass (float or Tensor): m in kg. Defaults to 1.
@@ -51,11 +53,12 @@ class QuadrotorParams(PlantParams):
         9.81
     """
 
-    mass: float | torch.Tensor = 1.0
-    gravity: float | torch.Tensor = 9.81
-    inertia: float | torch.Tensor = 0.02
-    dt: float | torch.Tensor = 0.05
-    noise_std: float | torch.Tensor = 0.0
+    mass: float | torch.Tensor = param(1.0, unit="kg", varies=True, certificate=True)
+    gravity: float | torch.Tensor = param(9.81, unit="m/s^2", certificate=True)
+    inertia: float | torch.Tensor = param(0.02, unit="kg m^2", varies=True, certificate=True)
+    dt: float | torch.Tensor = param(0.05, unit="s", certificate=True)
+    noise_std: float | torch.Tensor = param(0.0, unit="m/s per step", low_open=False,
+                                            varies=True, certificate=True)
 
     @property
     def hover_thrust(self) -> torch.Tensor:
