@@ -121,10 +121,13 @@ def _main_job(args, results: Path, train_cfg, sweep_cfg, trainer, mismatch_cfg=N
         g1, g2 = doc["settings"]["gain_names"]
         print(f"    failing pairs span {g1} <= {max(r[g1] for r in failing):g}, "
               f"{g2} in [{min(r[g2] for r in failing):g}, {max(r[g2] for r in failing):g}]")
-    print("  nominal plant: " + region_summary(doc["settings"], rows).replace("\n", "\n  "))
     if mismatched is not None:
-        print("  under the declared mismatch: " + region_summary(
-            mismatched["settings"], mismatched["grid"]).replace("\n", "\n  "))
+        print("  on the nominal plant:")
+    print("  " + region_summary(doc["settings"], rows).replace("\n", "\n  "))
+    if mismatched is not None:
+        print(f"  under the declared mismatch (--mismatch {args.mismatch}):")
+        print("  " + region_summary(mismatched["settings"], mismatched["grid"])
+              .replace("\n", "\n  "))
     unit = doc["settings"].get("labels", {}).get("tracking_unit", "")
     print(format_grid(rows, "tracking_error", f"tracking error ({unit})" if unit
                       else "tracking error"))

@@ -141,7 +141,8 @@ class LadderConfig(SweepConfig):
     levels: list[MismatchConfig] = field(
         default_factory=lambda: [dataclasses.replace(m) for m in DEFAULT_LADDER],
         metadata={"help": "the mismatch levels, in order (each as `mismatch=`; their names "
-                          "label the picture); the default: cascade_rl.config.mismatch.DEFAULT_LADDER"})
+                          "label the picture); the default: "
+                          "cascade_rl.config.mismatch.DEFAULT_LADDER"})
     output: str = "ladder.json"
 
     def check(self, p: str = "") -> None:

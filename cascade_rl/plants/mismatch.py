@@ -29,8 +29,8 @@ import torch
 from cascade_rl.config.checks import fail
 from cascade_rl.config.mismatch import MismatchConfig, check_mismatch_shape, scalar_range
 
-__all__ = ["MismatchDistribution", "ParamRange", "resolve_mismatch", "draw_deployment",
-           "take_deployment", "MISMATCH_BOUND_REASON", "mismatch_bound_reason",
+__all__ = ["MismatchDistribution", "ParamRange", "ParamSampler", "param_sampler",
+           "resolve_mismatch", "draw_deployment", "take_deployment", "MISMATCH_BOUND_REASON", "mismatch_bound_reason",
            "refuse_bounds", "varying_params"]
 
 #: The start of the reason the Theorem-1 routes are refused under a drawn plant.
@@ -254,6 +254,32 @@ def draw_deployment(plant, cfg, shape, generator: torch.Generator, *, env=None):
     return Deployment(params=params, actuator_lag=values["actuator_lag"],
                       measurement_delay=values["measurement_delay"],
                       measurement_noise=values["measurement_noise"])
+
+
+class ParamSampler:
+    """The reduced env's ``param_sampler`` of domain randomisation: ``(shape, generator) ->
+    params``, the plant's nominal params (``plant.params(env)``) with each parameter of
+    ``dist`` drawn ``[*shape]`` i.i.d. (:func:`draw_values`; a picklable object, not a
+    closure: a launcher may pickle the training job)."""
+
+    def __init__(self, plant_name: str, dist: MismatchDistribution, env):
+        self.plant_name, self.dist, self.env = plant_name, dist, env
+
+    def __call__(self, shape, generator: torch.Generator):
+        from cascade_rl.plants import get_plant
+
+        drawn = draw_values(self.dist, shape, generator)["params"]
+        return get_plant(self.plant_name).params(self.env).replace(**drawn)
+
+
+def param_sampler(plant, env, cfg, key: str = "domain_randomisation") -> ParamSampler | None:
+    """The :class:`ParamSampler` of the distribution ``cfg`` (its ``params`` only), or
+    ``None`` when it draws no parameter (the nominal model, bit for bit)."""
+    dist = resolve_mismatch(plant, env, cfg, key)
+    if not dist.params:
+        return None
+    return ParamSampler(plant.name, MismatchDistribution(name=dist.name, params=dist.params),
+                        env)
 
 
 def _take(value, index):

@@ -11,6 +11,7 @@ from torchrl.envs import Compose, EnvBase, TransformedEnv
 from cascade_rl.config.checks import ConfigError
 from cascade_rl.config.schema import TrainConfig
 from cascade_rl.plants import get_plant
+from cascade_rl.plants.mismatch import param_sampler
 from cascade_rl.training.collect import episode_collector
 from cascade_rl.transforms import CostSum, GoalShaping, InitialStateCurriculum, LookaheadCost
 
@@ -19,10 +20,17 @@ __all__ = ["make_reduced_env", "shaping_transforms", "make_training_env", "actor
 
 
 def make_reduced_env(cfg: TrainConfig, num_envs: int, *, cost_margin: float,
-                     seed: int) -> EnvBase:
-    """The reduced env of ``cfg.env`` (plant ``cfg.env.plant``) with ``num_envs`` rows."""
-    return get_plant(cfg.env.plant).make_reduced_env(cfg.env, num_envs, cost_margin=cost_margin,
-                                                     seed=seed, device=cfg.device)
+                     seed: int, randomised: bool = False) -> EnvBase:
+    """The reduced env of ``cfg.env`` (plant ``cfg.env.plant``) with ``num_envs`` rows; with
+    ``randomised``, its parameters drawn per episode at reset from
+    ``cfg.domain_randomisation`` (:func:`~cascade_rl.plants.mismatch.param_sampler`; none
+    drawn: the nominal model)."""
+    plant = get_plant(cfg.env.plant)
+    sampler = (param_sampler(plant, cfg.env, cfg.domain_randomisation) if randomised
+               else None)
+    kwargs = {} if sampler is None else {"param_sampler": sampler}
+    return plant.make_reduced_env(cfg.env, num_envs, cost_margin=cost_margin, seed=seed,
+                                  device=cfg.device, **kwargs)
 
 
 def shaping_transforms(cfg: TrainConfig, plant, anchor: list[float]) -> list:
@@ -112,7 +120,8 @@ def make_training_env(cfg: TrainConfig, plant) -> tuple[EnvBase, InitialStateCur
             f"invalid config value curriculum.anchor={anchor!r}: allowed {plant.obs_dim} "
             f"finite numbers (the outer state of {plant.name}) or null"
         )
-    base = make_reduced_env(cfg, e.num_envs, cost_margin=e.cost_margin, seed=cfg.seed)
+    base = make_reduced_env(cfg, e.num_envs, cost_margin=e.cost_margin, seed=cfg.seed,
+                            randomised=True)
     curriculum = InitialStateCurriculum(anchor, weight=0.0)
     # the per-episode cost sum ("episode_cost") is what the cost metrics read
     env = TransformedEnv(base, Compose(curriculum, *shaping_transforms(cfg, plant, anchor),
