@@ -30,8 +30,8 @@ from cascade_rl.config.checks import fail
 from cascade_rl.config.mismatch import MismatchConfig, check_mismatch_shape, scalar_range
 
 __all__ = ["MismatchDistribution", "ParamRange", "ParamSampler", "param_sampler",
-           "resolve_mismatch", "draw_deployment", "take_deployment", "MISMATCH_BOUND_REASON", "mismatch_bound_reason",
-           "refuse_bounds", "varying_params"]
+           "resolve_mismatch", "draw_deployment", "take_deployment", "MISMATCH_BOUND_REASON",
+           "mismatch_bound_reason", "refuse_bounds", "varying_params"]
 
 #: The start of the reason the Theorem-1 routes are refused under a drawn plant.
 MISMATCH_BOUND_REASON = "refused under a declared mismatch"
