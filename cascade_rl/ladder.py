@@ -56,7 +56,7 @@ def machine_line() -> str:
         pass
     try:
         mem = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE") / 2**30
-        mem_text = f", {mem:.0f} GiB"
+        mem_text = f", {int(mem)} GiB"
     except (ValueError, OSError, AttributeError):
         mem_text = ""
     return (f"{cpu}, {os.cpu_count()} cores{mem_text}, torch {torch.__version__}, "
@@ -148,7 +148,7 @@ def plot_ladder(doc: dict, path: str | Path) -> Path:
     cols = 4
     rows_maps = -(-(n_lv + 1) // cols)
     fig = plt.figure(figsize=(4.0 * cols, 2.2 + 3.0 * rows_maps + 0.6), constrained_layout=True)
-    sub = fig.subfigures(2, 1, height_ratios=[2.2, 3.0 * rows_maps])
+    sub = fig.subfigures(3, 1, height_ratios=[2.2, 3.0 * rows_maps, 0.3])
     ax = sub[0].subplots()
     counts = [lv["certified"] for lv in levels]
     ax.barh(range(n_lv), counts, color=["tab:green" if c == counts[0] else "tab:olive"
@@ -197,9 +197,11 @@ def plot_ladder(doc: dict, path: str | Path) -> Path:
         a.set_yticks(range(len(ys)), [f"{y:g}" for y in ys], fontsize=6)
         a.set_xlabel(g1, fontsize=7)
         a.set_ylabel(g2, fontsize=7)
-    fig.text(0.01, 0.002, "green: certified; red: not (light: <= 5 failures, mid: <= 50, dark: "
-             f"more) | {s['machine']} | {s['date']} | {s['command']}", fontsize=6.5,
-             ha="left", va="bottom")
+    import textwrap
+
+    foot = ("green: certified; red: not (light: <= 5 failures, mid: <= 50, dark: more) | "
+            f"{s['machine']} | {s['date']} | {s['command']}")
+    sub[2].text(0.0, 0.5, textwrap.fill(foot, 230), fontsize=7, ha="left", va="center")
     atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=100))
     plt.close(fig)
     return Path(path)
