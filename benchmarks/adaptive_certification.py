@@ -6,7 +6,7 @@ For each ``--targets`` value (default 1e-2, 1e-3, 1e-4) and the sweep's grid (th
 - the **adaptive** design (``confidence.design=adaptive``): the joint (Bonferroni) error-spending
   plan of :func:`~cascade_rl.safety.sequential.plan_rounds` over ``--rounds`` rounds from
   ``--first`` episodes per pair, only the undecided pairs re-run each round
-  (:func:`~cascade_rl.evaluation.adaptive.certify_adaptively`);
+  (:func:`~cascade_rl.evaluation.certification.certify_pairs`);
 - the **fixed** design with the fewest episodes per pair that can certify a pair at all jointly
   (``N = zero_failure_n(1 - a/m, target)``: the pairs without failure need it under any fixed
   design), on the same code path with fresh initial conditions, one look at ``1 - a/m``.
@@ -39,10 +39,9 @@ from pathlib import Path
 import torch
 
 from cascade_rl.config.settings import compose_settings
-from cascade_rl.evaluation.adaptive import certify_adaptively, failure_counts, round_initial_states
+from cascade_rl.evaluation.certification import DEFAULT_BLOCK_ENVS, certify_pairs
 from cascade_rl.evaluation.jobs import grid_pairs
 from cascade_rl.io import atomic_write_json, atomic_write_text
-from cascade_rl.plants import get_plant
 from cascade_rl.safety.confidence import zero_failure_n
 from cascade_rl.safety.sequential import plan_fixed, plan_rounds
 from cascade_rl.training.checkpoint import load_eval_policy
@@ -62,12 +61,12 @@ def run_target(policy, cfg, target: float, args) -> dict:
     m = len(next(iter(gains.values())))
     level = cfg.confidence.level
     kw = {"env": cfg.env, "inner_loop": cfg.inner_loop, "seed": args.seed, "device": "cpu",
-          "compile": args.compile, "max_envs": args.max_envs}
+          "compile": args.compile, "block_envs": args.block_envs, "workers": args.workers}
     plan = plan_rounds(target, level, m, region="joint", rounds=args.rounds, first=args.first,
                        final_share=args.final_share)
     print(f"target {target:g}: adaptive, looks at {list(plan.sizes)} episodes per pair",
           flush=True)
-    ada = certify_adaptively(policy, gains, plan, log=lambda s: print(s, flush=True), **kw)
+    ada = certify_pairs(policy, gains, plan, log=lambda s: print(s, flush=True), **kw)
     n_fix = zero_failure_n(1.0 - (1.0 - level) / m, target)
     fixed_eps = m * n_fix
     row = {"target": target, "num_pairs": m, "plan": {"sizes": list(plan.sizes),
@@ -80,7 +79,7 @@ def run_target(policy, cfg, target: float, args) -> dict:
         row["fixed"].update(wall_time_s=round(fixed_eps / rate, 1), estimated=True)
     else:
         print(f"target {target:g}: fixed, {n_fix} episodes per pair", flush=True)
-        fix = certify_adaptively(policy, gains, plan_fixed(n_fix, target, level, m),
+        fix = certify_pairs(policy, gains, plan_fixed(n_fix, target, level, m),
                                  **{**kw, "seed": args.seed + 1})
         row["fixed"].update(wall_time_s=fix["wall_time_s"], estimated=False,
                             where=_where(fix))
@@ -156,7 +155,8 @@ def main(argv=None) -> list[dict]:
     ap.add_argument("--final-share", type=float, default=None,
                     help="share of the error spent at the last look (confidence.final_share)")
     ap.add_argument("--seed", type=int, default=2024)
-    ap.add_argument("--max-envs", type=int, default=2**15)
+    ap.add_argument("--block-envs", type=int, default=DEFAULT_BLOCK_ENVS)
+    ap.add_argument("--workers", type=int, default=0, help="worker processes (0: one per core)")
     ap.add_argument("--compile", action="store_true", help="the compiled env step")
     ap.add_argument("--fixed-measure-max", type=int, default=None,
                     help="estimate (not run) a fixed design of more episodes than this")
@@ -176,9 +176,10 @@ def main(argv=None) -> list[dict]:
     args.final_share = conf.final_share if args.final_share is None else args.final_share
     policy = load_eval_policy(args.policy, "cpu", env=cfg.env)
     t0 = time.perf_counter()
-    plant = get_plant(cfg.env.plant)  # untimed warm-up: the first rollout's one-off costs
-    failure_counts(policy, grid_pairs(cfg.grid), round_initial_states(plant, 4, args.seed, 0),
-                   env=cfg.env, inner_loop=cfg.inner_loop, compile=args.compile)
+    # untimed warm-up: the first rollout's one-off costs
+    gains = grid_pairs(cfg.grid)
+    certify_pairs(policy, gains, plan_fixed(1, 0.5, 0.5, len(gains["omega_n"])), env=cfg.env,
+                  inner_loop=cfg.inner_loop, compile=args.compile, workers=1)
     rows = [run_target(policy, cfg, t, args) for t in args.targets]
     text = _table(rows) + "\n" + "\n".join(_saving(r) for r in rows) + "\n"
     for r in rows:

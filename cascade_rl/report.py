@@ -6,7 +6,9 @@ or the per-seed table of a training multirun.
     python -m cascade_rl.report multirun/train/2025-01-01_12-00-00 --n 1000
 
 ``DIR`` holds ``sweep.json`` or ``*/transfer.json`` (or is one of those files); writes
-``table.csv``, ``table.json`` and the heatmaps (:func:`cascade_rl.reporting.report.build_report`).
+``table.csv``, ``table.json`` and the heatmaps (a dir of a sharded sweep's jobs, ``*/sweep.json``
+with ``settings.shard``, is first joined into ``DIR/sweep.json``:
+:mod:`cascade_rl.evaluation.shards`) (:func:`cascade_rl.reporting.report.build_report`).
 ``--logger wandb|csv|tensorboard`` also logs them (wandb offline unless ``--mode online``).
 A training multirun (``python -m cascade_rl.train -m seed=0,1,2``) gets the per-seed table
 instead (``seeds.json``, ``seeds.md``; :mod:`cascade_rl.reporting.seeds`), each seed judged on
@@ -23,6 +25,7 @@ from cascade_rl import cli
 from cascade_rl.config.checks import ConfigError
 from cascade_rl.config.schema import LoggerConfig
 from cascade_rl.config.settings import compose_settings
+from cascade_rl.evaluation.shards import find_shards, merge_sweeps
 from cascade_rl.reporting import seeds
 from cascade_rl.reporting.report import build_report
 
@@ -70,6 +73,8 @@ def main(argv: list[str] | None = None) -> int:
             else:
                 for name in cli.REPORT_FILES:  # refused before any is written
                     cli.check_writable("--output", out / name)
+                if src.is_dir() and not (src / "sweep.json").exists() and find_shards(src):
+                    print(f"joined the shards into {merge_sweeps(src)}")
                 build_report(args.source, args.output, logger_cfg=cfg)
     except cli.BadInput:
         return cli.EXIT_BAD_INPUT

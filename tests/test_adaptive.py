@@ -17,7 +17,7 @@ from policy_helpers import compose_eval, save_test_policy
 from cascade_rl.certify import run_from_config as certify_from_config
 from cascade_rl.config import ConfigError, SweepConfig
 from cascade_rl.config.settings import to_settings
-from cascade_rl.evaluation.adaptive import certify_adaptively
+from cascade_rl.evaluation.certification import certify_pairs
 from cascade_rl.evaluation.jobs import grid_pairs
 from cascade_rl.policy.file import load_eval_policy
 from cascade_rl.safety.confidence import clopper_pearson_lower, clopper_pearson_upper
@@ -64,9 +64,9 @@ def test_adaptive_sweep_runs_rounds_stops_decided_pairs_and_matches_the_library(
         assert (look == 0) == (not row["certified"] and not row["refuted"])
     # the same rounds as the library call (same seed: the same fresh initial conditions)
     settings = to_settings(cfg, SweepConfig)
-    lib = certify_adaptively(load_eval_policy(policy_file), grid_pairs(settings.grid), plan,
-                             env=settings.env, inner_loop=settings.inner_loop,
-                             seed=settings.eval.seed)
+    lib = certify_pairs(load_eval_policy(policy_file), grid_pairs(settings.grid), plan,
+                        env=settings.env, inner_loop=settings.inner_loop,
+                        seed=settings.eval.seed)
     for row, pair in zip(rows, lib["pairs"]):
         assert (row["failure_count"], row["certificate_episodes"]) == (
             pair["failure_count"], pair["episodes"])
@@ -116,22 +116,36 @@ def test_certify_adaptive_prints_and_writes_the_certificate(tmp_path, policy_fil
     assert "certified region:" in out and "adaptive design" in out
 
 
-def test_failure_counts_do_not_depend_on_the_block_size(policy_file):
-    """Blocks that cut across pairs (7 and 13 envs for 3 pairs x 10 conditions, the last one
-    short) count the same failures as one block of everything."""
-    from cascade_rl.evaluation.adaptive import failure_counts, round_initial_states
+@pytest.mark.parametrize("workers", [1, 2])
+def test_counts_do_not_depend_on_the_blocks_or_the_workers(policy_file, workers):
+    """Blocks that cut across pairs (7 and 13 envs for 3 pairs x 10 episodes, the last one
+    short) on one or two worker processes count the same failures, episode for episode, as
+    one block of everything in this process."""
+    from cascade_rl.evaluation.certification import round_blocks as blocks_of
+    from cascade_rl.evaluation.certification import round_draws, run_block
     from cascade_rl.plants import get_plant
     from cascade_rl.plants.quadrotor import QuadrotorEnvConfig, QuadrotorInnerLoopConfig
 
     policy = load_eval_policy(policy_file)
-    ics = round_initial_states(get_plant("quadrotor"), 10, seed=0, look=1)
     gains = {"omega_n": [0.5, 2.0, 6.0], "zeta": [0.5, 0.2, 0.5]}
-    kw = {"env": QuadrotorEnvConfig(max_steps=60), "inner_loop": QuadrotorInnerLoopConfig()}
-    whole = failure_counts(policy, gains, ics, max_envs=30, **kw)
-    assert int(whole.sum()) > 0
-    for max_envs in (7, 13):
-        assert failure_counts(policy, gains, ics, max_envs=max_envs, **kw).tolist() == \
-            whole.tolist()
+    env, loop = QuadrotorEnvConfig(max_steps=60), QuadrotorInnerLoopConfig()
+    plan = plan_rounds(TARGET, 0.95, 3, rounds=2, first=10, final_share=0.5)
+    kw = {"env": env, "inner_loop": loop, "seed": 0}
+    whole = certify_pairs(policy, gains, plan, block_envs=30, **kw)
+    assert sum(p["failure_count"] for p in whole["pairs"]) > 0
+    for block_envs in (7, 13):
+        other = certify_pairs(policy, gains, plan, block_envs=block_envs, workers=workers, **kw)
+        assert other["pairs"] == whole["pairs"] and other["episodes"] == whole["episodes"]
+    # episode by episode: a block's flags are those of the same episodes run in one block
+    draws = round_draws(get_plant("quadrotor"), 10, 0, 1)
+    values = {k: torch.tensor(v) for k, v in gains.items()}
+    def flags(block_envs):
+        out = []
+        for b in blocks_of(1, torch.arange(3), 10, block_envs, seed=0):
+            out.append(run_block((policy, env, loop, {k: v[b.pairs] for k, v in values.items()},
+                                  b, draws.take(b.episodes), "cpu", False, block_envs)))
+        return torch.cat(out)
+    assert torch.equal(flags(7), flags(30))
 
 
 @pytest.mark.slow
@@ -139,7 +153,7 @@ def test_compiled_rounds_of_many_sizes_share_a_few_compiled_steps(policy_file):
     """Nine rounds of nine batch sizes with the compiled step: the blocks come in power-of-two
     sizes, so dynamo compiles a few steps, not one per round (one per round hit its recompile
     limit of 8 and failed the run), and the decisions are those of the eager step."""
-    from cascade_rl.evaluation.adaptive import certify_adaptively
+    from cascade_rl.evaluation.certification import certify_pairs
     from cascade_rl.plants.quadrotor import QuadrotorEnvConfig, QuadrotorInnerLoopConfig
 
     torch._dynamo.reset()
@@ -148,9 +162,9 @@ def test_compiled_rounds_of_many_sizes_share_a_few_compiled_steps(policy_file):
     plan = plan_rounds(0.05, 0.95, 2, rounds=9, first=3, final_share=0.5)
     assert len(set(plan.sizes)) == 9
     kw = {"env": QuadrotorEnvConfig(max_steps=30), "inner_loop": QuadrotorInnerLoopConfig(),
-          "max_envs": 256}
-    compiled = certify_adaptively(policy, gains, plan, compile=True, **kw)
-    eager = certify_adaptively(policy, gains, plan, **kw)
+          "block_envs": 256}
+    compiled = certify_pairs(policy, gains, plan, compile=True, **kw)
+    eager = certify_pairs(policy, gains, plan, **kw)
     def decisions(out):
         return [(p["decision"], p["failure_count"], p["episodes"]) for p in out["pairs"]]
 

@@ -12,8 +12,8 @@ from cascade_rl.config.checks import fail as _fail
 from cascade_rl.config.common import EvalConfig, LoggerConfig, check_device
 from cascade_rl.config.memory import check_grid_memory
 
-__all__ = ["ConfidenceConfig", "EvaluationCommandConfig", "TransferConfig", "SweepConfig",
-           "CertifyConfig"]
+__all__ = ["ConfidenceConfig", "ShardConfig", "EvaluationCommandConfig", "TransferConfig",
+           "SweepConfig", "CertifyConfig"]
 
 _range, _choice = check_range, check_choice
 
@@ -55,6 +55,21 @@ class ConfidenceConfig:
                   f"< 1 with {p}.rounds={self.rounds} (the earlier looks need some error)")
 
 
+@dataclass
+class ShardConfig:
+    """This job's share of the grid: shard ``index`` of ``count`` (contiguous, balanced pairs;
+    :func:`~cascade_rl.evaluation.certification.shard_pairs`), certified under the plan made
+    for the whole grid, so the jobs' ``sweep.json`` join into the whole sweep's
+    (``python -m cascade_rl.report MULTIRUN_DIR``; ``docs/certify.md``, "Sharded")."""
+
+    index: int = 0
+    count: int = 1
+
+    def check(self, p: str) -> None:
+        _int_range(f"{p}.count", self.count, 1, 10**6)
+        _int_range(f"{p}.index", self.index, 0, self.count - 1)
+
+
 def _int_range(key: str, value, lo: int, hi: int) -> None:
     if isinstance(value, bool) or not isinstance(value, int):
         _fail(key, value, f"an integer in [{lo}, {hi}]")
@@ -79,6 +94,13 @@ class EvaluationCommandConfig:
     output: str = "result.json"
     device: str = "cpu"
     threads: int = 1
+    #: worker processes of the rollouts (0: one per core); the results do not depend on it
+    workers: int = 0
+    #: envs per block of the certificate's episodes
+    block_envs: int = 4096
+    #: continue the certificate from the run dir's finished rounds (same plan only)
+    resume: bool = False
+    shard: ShardConfig = field(default_factory=ShardConfig)
     #: compile the env step with ``torch.compile(fullgraph=True)`` (every rollout); results
     #: equal to eager within float32 rounding, not bit for bit (docs/performance.md)
     compile: bool = False
@@ -87,6 +109,8 @@ class EvaluationCommandConfig:
         _range("delta", self.delta, 0, 1, lo_open=True, hi_open=True)
         _range("lyapunov_margin", self.lyapunov_margin, 0, 1, lo_open=True)
         _range("threads", self.threads, 1, 1024)
+        _int_range("workers", self.workers, 0, 1024)
+        _int_range("block_envs", self.block_envs, 1, 2**24)
         check_device(self.device)
         try:  # refused before any work, not after the initial states and the reduced rollout
             check_grid_memory(self.eval.num_initial_states, self.env.max_steps)
@@ -100,6 +124,10 @@ class TransferConfig(EvaluationCommandConfig):
     """``python -m cascade_rl.transfer``: one gain pair (``inner_loop``'s) on the closed loop."""
 
     output: str = "transfer.json"
+
+    def check(self, p: str = "") -> None:
+        _one_shard(self)
+        super().check(p)
 
 
 @dataclass
@@ -126,4 +154,11 @@ class CertifyConfig(EvaluationCommandConfig):
 
     def check(self, p: str = "") -> None:
         _range("target_delta", self.target_delta, 0, 1, lo_open=True, hi_open=True)
+        _one_shard(self)
         super().check(p)
+
+
+def _one_shard(cfg) -> None:
+    if cfg.shard.count != 1:
+        _fail("shard.count", cfg.shard.count, "1 for this command (the sweep shards its grid: "
+              "python -m cascade_rl.sweep shard.count=...)")

@@ -124,7 +124,11 @@ DESCRIPTIONS: dict[str, str] = {
                "float32 rounding, not bit for bit; a few seconds of compile per env shape, so it "
                "pays only for long runs (docs/performance.md)",
     "checkpoint_every": "write `checkpoint.pt` every this many iterations (and at the end)",
-    "resume": "continue from `checkpoint.pt` in the run dir",
+    "resume": "train: continue from `checkpoint.pt` in the run dir; sweep/certify: continue the certificate after the run dir's last finished round (`certificate_state.json`; a changed plan is refused)",
+    "workers": "worker processes of the rollouts, one torch thread each (0: one per core); the results do not depend on it",
+    "block_envs": "envs per block of the certificate's episodes (blocks cut across pairs; the counts do not depend on it)",
+    "shard.index": "this job's shard of the grid's pairs (0-based), certified under the whole grid's plan",
+    "shard.count": "shards the grid is split into (one job each, e.g. a Hydra multirun `shard.index=0,1 shard.count=2`; `report` joins them)",
     "resume_allow_changes": "let `resume=true` continue a checkpoint made with another config (seed, env, ...); otherwise that is refused, naming the changed keys",
     "checkpoint": "continue from this checkpoint file instead",
     "output": "file written in the run dir (policy, `transfer.json`, `sweep.json` or `certify.json`)",

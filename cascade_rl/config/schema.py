@@ -31,6 +31,7 @@ from cascade_rl.config.evaluation_commands import (
     CertifyConfig,
     ConfidenceConfig,
     EvaluationCommandConfig,
+    ShardConfig,
     SweepConfig,
     TransferConfig,
 )
@@ -49,6 +50,7 @@ __all__ = [
     "ExplorationConfig", "LoggerConfig",
     "EvalConfig", "TrainConfig", "TransferConfig", "SweepConfig", "ConstraintConfig",
     "SafetyConfig", "CertifyConfig", "EvaluationCommandConfig", "ConfidenceConfig",
+    "ShardConfig",
     "CONSTRAINT_KINDS",
     "NO_NOISE_CERTIFICATE",
 ]

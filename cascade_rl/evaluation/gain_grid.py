@@ -56,6 +56,58 @@ __all__ = [
 ]
 
 
+def _chunks(g: int, n: int, max_envs: int, workers: int, noisy: bool) -> list[list[int]]:
+    """The pairs of each batch: chunks of at most ``max(1, max_envs // n)`` pairs; chunk ``c``
+    seeds its envs with ``seed + c``. With process noise the chunks are that size (their draws
+    depend on the chunk, so they must not depend on ``workers``); without, a pair's figures do
+    not depend on its chunk and the chunks are balanced over the workers (their count a
+    multiple of ``workers``; one worker keeps the first layout).
+
+    Examples:
+        >>> [len(c) for c in _chunks(99, 1000, 2**15, 2, noisy=False)]
+        [24, 25, 25, 25]
+        >>> [len(c) for c in _chunks(99, 1000, 2**15, 2, noisy=True)]
+        [32, 32, 32, 3]
+    """
+    per = max(1, max_envs // n)
+    k = -(-g // per)
+    balanced = not noisy and workers > 1
+    if balanced:
+        k = min(g, -(-k // workers) * workers)
+    bounds = [g * i // k if balanced else min(g, i * per) for i in range(k + 1)]
+    return [list(range(a, b)) for a, b in zip(bounds, bounds[1:]) if b > a]
+
+
+def _grid_chunk(task: tuple) -> list[dict]:
+    """The rows of one chunk of pairs ``[g, N]`` (a module-level function: the worker pool
+    pickles it). A chunk that goes non-finite is split in halves down to single pairs."""
+    (policy, sub, initial_states, env, inner_loop, delta, margin, seed, device, compile,
+     coupling) = task
+    plant = get_plant(env.plant)
+    n, d = initial_states.shape
+    g = len(next(iter(sub.values())))
+    kw = {"env": env, "inner_loop": inner_loop, "delta": delta, "margin": margin,
+          "plant": plant}
+    cl = plant.make_closed_loop_env(env, inner_loop, (g, n),
+                                    {k: v[:, None].expand(g, n) for k, v in sub.items()},
+                                    seed=seed, device=device)
+    monitor = CouplingMonitor(lambda td: plant.transition_gap(td, env),
+                              float(env.noise_std)) if float(env.noise_std) > 0 else None
+    try:
+        records = rollout_records(cl, policy, initial_states.to(cl.device).expand(g, n, d),
+                                  plant=plant, steps=env.max_steps, gains=sub,
+                                  compile=compile, step_hook=monitor)
+    except ValueError as err:
+        if "non-finite" not in str(err):
+            raise
+        if g > 1:  # find the offending pairs: halves, down to single pairs
+            half = g // 2
+            return (_grid_chunk((policy, {k: v[:half] for k, v in sub.items()}, *task[2:])) +
+                    _grid_chunk((policy, {k: v[half:] for k, v in sub.items()}, *task[2:])))
+        return [_diverged_dict({k: float(v[0]) for k, v in sub.items()}, **kw)]
+    return _pair_dicts(sub, records, **kw, monitor=monitor, coupling=coupling)
+
+
 def evaluate_reduced(policy, initial_states: torch.Tensor, *, env: EnvConfig, seed: int = 2024,
                      device: str | torch.device = "cpu", compile: bool = False) -> dict:
     """The policy on the reduced model from ``initial_states`` ``[N, obs_dim]`` (true cost,
@@ -93,6 +145,7 @@ def evaluate_gain_grid(
     target_failure: float = 0.01,
     compile: bool = False,
     certify_confidence: float | None = None,
+    pool=None,
 ) -> list[dict]:
     """Transfer figures and Theorem-1 terms of ``G`` gain pairs, run as batches ``[g, N]``.
 
@@ -129,6 +182,8 @@ def evaluate_gain_grid(
         certify_confidence (float, optional): the per-pair level of ``failure_upper`` (the
             jobs pass the Bonferroni level ``1 - (1 - level) / m`` for a joint region).
         compile (bool): compile the env step (:func:`rollout_records`). Defaults to ``False``.
+        pool (WorkerPool, optional): runs the chunks on its workers
+            (:class:`~cascade_rl.evaluation.parallel.WorkerPool`); the rows are the same.
 
     Returns:
         ``G`` dicts (keys :func:`pair_keys`), in the order of the gains. A pair whose closed
@@ -165,36 +220,17 @@ def evaluate_gain_grid(
     reduced = evaluate_reduced(policy, initial_states, env=env, seed=seed, device=device,
                                compile=compile)
     delta_bound = max(float(delta), reduced["reduced_failure_probability"])
-    kw = {"env": env, "inner_loop": inner_loop, "delta": delta_bound, "margin": lyapunov_margin,
-          "plant": plant}
     coupling = {"reduced_failures": round(reduced["reduced_failure_probability"] * n),
                 "n_reduced": n, "confidence": confidence}
     noisy = float(env.noise_std) > 0
-
-    def run(idx: list[int], seed: int) -> list[dict]:
-        g = len(idx)
-        sub = {k: v[idx] for k, v in values.items()}
-        cl = plant.make_closed_loop_env(env, inner_loop, (g, n),
-                                        {k: v[:, None].expand(g, n) for k, v in sub.items()},
-                                        seed=seed, device=device)
-        monitor = CouplingMonitor(lambda td: plant.transition_gap(td, env),
-                                  float(env.noise_std)) if noisy else None
-        try:
-            records = rollout_records(cl, policy, initial_states.to(cl.device).expand(g, n, d),
-                                      plant=plant, steps=env.max_steps, gains=sub,
-                                      compile=compile, step_hook=monitor)
-        except ValueError as err:
-            if "non-finite" not in str(err):
-                raise
-            if g > 1:  # find the offending pairs: halves, down to single pairs
-                return run(idx[: g // 2], seed) + run(idx[g // 2:], seed)
-            return [_diverged_dict({k: float(v[0]) for k, v in sub.items()}, **kw)]
-        return _pair_dicts(sub, records, **kw, monitor=monitor, coupling=coupling)
-
-    per_chunk = max(1, int(max_envs) // n)
+    chunks = _chunks(len(labels), n, int(max_envs), 1 if pool is None else pool.workers, noisy)
+    tasks = [(policy, {k: v[idx] for k, v in values.items()}, initial_states, env, inner_loop,
+              delta_bound, lyapunov_margin, seed + c, device, compile, coupling)
+             for c, idx in enumerate(chunks)]
     rows = []
-    for c, start in enumerate(range(0, len(labels), per_chunk)):
-        rows += run(list(range(start, min(start + per_chunk, len(labels)))), seed + c)
+    for chunk_rows in (pool.map(_grid_chunk, tasks) if pool is not None
+                       else map(_grid_chunk, tasks)):
+        rows += chunk_rows
     rows = _with_confidence(rows, n, confidence if certify_confidence is None
                             else certify_confidence, target_failure, names)
     return [{**row, **label, **reduced} for row, label in zip(rows, labels)]

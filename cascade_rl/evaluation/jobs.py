@@ -14,9 +14,10 @@ from pathlib import Path
 import torch
 
 from cascade_rl.config.schema import CertifyConfig, SweepConfig, TransferConfig
-from cascade_rl.evaluation.adaptive import certify_adaptively
+from cascade_rl.evaluation.certification import RoundState, certify_pairs, make_plan, shard_pairs
 from cascade_rl.evaluation.certify_csv import format_certify_csv
 from cascade_rl.evaluation.gain_grid import evaluate_gain_grid, run_settings, split_reduced
+from cascade_rl.evaluation.parallel import WorkerPool
 from cascade_rl.evaluation.rollout import evaluation_initial_states
 from cascade_rl.io import atomic_write_json, atomic_write_text
 from cascade_rl.plants import get_plant
@@ -28,10 +29,10 @@ from cascade_rl.safety.certify import (
     summary_message,
 )
 from cascade_rl.safety.confidence import CORRECTION, pair_level
-from cascade_rl.safety.sequential import plan_rounds
 
-__all__ = ["transfer", "sweep", "certify", "reduced_block", "grid_pairs",
-           "certificate_settings", "certificate_kwargs"]
+__all__ = ["transfer", "sweep", "certify", "reduced_block", "grid_pairs", "grid_of",
+           "certificate_settings", "certificate_kwargs", "plan_key", "round_state", "preflight",
+           "STATE_FILE"]
 
 
 def grid_pairs(grid: dict[str, list[float]]) -> dict[str, list[float]]:
@@ -64,29 +65,102 @@ def certificate_kwargs(conf, num_pairs: int) -> dict:
             "certify_confidence": pair_level(conf.level, max(num_pairs, 1), conf.region)}
 
 
-def _evaluate(cfg, policy, gains: dict[str, list[float]]) -> tuple[list[dict], dict, float]:
+def _evaluate(cfg, policy, gains: dict[str, list[float]],
+              run_dir: str | Path | None = None) -> tuple[list[dict], dict, float]:
+    """The pipeline of every evaluation command (``docs/certify.md``): the plan for the whole
+    grid, the figures of this job's pairs (its shard's) on the N evaluation episodes, and the
+    certificate: the fixed design's one look from those episodes, the adaptive design's rounds
+    (:func:`~cascade_rl.evaluation.certification.certify_pairs`), on one worker pool."""
     torch.set_num_threads(cfg.threads)
     plant = get_plant(cfg.env.plant)
     ics = evaluation_initial_states(plant, cfg.eval.num_initial_states, cfg.eval.seed)
     conf = cfg.confidence
     num_pairs = len(next(iter(gains.values()))) if gains else 0
+    mine = shard_pairs(num_pairs, cfg.shard.index, cfg.shard.count) if num_pairs else []
+    state = round_state(cfg, gains, run_dir)
     t0 = time.perf_counter()
-    rows = evaluate_gain_grid(
-        policy, gains, ics, env=cfg.env, inner_loop=cfg.inner_loop, delta=cfg.delta,
-        lyapunov_margin=cfg.lyapunov_margin, seed=cfg.eval.seed, device=cfg.device,
-        compile=cfg.compile, **certificate_kwargs(conf, num_pairs),
-    )
+    with WorkerPool(cfg.workers) as pool:
+        rows = evaluate_gain_grid(
+            policy, {k: [v[i] for i in mine] for k, v in gains.items()}, ics, env=cfg.env,
+            inner_loop=cfg.inner_loop, delta=cfg.delta, lyapunov_margin=cfg.lyapunov_margin,
+            seed=cfg.eval.seed, device=cfg.device, compile=cfg.compile, pool=pool,
+            **certificate_kwargs(conf, num_pairs),
+        )
+        settings = run_settings(
+            cfg.policy, env=cfg.env, inner_loop=cfg.inner_loop,
+            num_initial_states=cfg.eval.num_initial_states, seed=cfg.eval.seed,
+            delta=cfg.delta, lyapunov_margin=cfg.lyapunov_margin, device=cfg.device,
+            threads=cfg.threads,
+        )
+        settings.update(certificate_settings(conf, max(num_pairs, 1)))
+        settings["workers"] = pool.workers
+        if cfg.shard.count > 1:
+            settings["shard"] = {"index": cfg.shard.index, "count": cfg.shard.count,
+                                 "pairs": list(mine)}
+        if conf.design == "adaptive" and rows:
+            rows, settings["certificate"] = _adaptive(cfg, policy, gains, rows, mine, state,
+                                                      pool)
     wall = time.perf_counter() - t0
-    settings = run_settings(
-        cfg.policy, env=cfg.env, inner_loop=cfg.inner_loop,
-        num_initial_states=cfg.eval.num_initial_states, seed=cfg.eval.seed, delta=cfg.delta,
-        lyapunov_margin=cfg.lyapunov_margin, device=cfg.device, threads=cfg.threads,
-    )
-    settings.update(certificate_settings(conf, max(num_pairs, 1)))
-    if conf.design == "adaptive" and rows:
-        rows, settings["certificate"] = _adaptive(cfg, policy, gains, rows)
-        wall = time.perf_counter() - t0
     return rows, settings, wall
+
+
+def plan_key(cfg, gains: dict[str, list[float]]) -> dict:
+    """What a certification's finished rounds depend on, and a resume must match: the
+    statement (target, level, region), the plan (design, rounds, sizes, error spending), the
+    grid, the seed, the policy file's SHA-256, the plant's env and inner-loop configs (its
+    own gains aside: the grid's are used), the compiled step and the shard."""
+    from dataclasses import asdict
+
+    conf = cfg.confidence
+    plan = make_plan(conf, max(len(next(iter(gains.values()))), 1), cfg.eval.num_initial_states)
+    names = set(get_plant(cfg.env.plant).gain_names)
+    return {"target_failure": float(conf.target_failure), "level": float(conf.level),
+            "region": conf.region, "design": conf.design, "rounds": int(conf.rounds),
+            "first_round": int(conf.first_round), "final_share": float(conf.final_share),
+            "sizes": list(plan.sizes), "alphas": list(plan.alphas),
+            "grid": {k: [float(x) for x in v] for k, v in gains.items()},
+            "seed": int(cfg.eval.seed),
+            "policy": _policy_sha256(cfg.policy),
+            "env": asdict(cfg.env),
+            "inner_loop": {k: v for k, v in asdict(cfg.inner_loop).items() if k not in names},
+            "compile": bool(cfg.compile), "shard": [cfg.shard.index, cfg.shard.count]}
+
+
+def _policy_sha256(path) -> str:
+    from cascade_rl.evaluation.grid_output import _sha256
+
+    return _sha256(Path(path).resolve())
+
+
+#: The adaptive certificate's finished rounds, in the run dir (:class:`RoundState`).
+STATE_FILE = "certificate_state.json"
+
+
+def round_state(cfg, gains: dict[str, list[float]], run_dir) -> RoundState | None:
+    """The run dir's :class:`~cascade_rl.evaluation.certification.RoundState` of an adaptive
+    certificate (``None`` for the fixed design or without a run dir); with ``resume=true`` a
+    saved state of another plan is refused here, before any work (``ValueError``, one
+    line)."""
+    if cfg.confidence.design != "adaptive" or run_dir is None or not gains:
+        return None
+    state = RoundState(Path(run_dir) / STATE_FILE, plan_key(cfg, gains), resume=cfg.resume)
+    state.load()
+    return state
+
+
+def grid_of(cfg) -> dict[str, list[float]]:
+    """The pairs a ``sweep`` (``grid``) or ``certify`` (``gains``, else the inner loop's pair)
+    config evaluates, as paired lists."""
+    if hasattr(cfg, "report"):
+        return grid_pairs(cfg.grid)
+    plant = get_plant(cfg.env.plant)
+    return grid_pairs(cfg.gains or {k: [v] for k, v in plant.gain_values(cfg.inner_loop).items()})
+
+
+def preflight(cfg, run_dir) -> None:
+    """What a ``sweep``/``certify`` run checks before any work besides its config: a resume's
+    saved plan (:func:`round_state`)."""
+    round_state(cfg, grid_of(cfg), run_dir)
 
 
 def certificate_settings(conf, num_pairs: int) -> dict:
@@ -109,15 +183,16 @@ def certificate_settings(conf, num_pairs: int) -> dict:
             "design": conf.design}
 
 
-def _adaptive(cfg, policy, gains: dict[str, list[float]], rows: list[dict]):
-    """The certificate columns of ``rows`` from the adaptive rounds
-    (:func:`~cascade_rl.evaluation.adaptive.certify_adaptively`) and its summary."""
+def _adaptive(cfg, policy, gains: dict[str, list[float]], rows: list[dict], mine: list[int],
+              state, pool):
+    """The certificate columns of ``rows`` (this job's pairs ``mine``) from the adaptive rounds
+    (:func:`~cascade_rl.evaluation.certification.certify_pairs`) and its summary."""
     conf = cfg.confidence
-    plan = plan_rounds(conf.target_failure, conf.level, len(rows), region=conf.region,
-                       rounds=conf.rounds, first=conf.first_round, final_share=conf.final_share)
-    res = certify_adaptively(policy, gains, plan, env=cfg.env, inner_loop=cfg.inner_loop,
-                             seed=cfg.eval.seed, device=cfg.device, compile=cfg.compile,
-                             log=print)
+    plan = make_plan(conf, len(next(iter(gains.values()))), cfg.eval.num_initial_states)
+    res = certify_pairs(policy, gains, plan, env=cfg.env, inner_loop=cfg.inner_loop,
+                        seed=cfg.eval.seed, device=cfg.device, compile=cfg.compile,
+                        block_envs=cfg.block_envs, pairs=mine, state=state, pool=pool,
+                        log=print)
     out = []
     for row, pair in zip(rows, res["pairs"]):
         out.append({**row, "failure_count": pair["failure_count"],
@@ -127,7 +202,8 @@ def _adaptive(cfg, policy, gains: dict[str, list[float]], rows: list[dict]):
                     "certificate_episodes": pair["episodes"]})
     summary = {"sizes": list(plan.sizes), "alphas": list(plan.alphas),
                "rounds": res["rounds"], "episodes": res["episodes"],
-               "wall_time_s": res["wall_time_s"],
+               "wall_time_s": res["wall_time_s"], "resumed_rounds": res["resumed_rounds"],
+               "block_envs": int(cfg.block_envs),
                "decided_round": [p["decided_round"] for p in res["pairs"]]}
     return out, summary
 
@@ -153,7 +229,7 @@ def sweep(cfg: SweepConfig, run_dir: str | Path, policy) -> dict:
     Returns:
         ``{"settings", "reduced", "grid"}`` (``docs/sweep.md``).
     """
-    rows, settings, wall = _evaluate(cfg, policy, grid_pairs(cfg.grid))
+    rows, settings, wall = _evaluate(cfg, policy, grid_pairs(cfg.grid), run_dir)
     rows, reduced = split_reduced(rows)
     settings.update({**{k: [float(v) for v in vals] for k, vals in cfg.grid.items()},
                      "num_pairs": len(rows), "wall_time_s": round(wall, 4)})
@@ -173,7 +249,7 @@ def certify(cfg: CertifyConfig, run_dir: str | Path, policy) -> dict:
     names = tuple(plant.gain_names)
     grid = cfg.gains or {k: [v] for k, v in plant.gain_values(cfg.inner_loop).items()}
     pairs = grid_pairs(grid)
-    rows, settings, wall = _evaluate(cfg, policy, pairs)
+    rows, settings, wall = _evaluate(cfg, policy, pairs, run_dir)
     res = certify_rows(rows, cfg.target_delta, l_unit=l_unit(plant, cfg.env), gain_names=names)
     messages = [pair_message(p, cfg.target_delta, r, names) for p in res["pairs"] for r in ROUTES]
     messages.append(summary_message(res["summary"], cfg.target_delta, names))

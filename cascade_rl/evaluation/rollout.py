@@ -21,7 +21,8 @@ from cascade_rl.plants import CascadePlant
 from cascade_rl.policy.file import DeterministicPolicy
 from cascade_rl.policy.network import TensorActor, actor_parts
 
-__all__ = ["evaluation_initial_states", "rollout_records", "episode_figures", "is_trained"]
+__all__ = ["evaluation_initial_states", "rollout_records", "failed_episodes",
+           "deterministic_action", "episode_figures", "is_trained"]
 
 
 def evaluation_initial_states(plant: CascadePlant, n: int = 100, seed: int = 2024) -> torch.Tensor:
@@ -113,6 +114,70 @@ def rollout_records(env: EnvBase, policy, initial_states: torch.Tensor, *,
     return out
 
 
+@torch.inference_mode()
+def failed_episodes(env: EnvBase, policy, initial_states: torch.Tensor, *,
+                    steps: int | None = None, compile: bool = False) -> torch.Tensor:
+    """Which episodes of a deterministic rollout fail (any post-step cost): the certificate's
+    input and nothing else — no per-step record, one running cost sum.
+
+    The same episodes as :func:`rollout_records` (the env's :class:`~cascade_rl.envs.TensorStep`,
+    the policy's deterministic action on tensors, :func:`deterministic_action`) and the same
+    flags as ``episode_figures(rollout_records(...))["failed"]`` bit for bit in eager mode (the
+    cost is an indicator, so the running sum is exact). The finite checks are deferred as in
+    :func:`rollout_records`: a non-finite step reruns the rollout checked and raises its
+    ``ValueError`` (``... at step t``).
+
+    Args:
+        env (EnvBase): an env with a tensor step, batch ``initial_states.shape[:-1]``.
+        policy: a :func:`~cascade_rl.policy.network.make_actor` policy (or a policy file's).
+        initial_states (Tensor): ``[*B, obs_dim]`` outer states.
+
+    Keyword Args:
+        steps (int, optional): defaults to the env's horizon.
+        compile (bool): step through the compiled env step.
+
+    Returns:
+        ``[*B]`` bool on the env's device.
+
+    Raises:
+        ValueError: the env has no tensor step or the policy no tensor path (this path never
+            falls back to the slow one silently), or the rollout went non-finite.
+    """
+    if initial_states.shape[:-1] != env.batch_size:
+        raise ValueError(f"initial_states batch {tuple(initial_states.shape[:-1])} != env batch "
+                         f"{tuple(env.batch_size)}")
+    stepper = tensor_step(env, compile=compile)
+    act = deterministic_action(policy)
+    if stepper is None or act is None:
+        raise ValueError("failed_episodes needs an env with a TensorStep and a make_actor "
+                         f"policy, got {type(env).__name__} and {type(policy).__name__}")
+    steps = steps or getattr(env, "max_steps", None) or env.base_env.max_steps
+    td = env.reset(TensorDict({OUTER_STATE: initial_states.to(env.device)}, env.batch_size))
+    rng = stepper.base.rng.get_state()
+    carry0, obs0 = stepper.carry(td), td.get("observation")
+
+    def run(checked: bool):
+        carry, obs = carry0, obs0
+        total = torch.zeros(env.batch_size, dtype=obs0.dtype, device=env.device)
+        bad = torch.zeros((), dtype=torch.bool, device=env.device)
+        for t in range(steps):
+            action = stepper.checked_action(act(obs))
+            new, out, flag = stepper(carry, action)
+            if checked:
+                stepper.check_step(carry, action, new, out, t)
+            else:
+                bad |= flag
+            total += out["cost"][..., 0]
+            carry, obs = new, out["observation"]
+        return total >= 1, bad
+
+    failed, bad = run(False)
+    if bool(bad):  # the one host sync of the checks: rerun, checking every step
+        stepper.base.rng.set_state(rng)
+        failed, _ = run(True)  # raises, or the flag was a finite sum that overflowed
+    return failed
+
+
 def _record(record: dict, shape, t: int, values) -> None:
     """Writes step ``t``'s values into the preallocated time-major ``[T, *B]`` records (one
     contiguous row per step; a column of ``[*B, T]`` would touch a cache line per env),
@@ -123,18 +188,67 @@ def _record(record: dict, shape, t: int, values) -> None:
         record[k][t].copy_(v)
 
 
-def _deterministic_action(policy):
+def deterministic_action(policy):
     """``obs -> action`` of a :func:`~cascade_rl.policy.network.make_actor` policy (or a policy
-    file's :class:`~cascade_rl.policy.file.DeterministicPolicy` of one) under
+    file's :class:`~cascade_rl.policy.file.DeterministicPolicy` of one, or one loaded by
+    :func:`~cascade_rl.policy.file.load_eval_policy` without its log-prob) under
     ``ExplorationType.DETERMINISTIC`` on tensors — its network, then its distribution's
     deterministic sample, the value the module writes to ``"action"`` bit for bit, without the
-    TensorDict plumbing and the log-prob it also computes — or ``None`` for another policy."""
+    TensorDict plumbing and the log-prob it also computes — or ``None`` for another policy
+    (which then runs as a module: :func:`rollout_records` falls back to it, while
+    :func:`failed_episodes` refuses it)."""
     if isinstance(policy, DeterministicPolicy):  # a policy file's module: the actor it wraps
         policy = policy.actor
     if actor_parts(policy) is None:
         return None
     actor = TensorActor(policy)
-    return lambda obs: actor(obs)[2].deterministic_sample
+    net = actor.net
+    lean = _lean_network(net)
+    if lean is None:
+        return lambda obs: actor(obs)[2].deterministic_sample
+    state = {}
+
+    def act(obs: torch.Tensor) -> torch.Tensor:
+        if "dist" not in state:  # the distribution (its box) once, from the module's own call
+            state["dist"] = actor(obs)[2]
+        return state["dist"]._squash(lean(obs))
+
+    return act
+
+
+def _lean_network(net):
+    """``obs -> loc`` of a :func:`~cascade_rl.policy.network.make_actor` network
+    (``Sequential(ObservationScaler, MLP of Linear/Tanh, GaussianHead)``) with the hidden
+    activations in place and without the head's scale (a deterministic action does not read
+    it): the module's values bit for bit (the same kernels on the same inputs), or ``None``
+    for another layout."""
+    from torch import nn
+
+    from cascade_rl.policy.network import GaussianHead, ObservationScaler
+
+    if not isinstance(net, nn.Sequential) or len(net) != 3:
+        return None
+    scaler, mlp, head = net
+    if not isinstance(scaler, ObservationScaler) or not isinstance(head, GaussianHead):
+        return None
+    layers = list(mlp)
+    if not layers or any(not isinstance(m, nn.Linear) for m in layers[0::2]) or \
+            any(not isinstance(m, nn.Tanh) for m in layers[1::2]) or len(layers) % 2 != 1:
+        return None
+    weights = [(m.weight, m.bias) for m in layers[0::2]]
+    loc, scale = scaler.loc, scaler.scale
+    f = torch.nn.functional.linear
+
+    def forward(obs: torch.Tensor) -> torch.Tensor:
+        x = (obs - loc) / scale
+        for w, b in weights[:-1]:
+            x = f(x, w, b).tanh_()
+        return f(x, *weights[-1])
+
+    return forward
+
+
+_deterministic_action = deterministic_action
 
 
 def _fast_records(stepper: TensorStep, env: EnvBase, policy, td, steps: int,

@@ -155,7 +155,9 @@ def actor_parts(actor) -> tuple[nn.Module, ProbabilisticTensorDictModule] | None
     if not isinstance(head, TensorDictModule) or list(head.in_keys) != ["observation"] or \
             list(head.out_keys) != ["loc", "scale"] or list(prob.in_keys) != ["loc", "scale"]:
         return None
-    if list(prob.out_keys) != ["action", "action_log_prob"] or prob.num_samples is not None:
+    # with or without the log-prob (``load_eval_policy`` switches it off: its action is the same)
+    if list(prob.out_keys) not in (["action", "action_log_prob"], ["action"]) or \
+            prob.num_samples is not None:
         return None
     return head.module, prob
 
