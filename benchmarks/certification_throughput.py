@@ -210,8 +210,8 @@ def main(argv: list[str] | None = None) -> None:
         r = per_cpu_second(policy, cfg, w, c, size, args.blocks, args.steps)
         print(f"| {size} | {r['library']:.3g} | {r['plain']:.3g} | **{r['ratio']:.2f}** | "
               f"{r['agree']} / {r['episodes']} |", flush=True)
-    print(f"\n| envs per block | workers | library wall (s) | plain wall (s) | library "
-          f"env-steps / s | plain env-steps / s | library / plain |")
+    print("\n| envs per block | workers | library wall (s) | plain wall (s) | library "
+          "env-steps / s | plain env-steps / s | library / plain |")
     print("| ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
     for size in args.sizes:
         r = wall_all_cores(policy, cfg, w, c, size, max(args.blocks, 2 * workers), args.steps,
