@@ -217,7 +217,12 @@ def _check_mismatch(plant: CascadePlant, obj) -> None:
     from cascade_rl.plants.mismatch import resolve_mismatch
 
     if getattr(obj, "mismatch", None) is not None:
-        resolve_mismatch(plant, obj.env, obj.mismatch, "mismatch")
+        dist = resolve_mismatch(plant, obj.env, obj.mismatch, "mismatch")
+        if isinstance(obj, CertifyConfig) and not dist.nominal:
+            fail("mismatch", obj.mismatch.name,
+                 "none for certify: its Theorem-1 terms and delta_R assume the nominal plant "
+                 "and inner loop (the Monte-Carlo certificate under a mismatch: "
+                 f"python -m cascade_rl.sweep mismatch={obj.mismatch.name})")
     for i, level in enumerate(getattr(obj, "levels", None) or ()):
         resolve_mismatch(plant, obj.env, level, f"levels[{i}]")
     dr = getattr(obj, "domain_randomisation", None)

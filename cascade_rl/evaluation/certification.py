@@ -48,6 +48,7 @@ from cascade_rl.evaluation.parallel import WorkerPool
 from cascade_rl.evaluation.rollout import failed_episodes
 from cascade_rl.io import atomic_write_json
 from cascade_rl.plants import EnvConfig, InnerLoopConfig, get_plant
+from cascade_rl.plants.mismatch import draw_deployment, take_deployment
 from cascade_rl.safety.sequential import (
     DECISIONS,
     RoundPlan,
@@ -155,20 +156,32 @@ def round_generator(seed: int, look: int, stream: str = "initial_states") -> tor
 @dataclass(frozen=True)
 class RoundDraws:
     """What round ``r`` draws for its ``n`` episodes, once for every pair: the outer initial
-    states ``[n, obs_dim]`` (the evaluation distribution). A draw of the deployed plant per
-    episode joins it here (issue 27), indexed by episode as the initial states are."""
+    states ``[n, obs_dim]`` (the evaluation distribution) and, under a declared mismatch, the
+    deployed plant of each episode (a :class:`~cascade_rl.plants.deployment.Deployment` with
+    ``[n]`` tensors, ``None``: the nominal plant), indexed by episode as the initial states
+    are."""
 
     initial_states: torch.Tensor
+    deployment: object = None
 
     def take(self, episodes: torch.Tensor) -> RoundDraws:
         """The draws of the given episodes (a block's)."""
-        return RoundDraws(self.initial_states[episodes])
+        return RoundDraws(self.initial_states[episodes],
+                          take_deployment(self.deployment, episodes))
 
 
-def round_draws(plant, n: int, seed: int, look: int) -> RoundDraws:
-    """Round ``look``'s ``n`` fresh episodes (:func:`round_generator`)."""
-    gen = round_generator(seed, look)
-    return RoundDraws(plant.sample_initial_state((int(n),), gen))
+def round_draws(plant, n: int, seed: int, look: int, *, mismatch=None,
+                env: EnvConfig | None = None) -> RoundDraws:
+    """Round ``look``'s ``n`` fresh episodes (:func:`round_generator`): the initial states
+    and, with a non-nominal ``mismatch`` (a resolved
+    :class:`~cascade_rl.plants.mismatch.MismatchDistribution`), each episode's plant, drawn
+    i.i.d. from the stream ``"deployment"`` (independent of the initial states)."""
+    ics = plant.sample_initial_state((int(n),), round_generator(seed, look))
+    if mismatch is None or mismatch.nominal:
+        return RoundDraws(ics)
+    dep = draw_deployment(plant, mismatch, (int(n),),
+                          round_generator(seed, look, "deployment"), env=env)
+    return RoundDraws(ics, dep)
 
 
 # ---------------------------------------------------------------------------------- blocks
@@ -216,7 +229,11 @@ def _block_seed(seed: int, look: int, index: int) -> int:
 _ENVS: dict = {}  # a process's closed-loop envs, by (plant, env, inner_loop, device, size)
 
 
-def _env(plant, env: EnvConfig, inner_loop: InnerLoopConfig, device, size: int, gains):
+def _env(plant, env: EnvConfig, inner_loop: InnerLoopConfig, device, size: int, gains,
+         deployment=None):
+    if deployment is not None:  # each block its own plants: its own env (not cached)
+        return plant.closed_loop_env(env, inner_loop, (size,), gains, seed=0, device=device,
+                                     deployment=deployment)
     key = (env.plant, repr(env), repr(inner_loop), str(device), int(size))
     if key not in _ENVS:
         if len(_ENVS) > 16:
@@ -250,18 +267,21 @@ def run_block(task: tuple) -> torch.Tensor:
     policy, env, inner_loop, gains, block, draws, device, compile, block_envs = task
     plant = get_plant(env.plant)
     pairs, ics, m = block.pairs, draws.initial_states, block.pairs.numel()
+    dep = draws.deployment
     pad = padded_size(m, block_envs) - m if compile else 0
     if pad > 0:
         gains = {k: torch.cat([v, v[-1:].expand(pad)]) for k, v in gains.items()}
         pairs, ics = torch.cat([pairs, pairs[-1:].expand(pad)]), torch.cat(
             [ics, ics[-1:].expand(pad, ics.shape[-1])])
+        dep = take_deployment(dep, torch.cat([torch.arange(m), torch.full((pad,), m - 1)]))
     return _run(plant, policy, env, inner_loop, gains, pairs, ics, block.seed, device, compile,
-                split=False)[:m]
+                split=False, deployment=dep)[:m]
 
 
-def _run(plant, policy, env, inner_loop, gains, pairs, ics, seed, device, compile, split):
+def _run(plant, policy, env, inner_loop, gains, pairs, ics, seed, device, compile, split,
+         deployment=None):
     m = pairs.numel()
-    cl = _env(plant, env, inner_loop, device, m, gains)
+    cl = _env(plant, env, inner_loop, device, m, gains, deployment)
     cl.base_env.rng.manual_seed(int(seed))
     try:
         return failed_episodes(cl, policy, ics.to(cl.device), steps=env.max_steps,
@@ -276,7 +296,8 @@ def _run(plant, policy, env, inner_loop, gains, pairs, ics, seed, device, compil
     out = torch.empty(m, dtype=torch.bool)
     for part in (lo, ~lo):
         out[part] = _run(plant, policy, env, inner_loop, {k: v[part] for k, v in gains.items()},
-                         pairs[part], ics[part], seed, device, compile, True)
+                         pairs[part], ics[part], seed, device, compile, True,
+                         take_deployment(deployment, part))
     return out
 
 
@@ -341,7 +362,7 @@ def certify_pairs(policy, gains: Mapping[str, Sequence[float]], plan: RoundPlan,
                   device: str | torch.device = "cpu", compile: bool = False,
                   workers: int = 1, block_envs: int = DEFAULT_BLOCK_ENVS,
                   pairs: Sequence[int] | None = None, state: RoundState | None = None,
-                  pool: WorkerPool | None = None, log=None) -> dict:
+                  pool: WorkerPool | None = None, log=None, mismatch=None) -> dict:
     """The certification of ``plan`` (for the whole grid ``gains``: name -> ``[m]``) on the
     pairs ``pairs`` (default: all; a shard's share), in rounds (module docstring).
 
@@ -355,6 +376,8 @@ def certify_pairs(policy, gains: Mapping[str, Sequence[float]], plan: RoundPlan,
             the same plan is resumed after its last finished round.
         pool (WorkerPool, optional): an open pool to use (else one of ``workers``).
         log (callable, optional): called with one line per round (e.g. ``print``).
+        mismatch (MismatchDistribution, optional): each round's episodes run on plants drawn
+            from it with their initial conditions (:func:`round_draws`; ``None``: nominal).
 
     Returns:
         ``{"pairs": [{"pair", gains..., "decision", "failure_count", "episodes",
@@ -389,7 +412,7 @@ def certify_pairs(policy, gains: Mapping[str, Sequence[float]], plan: RoundPlan,
         while not cert.done:
             local, n_new = cert.pending(), cert.round_episodes()
             look = cert.look + 1
-            draws = round_draws(plant, n_new, seed, look)
+            draws = round_draws(plant, n_new, seed, look, mismatch=mismatch, env=env)
             blocks = round_blocks(look, mine[local], n_new, block_envs, seed)
             t0 = time.perf_counter()
             tasks = [(policy, env, inner_loop, {k: v[b.pairs] for k, v in run_values.items()},

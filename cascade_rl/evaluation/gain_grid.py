@@ -47,6 +47,7 @@ from cascade_rl.evaluation.grid_rows import (
 )
 from cascade_rl.evaluation.rollout import rollout_records
 from cascade_rl.plants import EnvConfig, InnerLoopConfig, get_plant
+from cascade_rl.plants.mismatch import expand_deployment
 from cascade_rl.safety.coupling import CouplingMonitor
 
 __all__ = [
@@ -82,15 +83,19 @@ def _grid_chunk(task: tuple) -> list[dict]:
     """The rows of one chunk of pairs ``[g, N]`` (a module-level function: the worker pool
     pickles it). A chunk that goes non-finite is split in halves down to single pairs."""
     (policy, sub, initial_states, env, inner_loop, delta, margin, seed, device, compile,
-     coupling) = task
+     coupling, deployment) = task
     plant = get_plant(env.plant)
     n, d = initial_states.shape
     g = len(next(iter(sub.values())))
     kw = {"env": env, "inner_loop": inner_loop, "delta": delta, "margin": margin,
           "plant": plant}
-    cl = plant.make_closed_loop_env(env, inner_loop, (g, n),
-                                    {k: v[:, None].expand(g, n) for k, v in sub.items()},
-                                    seed=seed, device=device)
+    pair_gains = {k: v[:, None].expand(g, n) for k, v in sub.items()}
+    if deployment is None:
+        cl = plant.make_closed_loop_env(env, inner_loop, (g, n), pair_gains, seed=seed,
+                                        device=device)
+    else:  # episode j's plant at every pair, as its initial condition
+        cl = plant.closed_loop_env(env, inner_loop, (g, n), pair_gains, seed=seed,
+                                   device=device, deployment=expand_deployment(deployment, g))
     monitor = CouplingMonitor(lambda td: plant.transition_gap(td, env),
                               float(env.noise_std)) if float(env.noise_std) > 0 else None
     try:
@@ -146,6 +151,7 @@ def evaluate_gain_grid(
     compile: bool = False,
     certify_confidence: float | None = None,
     pool=None,
+    deployment=None,
 ) -> list[dict]:
     """Transfer figures and Theorem-1 terms of ``G`` gain pairs, run as batches ``[g, N]``.
 
@@ -184,6 +190,10 @@ def evaluate_gain_grid(
         compile (bool): compile the env step (:func:`rollout_records`). Defaults to ``False``.
         pool (WorkerPool, optional): runs the chunks on its workers
             (:class:`~cascade_rl.evaluation.parallel.WorkerPool`); the rows are the same.
+        deployment (Deployment, optional): the deployed plant of each of the ``N`` episodes
+            (tensors ``[N]``: episode ``j`` runs on plant ``j`` at every pair, with initial
+            condition ``j``; :func:`~cascade_rl.plants.mismatch.draw_deployment`); ``None``:
+            the nominal plant. The reduced model stays the nominal one.
 
     Returns:
         ``G`` dicts (keys :func:`pair_keys`), in the order of the gains. A pair whose closed
@@ -225,7 +235,7 @@ def evaluate_gain_grid(
     noisy = float(env.noise_std) > 0
     chunks = _chunks(len(labels), n, int(max_envs), 1 if pool is None else pool.workers, noisy)
     tasks = [(policy, {k: v[idx] for k, v in values.items()}, initial_states, env, inner_loop,
-              delta_bound, lyapunov_margin, seed + c, device, compile, coupling)
+              delta_bound, lyapunov_margin, seed + c, device, compile, coupling, deployment)
              for c, idx in enumerate(chunks)]
     rows = []
     for chunk_rows in (pool.map(_grid_chunk, tasks) if pool is not None

@@ -14,13 +14,20 @@ from pathlib import Path
 import torch
 
 from cascade_rl.config.schema import CertifyConfig, SweepConfig, TransferConfig
-from cascade_rl.evaluation.certification import RoundState, certify_pairs, make_plan, shard_pairs
+from cascade_rl.evaluation.certification import (
+    RoundState,
+    certify_pairs,
+    make_plan,
+    round_generator,
+    shard_pairs,
+)
 from cascade_rl.evaluation.certify_csv import format_certify_csv
 from cascade_rl.evaluation.gain_grid import evaluate_gain_grid, run_settings, split_reduced
 from cascade_rl.evaluation.parallel import WorkerPool
 from cascade_rl.evaluation.rollout import evaluation_initial_states
 from cascade_rl.io import atomic_write_json, atomic_write_text
 from cascade_rl.plants import get_plant
+from cascade_rl.plants.mismatch import draw_deployment, refuse_bounds, resolve_mismatch
 from cascade_rl.safety.certify import (
     ROUTES,
     certify_rows,
@@ -74,6 +81,10 @@ def _evaluate(cfg, policy, gains: dict[str, list[float]],
     torch.set_num_threads(cfg.threads)
     plant = get_plant(cfg.env.plant)
     ics = evaluation_initial_states(plant, cfg.eval.num_initial_states, cfg.eval.seed)
+    mismatch = resolve_mismatch(plant, cfg.env, cfg.mismatch)
+    deployment = None if mismatch.nominal else draw_deployment(  # episode j's plant: look 0
+        plant, mismatch, (cfg.eval.num_initial_states,),
+        round_generator(cfg.eval.seed, 0, "deployment"), env=cfg.env)
     conf = cfg.confidence
     num_pairs = len(next(iter(gains.values()))) if gains else 0
     mine = shard_pairs(num_pairs, cfg.shard.index, cfg.shard.count) if num_pairs else []
@@ -84,7 +95,7 @@ def _evaluate(cfg, policy, gains: dict[str, list[float]],
             policy, {k: [v[i] for i in mine] for k, v in gains.items()}, ics, env=cfg.env,
             inner_loop=cfg.inner_loop, delta=cfg.delta, lyapunov_margin=cfg.lyapunov_margin,
             seed=cfg.eval.seed, device=cfg.device, compile=cfg.compile, pool=pool,
-            **certificate_kwargs(conf, num_pairs),
+            deployment=deployment, **certificate_kwargs(conf, num_pairs),
         )
         settings = run_settings(
             cfg.policy, env=cfg.env, inner_loop=cfg.inner_loop,
@@ -93,14 +104,16 @@ def _evaluate(cfg, policy, gains: dict[str, list[float]],
             threads=cfg.threads,
         )
         settings.update(certificate_settings(conf, max(num_pairs, 1)))
+        settings["mismatch"] = mismatch.as_dict()
         settings["workers"] = pool.workers
         if cfg.shard.count > 1:
             settings["shard"] = {"index": cfg.shard.index, "count": cfg.shard.count,
                                  "pairs": list(mine)}
         if conf.design == "adaptive" and rows:
             rows, settings["certificate"] = _adaptive(cfg, policy, gains, rows, mine, state,
-                                                      pool)
+                                                      pool, mismatch)
     wall = time.perf_counter() - t0
+    rows = refuse_bounds(rows, mismatch)  # Theorem 1 assumes the nominal plant
     return rows, settings, wall
 
 
@@ -123,7 +136,8 @@ def plan_key(cfg, gains: dict[str, list[float]]) -> dict:
             "policy": _policy_sha256(cfg.policy),
             "env": asdict(cfg.env),
             "inner_loop": {k: v for k, v in asdict(cfg.inner_loop).items() if k not in names},
-            "compile": bool(cfg.compile), "shard": [cfg.shard.index, cfg.shard.count]}
+            "compile": bool(cfg.compile), "shard": [cfg.shard.index, cfg.shard.count],
+            "mismatch": asdict(cfg.mismatch)}
 
 
 def _policy_sha256(path) -> str:
@@ -184,7 +198,7 @@ def certificate_settings(conf, num_pairs: int) -> dict:
 
 
 def _adaptive(cfg, policy, gains: dict[str, list[float]], rows: list[dict], mine: list[int],
-              state, pool):
+              state, pool, mismatch=None):
     """The certificate columns of ``rows`` (this job's pairs ``mine``) from the adaptive rounds
     (:func:`~cascade_rl.evaluation.certification.certify_pairs`) and its summary."""
     conf = cfg.confidence
@@ -192,7 +206,7 @@ def _adaptive(cfg, policy, gains: dict[str, list[float]], rows: list[dict], mine
     res = certify_pairs(policy, gains, plan, env=cfg.env, inner_loop=cfg.inner_loop,
                         seed=cfg.eval.seed, device=cfg.device, compile=cfg.compile,
                         block_envs=cfg.block_envs, pairs=mine, state=state, pool=pool,
-                        log=print)
+                        log=print, mismatch=mismatch)
     out = []
     for row, pair in zip(rows, res["pairs"]):
         out.append({**row, "failure_count": pair["failure_count"],

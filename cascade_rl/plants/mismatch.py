@@ -30,7 +30,8 @@ from cascade_rl.config.checks import fail
 from cascade_rl.config.mismatch import MismatchConfig, check_mismatch_shape, scalar_range
 
 __all__ = ["MismatchDistribution", "ParamRange", "ParamSampler", "param_sampler",
-           "resolve_mismatch", "draw_deployment", "take_deployment", "MISMATCH_BOUND_REASON",
+           "resolve_mismatch", "draw_deployment", "take_deployment", "expand_deployment",
+           "MISMATCH_BOUND_REASON",
            "mismatch_bound_reason", "refuse_bounds", "varying_params"]
 
 #: The start of the reason the Theorem-1 routes are refused under a drawn plant.
@@ -303,6 +304,27 @@ def take_deployment(deployment, index: torch.Tensor):
         measurement_noise=_take(deployment.measurement_noise, index))
 
 
+def _expand(value, g: int):
+    if isinstance(value, torch.Tensor) and value.ndim >= 1:
+        return value.unsqueeze(0).expand(g, *value.shape)
+    return value
+
+
+def expand_deployment(deployment, g: int):
+    """A drawn ``deployment`` of ``N`` episodes (leading dimension ``[N]``) for a ``[g, N]``
+    batch: every pair runs episode ``j`` on plant ``j`` (scalars kept)."""
+    if deployment is None:
+        return None
+    params = deployment.params
+    if params is not None:
+        params = dataclasses.replace(params, **{f.name: _expand(getattr(params, f.name), g)
+                                                for f in fields(params)})
+    return dataclasses.replace(
+        deployment, params=params, actuator_lag=_expand(deployment.actuator_lag, g),
+        measurement_delay=_expand(deployment.measurement_delay, g),
+        measurement_noise=_expand(deployment.measurement_noise, g))
+
+
 def mismatch_bound_reason(dist: MismatchDistribution) -> str:
     """Why the analytic (Theorem-1), fitted and coupling bounds are refused under ``dist``.
 
@@ -322,9 +344,16 @@ def mismatch_bound_reason(dist: MismatchDistribution) -> str:
 _ROUTES = ("bound", "bound_fit", "bound_coupling", "bound_tv")
 
 
+#: The terms of a row computed from the nominal model (its error dynamics, its Lipschitz
+#: constant), refused with the bounds under a drawn plant.
+_NOMINAL_TERMS = ("rho", "alpha", "beta", "c_e", "L", "L_P", "e0_P", "bound_tv_point")
+
+
 def refuse_bounds(rows: list[dict], dist: MismatchDistribution) -> list[dict]:
     """``rows`` with every bound route refused (``None``, vacuous, :func:`mismatch_bound_reason`)
-    under a non-nominal ``dist``; unchanged under the nominal one."""
+    and the nominal model's terms (``alpha``, ``beta``, ``c_e``, ``rho``, ``L``, ``L_P``,
+    ``e0_P``) ``None`` under a non-nominal ``dist``; unchanged under the nominal one (the
+    measured columns, ``e0``, ``D``, the fitted ``alpha_fit``/``beta_fit``, stay)."""
     if dist.nominal:
         return rows
     reason = mismatch_bound_reason(dist)
@@ -336,7 +365,8 @@ def refuse_bounds(rows: list[dict], dist: MismatchDistribution) -> list[dict]:
                 row[r] = None
                 row[f"{r}_vacuous"] = True
                 row[f"{r}_reason"] = reason
-        if "bound_tv_point" in row:
-            row["bound_tv_point"] = None
+        for k in _NOMINAL_TERMS:  # the nominal model's terms: not this plant's
+            if k in row:
+                row[k] = None
         out.append(row)
     return out
