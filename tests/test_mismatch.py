@@ -111,3 +111,102 @@ def test_refused_bounds_name_the_mismatch():
     assert "mass, inertia, actuator lag, measurement noise" in out[0]["bound_reason"]
     nominal = resolve_mismatch(Q, s.env, MismatchConfig())
     assert refuse_bounds(rows, nominal) == rows
+
+
+# ------------------------------------------------------------------ the sweep path (issue 27)
+SMALL_GRID = ["grid.omega_n=[2,6]", "grid.zeta=[0.5]", "env.max_steps=40",
+              "eval.num_initial_states=6"]
+
+
+def _sweep_settings(policy, overrides):
+    return compose_settings("sweep", [f"policy={policy}", *SMALL_GRID, *overrides])
+
+
+def test_a_degenerate_distribution_is_the_plant_built_with_its_values(tmp_path):
+    """One fixed mass (1.2 kg) and one fixed lag, through the config, draw_deployment and the
+    sweep path, give the closed loop of the plant built with those values."""
+    from cascade_rl.evaluation import jobs
+    from cascade_rl.evaluation.gain_grid import evaluate_gain_grid
+    from cascade_rl.evaluation.rollout import evaluation_initial_states, rollout_records
+    from cascade_rl.plants.deployment import Deployment
+    from cascade_rl.plants.mismatch import expand_deployment
+    from cascade_rl.plants.quadrotor.physics import QuadrotorParams
+    from cascade_rl.policy.file import load_eval_policy
+    from tests.policy_helpers import save_test_policy
+
+    path = save_test_policy(tmp_path / "p.pt")
+    policy = load_eval_policy(path, "cpu")
+    s = _sweep_settings(path, ["mismatch.name=fixed", "mismatch.actuator_lag=0.03",
+                               "+mismatch.params.mass={low:1.2,high:1.2}"])
+    fixed = Deployment(params=QuadrotorParams(mass=1.2), actuator_lag=0.03)
+    n, gains = 6, {"omega_n": torch.tensor([2.0, 6.0]), "zeta": torch.tensor([0.5, 0.5])}
+    drawn = draw_deployment(Q, s.mismatch, (n,), torch.Generator().manual_seed(0), env=s.env)
+    assert drawn.params.mass.shape == (n,)
+    ics = evaluation_initial_states(Q, n, 2024)
+    records = []
+    for dep in (expand_deployment(drawn, 2), fixed):
+        cl = Q.closed_loop_env(s.env, s.inner_loop, (2, n),
+                               {k: v[:, None].expand(2, n) for k, v in gains.items()},
+                               seed=0, deployment=dep)
+        records.append(rollout_records(cl, policy, ics.expand(2, n, 4), plant=Q, steps=40))
+    for k in records[0]:
+        assert torch.equal(records[0][k], records[1][k]), k
+    # the sweep's rows are those of the plant built with the values
+    doc = jobs.sweep(s, tmp_path / "run", policy)
+    ref = evaluate_gain_grid(policy, {k: v.tolist() for k, v in gains.items()}, ics,
+                             env=s.env, inner_loop=s.inner_loop, deployment=fixed)
+    for row, want in zip(doc["grid"], ref):
+        for k in ("failure_probability", "tracking_error", "final_distance", "return", "e0",
+                  "D"):
+            assert row[k] == want[k], k
+        assert row["bound"] is None and row["bound_reason"].startswith(MISMATCH_BOUND_REASON)
+    assert doc["settings"]["mismatch"]["params"]["mass"]["low"] == pytest.approx(1.2)
+    # and the heavier, lagging plant is not the nominal one
+    nominal = jobs.sweep(_sweep_settings(path, []), tmp_path / "nominal", policy)
+    assert [r["final_distance"] for r in nominal["grid"]] != [
+        r["final_distance"] for r in doc["grid"]]
+    assert nominal["settings"]["mismatch"]["nominal"]
+
+
+def test_the_adaptive_rounds_draw_each_episodes_plant_reproducibly():
+    from cascade_rl.evaluation.certification import round_draws
+
+    s = compose_settings("sweep", ["mismatch=flight"])
+    dist = resolve_mismatch(Q, s.env, s.mismatch)
+    a = round_draws(Q, 50, 7, 2, mismatch=dist, env=s.env)
+    b = round_draws(Q, 50, 7, 2, mismatch=dist, env=s.env)
+    c = round_draws(Q, 50, 7, 3, mismatch=dist, env=s.env)
+    nominal = round_draws(Q, 50, 7, 2)
+    assert torch.equal(a.initial_states, nominal.initial_states)  # the ICs unchanged
+    assert nominal.deployment is None
+    assert torch.equal(a.deployment.params.mass, b.deployment.params.mass)
+    assert not torch.equal(a.deployment.params.mass, c.deployment.params.mass)
+    part = a.take(torch.tensor([4, 1]))
+    assert torch.equal(part.deployment.params.inertia, a.deployment.params.inertia[[4, 1]])
+
+
+def test_certify_refuses_a_mismatch():
+    with pytest.raises(ConfigError, match="^invalid config value mismatch='flight': allowed none"):
+        compose_settings("certify", ["mismatch=flight"])
+
+
+def test_the_ladder_on_a_tiny_grid(tmp_path):
+    import json
+
+    from cascade_rl.config.settings import compose
+    from cascade_rl.ladder import run_from_config
+    from tests.policy_helpers import save_test_policy
+
+    path = save_test_policy(tmp_path / "p.pt")
+    cfg = compose("ladder", [f"policy={path}", *SMALL_GRID,
+                             "levels=[{name:none},{name:lag,actuator_lag:0.04,"
+                             "params:{mass:0.3}}]"])
+    assert run_from_config(cfg, tmp_path / "run") == 0
+    doc = json.loads((tmp_path / "run" / "ladder.json").read_text())
+    assert [lv["name"] for lv in doc["levels"]] == ["none", "lag"]
+    assert len(doc["grid"]) == 2 and all(len(r["certified"]) == 2 for r in doc["grid"])
+    assert (tmp_path / "run" / "ladder.png").stat().st_size > 10_000
+    table = (tmp_path / "run" / "ladder.md").read_text()
+    assert "| 1: lag | mass ~ U[0.7, 1.3] kg (nominal ±30 %), actuator lag 0.04 s |" in table
+    level1 = json.loads((tmp_path / "run" / "levels" / "01_lag.json").read_text())
+    assert level1["settings"]["mismatch"]["name"] == "lag"
