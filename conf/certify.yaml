@@ -11,30 +11,7 @@ defaults:
   - logger: none
   - _self_
 
-policy: results/policy.pt
-gains: null
-target_delta: 0.05
-delta: 0.025
-lyapunov_margin: 0.2
-output: certify.json
-table: certify.csv
-device: cpu
-threads: 1
-eval:
-  num_initial_states: 100
-  seed: 2024
-# The Monte-Carlo certificate (docs/certify.md): a pair is certified when its exact upper
-# confidence bound on failure is <= target_failure. region=joint: the certified set holds
-# simultaneously over the pairs at `level` (Bonferroni), per_pair: each pair on its own.
-# design=adaptive: rounds of fresh initial conditions, a pair stops once decided.
-confidence:
-  level: 0.95
-  target_failure: 0.01
-  region: joint
-  design: fixed
-  rounds: 6
-  first_round: 100
-  final_share: 0.9
+# Every value is the schema's (cascade_rl/config/evaluation_commands.py, docs/configuration.md).
 
 hydra:
   callbacks:

@@ -17,13 +17,8 @@ defaults:
   - _self_
   - experiment: null  # a preset of the above (experiment/: paper, previous_default)
 
-seed: 0
-device: cpu
-threads: 1
-checkpoint_every: 10
-resume: false
-checkpoint: null
-output: policy.pt
+# Every value is the schema's (cascade_rl/config/, docs/configuration.md); the groups above
+# are presets of it.
 
 hydra:
   callbacks:

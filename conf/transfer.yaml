@@ -9,15 +9,7 @@ defaults:
   - logger: none
   - _self_
 
-policy: results/policy.pt
-delta: 0.025
-lyapunov_margin: 0.2
-output: transfer.json
-device: cpu
-threads: 1
-eval:
-  num_initial_states: 100
-  seed: 2024
+# Every value is the schema's (cascade_rl/config/evaluation_commands.py, docs/configuration.md).
 
 hydra:
   callbacks:

@@ -6,12 +6,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from cascade_rl.config.checks import check_choice, check_range
+from cascade_rl.config.checks import check_fields, setting
 from cascade_rl.config.common import check_dual_ascent
 
 __all__ = ["CONSTRAINT_KINDS", "ConstraintConfig", "NO_NOISE_CERTIFICATE", "SafetyConfig"]
-
-_range, _choice = check_range, check_choice
 
 #: ``constraint.kind``: no reference-variation control, a Lagrangian constraint, a fixed penalty.
 CONSTRAINT_KINDS = ("none", "lagrangian", "penalty")
@@ -34,25 +32,30 @@ class ConstraintConfig:
     reference at the collected states).
     """
 
-    kind: str = "none"
-    d_max: float = 0.08
-    lambda_0: float = 0.0
-    lr: float = 0.05
-    lr_up: float | None = None
-    lambda_max: float | None = None
-    coeff: float = 0.0
-    measure: str = "deterministic"
-    penalize: str = "policy"
-    #: step on the relative error ``(D - d_max) / d_max`` (``LagrangeMultiplier(normalize=)``)
-    normalize: bool = False
+    kind: str = setting("none", "reference-variation control: `none`, `lagrangian` (a second "
+                        "constraint D <= d_max, own multiplier) or `penalty` (fixed coeff)",
+                        choices=CONSTRAINT_KINDS)
+    d_max: float = setting(0.08, "bound D_max on E sum_t |r_t - r_{t-1}| of the inner reference "
+                           "r (quadrotor: theta*, rad), per episode (`lagrangian`)",
+                           low=0, lo_open=True)
+    lambda_0: float = setting(0.0, "initial multiplier lambda_2 of the D constraint")
+    lr: float = setting(0.05, "dual-ascent step of lambda_2 (per unit of D - d_max)")
+    lr_up: float | None = setting(None, "step of lambda_2 when D > d_max (null: lr)")
+    lambda_max: float | None = setting(None, "upper clamp of lambda_2 (null: none)")
+    coeff: float = setting(0.0, "fixed coefficient of the reference-variation term (`penalty`)",
+                           low=0)
+    measure: str = setting("deterministic", "D the multiplier sees: `deterministic` (the "
+                           "deterministic reference at the collected states) or `sampled` (the "
+                           "collected actions)", choices=("sampled", "deterministic"))
+    penalize: str = setting("policy", "where the term acts: `policy` (actor loss, deterministic "
+                            "reference, differentiable) or `reward` (r - lambda_2 |dr| of the "
+                            "sampled actions)", choices=("policy", "reward"))
+    normalize: bool = setting(False, "step lambda_2 on the relative error (D - d_max) / d_max "
+                              "instead of D - d_max (`LagrangeMultiplier(normalize=)`)")
 
     def check(self, p: str) -> None:
-        _choice(f"{p}.kind", self.kind, CONSTRAINT_KINDS)
-        _range(f"{p}.d_max", self.d_max, 0, None, lo_open=True)
+        check_fields(self, p)
         check_dual_ascent(p, self)
-        _range(f"{p}.coeff", self.coeff, 0, None)
-        _choice(f"{p}.measure", self.measure, ("sampled", "deterministic"))
-        _choice(f"{p}.penalize", self.penalize, ("policy", "reward"))
 
 
 #: Why certified training refuses ``env.noise_std = 0``.
@@ -75,17 +78,21 @@ class SafetyConfig:
     e.g. ``safety.gains='{zeta: [0.5, 0.7]}'``.
     """
 
-    target_delta: float | None = None
-    rounds: int = 3
-    round_iterations: int = 100
-    gains: Any = None
-    route: str = "analytic"
-    lyapunov_margin: float = 0.2
+    target_delta: float | None = setting(
+        None, "target full-order failure probability; set: train, certify, tighten "
+        "lagrangian.delta, repeat (null: plain training; needs env.noise_std > 0)",
+        low=0, high=1, lo_open=True, hi_open=True)
+    rounds: int = setting(3, "maximum rounds of certified training", low=1, high=1000)
+    round_iterations: int = setting(100, "iterations budget of each round after the first (the "
+                                    "first: algo.iterations)", low=1, high=1_000_000)
+    gains: Any = setting(None, "gain pairs the certificate must hold at: a mapping gain name -> "
+                         "list of values, their product; a gain left out takes inner_loop's "
+                         "value (null: inner_loop's pair), e.g. `safety.gains='{zeta: [0.5, "
+                         "0.7]}'`")
+    route: str = setting("analytic", "bound terms to invert: `analytic` (Lyapunov certificate) "
+                         "or `fitted` (empirical fit)", choices=("analytic", "fitted"))
+    lyapunov_margin: float = setting(0.2, "margin of the analytic Lyapunov certificate in "
+                                     "certified training", low=0, high=1, lo_open=True)
 
     def check(self, p: str) -> None:
-        if self.target_delta is not None:
-            _range(f"{p}.target_delta", self.target_delta, 0, 1, lo_open=True, hi_open=True)
-        _range(f"{p}.rounds", self.rounds, 1, 1000)
-        _range(f"{p}.round_iterations", self.round_iterations, 1, 1_000_000)
-        _choice(f"{p}.route", self.route, ("analytic", "fitted"))
-        _range(f"{p}.lyapunov_margin", self.lyapunov_margin, 0, 1, lo_open=True)
+        check_fields(self, p)

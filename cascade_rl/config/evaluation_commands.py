@@ -7,15 +7,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from cascade_rl.config.checks import ConfigError, check_choice, check_range
+from cascade_rl.config.checks import ConfigError, check_fields, check_range, setting
 from cascade_rl.config.checks import fail as _fail
-from cascade_rl.config.common import EvalConfig, LoggerConfig, check_device
+from cascade_rl.config.common import COMPILE_HELP, EvalConfig, LoggerConfig, check_device
 from cascade_rl.config.memory import check_grid_memory
 
 __all__ = ["ConfidenceConfig", "EvaluationCommandConfig", "TransferConfig", "SweepConfig",
            "CertifyConfig"]
-
-_range, _choice = check_range, check_choice
 
 
 @dataclass
@@ -34,22 +32,34 @@ class ConfidenceConfig:
     the last look and the rest evenly over the earlier ones
     (:func:`~cascade_rl.safety.sequential.plan_rounds`)."""
 
-    level: float = 0.95
-    target_failure: float = 0.01
-    region: str = "joint"
-    design: str = "fixed"
-    rounds: int = 6
-    first_round: int = 100
-    final_share: float = 0.9
+    level: float = setting(
+        0.95, "Monte-Carlo certificate: the stated confidence (family-wise over the pairs with "
+        "region=joint) of the exact (Clopper-Pearson) one-sided upper bounds on the failure "
+        "probability", low=0, high=1, lo_open=True, hi_open=True)
+    target_failure: float = setting(
+        0.01, "a pair is certified when its upper bound is <= this (with 0 failures: N >= "
+        "ln(m / (1 - level)) / target_failure jointly, 756 for 99 pairs; ln(1 / (1 - level)) / "
+        "target_failure per pair, 299)", low=0, high=1, lo_open=True, hi_open=True)
+    region: str = setting(
+        "joint", "`joint`: the certified set holds simultaneously over the pairs at `level` "
+        "(Bonferroni, each pair at 1 - (1 - level)/m); `per_pair`: each pair on its own",
+        choices=("joint", "per_pair"))
+    design: str = setting(
+        "fixed", "`fixed`: certify from the eval.num_initial_states episodes; `adaptive`: rounds "
+        "of fresh initial conditions, a pair stops once certified or refuted (error spending, "
+        "docs/certify.md)", choices=("fixed", "adaptive"))
+    rounds: int = setting(6, "adaptive design: planned rounds R (looks per pair)")
+    first_round: int = setting(100, "adaptive design: episodes per pair in the first round (the "
+                               "rounds grow geometrically to the N that certifies with 0 "
+                               "failures at the last look)")
+    final_share: float = setting(0.9, "adaptive design: share of each pair's error spent at the "
+                                 "last look (the rest split evenly over the earlier looks)")
 
     def check(self, p: str) -> None:
-        _range(f"{p}.level", self.level, 0, 1, lo_open=True, hi_open=True)
-        _range(f"{p}.target_failure", self.target_failure, 0, 1, lo_open=True, hi_open=True)
-        _choice(f"{p}.region", self.region, ("joint", "per_pair"))
-        _choice(f"{p}.design", self.design, ("fixed", "adaptive"))
+        check_fields(self, p)
         _int_range(f"{p}.rounds", self.rounds, 1, 100)
         _int_range(f"{p}.first_round", self.first_round, 1, 10**7)
-        _range(f"{p}.final_share", self.final_share, 0, 1, lo_open=True)
+        check_range(f"{p}.final_share", self.final_share, 0, 1, lo_open=True)
         if self.rounds > 1 and self.final_share == 1:
             _fail(f"{p}.final_share", self.final_share,
                   f"< 1 with {p}.rounds={self.rounds} (the earlier looks need some error)")
@@ -58,7 +68,7 @@ class ConfidenceConfig:
 def _int_range(key: str, value, lo: int, hi: int) -> None:
     if isinstance(value, bool) or not isinstance(value, int):
         _fail(key, value, f"an integer in [{lo}, {hi}]")
-    _range(key, value, lo, hi)
+    check_range(key, value, lo, hi)
 
 
 @dataclass
@@ -67,26 +77,25 @@ class EvaluationCommandConfig:
     (``env``, ``inner_loop``, ``grid``), the evaluation set, tracking, the theorem's ``delta``
     and Lyapunov ``margin`` (see ``safety.lyapunov_certificate``), the output and the device."""
 
-    policy: str = "results/policy.pt"
+    policy: str = setting("results/policy.pt", "path of a policy file written by `train`")
     env: Any = None
     inner_loop: Any = None
     grid: Any = None
     eval: EvalConfig = field(default_factory=EvalConfig)
     logger: LoggerConfig = field(default_factory=lambda: LoggerConfig(backend="none"))
-    delta: float = 0.025
-    lyapunov_margin: float = 0.2
+    delta: float = setting(0.025, "delta used in the bound (the larger of it and the measured "
+                           "reduced-model failure)", low=0, high=1, lo_open=True, hi_open=True)
+    lyapunov_margin: float = setting(0.2, "margin of the analytic Lyapunov certificate (see "
+                                     "`safety.lyapunov_certificate`)", low=0, high=1,
+                                     lo_open=True)
     confidence: ConfidenceConfig = field(default_factory=ConfidenceConfig)
-    output: str = "result.json"
-    device: str = "cpu"
-    threads: int = 1
-    #: compile the env step with ``torch.compile(fullgraph=True)`` (every rollout); results
-    #: equal to eager within float32 rounding, not bit for bit (docs/performance.md)
-    compile: bool = False
+    output: str = setting("result.json", "file written in the run dir")
+    device: str = setting("cpu", "`cpu`, `cuda`, `cuda:N` or `mps`")
+    threads: int = setting(1, "torch threads", low=1, high=1024)
+    compile: bool = setting(False, COMPILE_HELP)
 
     def check(self, p: str = "") -> None:
-        _range("delta", self.delta, 0, 1, lo_open=True, hi_open=True)
-        _range("lyapunov_margin", self.lyapunov_margin, 0, 1, lo_open=True)
-        _range("threads", self.threads, 1, 1024)
+        check_fields(self, "")
         check_device(self.device)
         try:  # refused before any work, not after the initial states and the reduced rollout
             check_grid_memory(self.eval.num_initial_states, self.env.max_steps)
@@ -99,7 +108,7 @@ class EvaluationCommandConfig:
 class TransferConfig(EvaluationCommandConfig):
     """``python -m cascade_rl.transfer``: one gain pair (``inner_loop``'s) on the closed loop."""
 
-    output: str = "transfer.json"
+    output: str = setting("transfer.json", "file written in the run dir")
 
 
 @dataclass
@@ -107,9 +116,10 @@ class SweepConfig(EvaluationCommandConfig):
     """``python -m cascade_rl.sweep``: the gain grid ``grid`` (gain name -> values, the plant's
     default from ``conf/env/<plant>.yaml``, e.g. ``grid.omega_n=[2,3,4]``) as one batch."""
 
-    output: str = "sweep.json"
-    #: also write the report (table + heatmaps) next to ``output`` and log it with ``logger``.
-    report: bool = False
+    output: str = setting("sweep.json", "file written in the run dir (schema in docs/sweep.md)")
+    eval: EvalConfig = field(default_factory=lambda: EvalConfig(num_initial_states=1000))
+    report: bool = setting(False, "also write the report (tables and heatmaps) beside the sweep "
+                           "and log it with `logger`")
 
 
 @dataclass
@@ -119,11 +129,12 @@ class CertifyConfig(EvaluationCommandConfig):
     bound, and the reduced-order ``delta_R`` that certifies ``target_delta``
     (``docs/certify.md``)."""
 
-    gains: Any = None
-    target_delta: float = 0.05
-    output: str = "certify.json"
-    table: str = "certify.csv"
-
-    def check(self, p: str = "") -> None:
-        _range("target_delta", self.target_delta, 0, 1, lo_open=True, hi_open=True)
-        super().check(p)
+    gains: Any = setting(None, "the gain pairs to certify: a mapping gain name -> list of values, "
+                         "their product; a gain left out takes inner_loop's value (null: "
+                         "inner_loop's pair), e.g. `'gains={omega_n: [2, 6], zeta: [0.2, "
+                         "0.7]}'`")
+    target_delta: float = setting(0.05, "target full-order failure probability the certified "
+                                  "delta_R is computed for", low=0, high=1, lo_open=True,
+                                  hi_open=True)
+    output: str = setting("certify.json", "file written in the run dir")
+    table: str = setting("certify.csv", "CSV table written in the run dir")

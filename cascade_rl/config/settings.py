@@ -33,10 +33,18 @@ SCHEMAS = {"train_schema": TrainConfig, "transfer_schema": TransferConfig,
 
 
 def register_configs() -> None:
-    """Registers the command schemas so ``conf/*.yaml`` are type-checked against them."""
+    """Registers the command schemas so ``conf/*.yaml`` are type-checked against them, and each
+    built-in plant's ``env`` and ``inner_loop`` defaults (its schemas', untyped: ``env.plant``
+    types them in :func:`to_settings`) as ``plant_defaults/<plant>``, which
+    ``conf/env/<plant>.yaml`` pulls in: the values live in the plant's schemas only."""
     cs = ConfigStore.instance()
     for name, node in SCHEMAS.items():
         cs.store(name=name, node=node)
+    for short in BUILTIN:
+        plant = get_plant(short)
+        cs.store(group="plant_defaults", name=short, package="_global_", node={
+            "env": OmegaConf.to_container(OmegaConf.structured(plant.env_config)),
+            "inner_loop": OmegaConf.to_container(OmegaConf.structured(plant.inner_loop_config))})
 
 
 def typed_node(key: str, schema: type, value: Any):

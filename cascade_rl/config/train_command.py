@@ -7,9 +7,15 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from cascade_rl.config.checks import ConfigError, check_range
+from cascade_rl.config.checks import ConfigError, check_fields, setting
 from cascade_rl.config.checks import fail as _fail
-from cascade_rl.config.common import MAX_SEED, EvalConfig, LoggerConfig, check_device
+from cascade_rl.config.common import (
+    COMPILE_HELP,
+    MAX_SEED,
+    EvalConfig,
+    LoggerConfig,
+    check_device,
+)
 from cascade_rl.config.constraint import NO_NOISE_CERTIFICATE, ConstraintConfig, SafetyConfig
 from cascade_rl.config.training import (
     AlgoConfig,
@@ -21,8 +27,6 @@ from cascade_rl.config.training import (
 )
 
 __all__ = ["TrainConfig"]
-
-_range = check_range
 
 
 @dataclass
@@ -38,20 +42,22 @@ class TrainConfig:
     shaping: ShapingConfig = field(default_factory=ShapingConfig)
     exploration: ExplorationConfig = field(default_factory=ExplorationConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
-    eval: EvalConfig = field(default_factory=EvalConfig)
-    seed: int = 0
-    device: str = "cpu"
-    threads: int = 1
-    #: compile the env step with ``torch.compile(fullgraph=True)`` (training's collection);
-    #: results equal to eager within float32 rounding, not bit for bit (docs/performance.md)
-    compile: bool = False
-    checkpoint_every: int = 10
-    resume: bool = False
-    #: let ``resume=true`` continue a checkpoint made with another config (seed, env, ...)
-    resume_allow_changes: bool = False
-    checkpoint: str | None = None
-    output: str = "policy.pt"
-    progress: bool = True
+    eval: EvalConfig = field(default_factory=lambda: EvalConfig(min_in_goal=0.9))
+    seed: int = setting(0, "seed of every random draw (iteration k uses (seed, k))",
+                        low=0, high=MAX_SEED)
+    device: str = setting("cpu", "`cpu`, `cuda`, `cuda:N` or `mps`")
+    threads: int = setting(1, "torch threads (1 is fastest for these small networks on 2 cores)",
+                           low=1, high=1024)
+    compile: bool = setting(False, COMPILE_HELP)
+    checkpoint_every: int = setting(10, "write `checkpoint.pt` every this many iterations (and "
+                                    "at the end)", low=1)
+    resume: bool = setting(False, "continue from `checkpoint.pt` in the run dir")
+    resume_allow_changes: bool = setting(
+        False, "let `resume=true` continue a checkpoint made with another config (seed, env, "
+        "...); otherwise that is refused, naming the changed keys")
+    checkpoint: str | None = setting(None, "continue from this checkpoint file instead")
+    output: str = setting("policy.pt", "the policy file written in the run dir")
+    progress: bool = setting(True, "show the progress bar")
     #: reference-variation control (``conf/constraint/``) and certified training (``safety``)
     constraint: ConstraintConfig = field(default_factory=ConstraintConfig)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
@@ -59,9 +65,7 @@ class TrainConfig:
     grid: Any = None
 
     def check(self, p: str = "") -> None:
-        _range("seed", self.seed, 0, MAX_SEED)
-        _range("threads", self.threads, 1, 1024)
-        _range("checkpoint_every", self.checkpoint_every, 1, None)
+        check_fields(self, "")
         check_device(self.device)
         fin = self.exploration.final_log_std
         if fin is not None and fin > self.actor.init_log_std:

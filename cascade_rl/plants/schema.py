@@ -3,12 +3,12 @@ fields (:func:`bounded`) and its gain axes (``docs/new_plant.md``, "Config schem
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import torch
 
-from cascade_rl.config.checks import check_range
+from cascade_rl.config.checks import check_fields, check_range, setting
 
 if TYPE_CHECKING:
     from cascade_rl.plants.base import CascadePlant
@@ -21,29 +21,24 @@ def as_float64(x) -> torch.Tensor:
     return torch.as_tensor(x, dtype=torch.float64)
 
 
-def bounded(default: float, low: float | None, high: float | None, *, lo_open: bool = False):
+def bounded(default: float, low: float | None, high: float | None, *, lo_open: bool = False,
+            help: str = ""):
     """A config field whose value :meth:`EnvConfig.check` / :meth:`InnerLoopConfig.check` keep in
     ``[low, high]`` (``(low, high]`` with ``lo_open``; ``None``: unbounded on that side), with
-    the key, the value and the range named on failure.
+    the key, the value and the range named on failure; ``help`` is its line in
+    ``docs/configuration.md`` (:func:`~cascade_rl.config.checks.setting`).
 
     Examples:
         >>> @dataclass
         ... class MyEnv(EnvConfig):
-        ...     force_max: float = bounded(2.0, 0, 100, lo_open=True)
+        ...     force_max: float = bounded(2.0, 0, 100, lo_open=True, help="force bound, N")
         >>> try:
         ...     MyEnv(force_max=-1.0).check("env")
         ... except ValueError as err:
         ...     print(err)
         invalid config value env.force_max=-1.0: allowed a finite number in (0, 100]
     """
-    return field(default=default, metadata={"range": (low, high, lo_open)})
-
-
-def _check_bounded(config, p: str) -> None:
-    for f in fields(config):
-        if "range" in f.metadata:
-            low, high, lo_open = f.metadata["range"]
-            check_range(f"{p}.{f.name}", getattr(config, f.name), low, high, lo_open=lo_open)
+    return setting(default, help, low=low, high=high, lo_open=lo_open)
 
 
 def as_decimal(x) -> float:
@@ -64,18 +59,18 @@ class EnvConfig:
             evaluated on transfer).
     """
 
-    plant: str = ""
-    num_envs: int = 64
-    max_steps: int = 200
-    noise_std: float = 0.0
-    cost_margin: float = 0.0
+    plant: str = setting("", "the plant: a built-in short name (`quadrotor`, `motor_cart`) or "
+                         "the import path of a `CascadePlant` subclass (docs/new_plant.md); it "
+                         "chooses the schemas of `env` and `inner_loop`")
+    num_envs: int = setting(64, "parallel envs in training (batch size)", low=1, high=1_000_000)
+    max_steps: int = setting(200, "horizon T in steps", low=1, high=100_000)
+    noise_std: float = setting(0.0, "process-noise std on the outer velocity update, per step, "
+                               "in both models (0: deterministic, L infinite)", low=0, high=10)
+    cost_margin: float = setting(0.0, "training-only tightening of the safe set; ignored by "
+                                 "transfer/sweep/certify (the true cost)", low=0)
 
     def check(self, p: str) -> None:
-        check_range(f"{p}.num_envs", self.num_envs, 1, 1_000_000)
-        check_range(f"{p}.max_steps", self.max_steps, 1, 100_000)
-        check_range(f"{p}.noise_std", self.noise_std, 0, 10)
-        check_range(f"{p}.cost_margin", self.cost_margin, 0, None)
-        _check_bounded(self, p)
+        check_fields(self, p)
 
 
 @dataclass
@@ -87,7 +82,7 @@ class InnerLoopConfig:
     def check(self, p: str, plant: CascadePlant | None = None) -> None:
         for axis in plant.gains if plant is not None else ():
             axis.check(f"{p}.{axis.name}", getattr(self, axis.name))
-        _check_bounded(self, p)
+        check_fields(self, p)
 
 
 @dataclass(frozen=True)

@@ -1,2 +1,2 @@
-# No reference-variation control (the default): the multiplier has one constraint, the cost.
-kind: none
+# No reference-variation control (the default, the schema's kind=none): the multiplier has one
+# constraint, the cost.

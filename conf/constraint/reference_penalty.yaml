@@ -3,4 +3,3 @@
 # reward = r - lambda c - coeff |theta*_t - theta*_{t-1}| (sampled). docs/certify.md.
 kind: penalty
 coeff: 1.0
-penalize: policy

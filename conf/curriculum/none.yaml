@@ -1,1 +1,2 @@
+# No curriculum: episodes start from the task's initial-state distribution.
 enabled: false

@@ -1,4 +1,2 @@
-# No exploration schedule: the policy learns its own log-std (from actor.init_log_std).
-final_log_std: null
-start: 0
-end: 1
+# No exploration schedule (the default, the schema's values): the policy learns its own
+# log-std (from actor.init_log_std).

@@ -1,7 +1,6 @@
 # PID Lagrangian (Stooke, Achiam & Abbeel 2020).
 mode: pid
-delta: 0.025
-lambda_0: 1.0
+lr_up: null
 kp: 1.0
 ki: 0.1
 kd: 0.5

@@ -1,4 +1,3 @@
+# wandb, offline (the train default: cascade_rl/config/common.py LoggerConfig; transfer/sweep/certify
+# default to none).
 backend: wandb
-project: cascade_rl
-mode: offline
-group: null
