@@ -7,7 +7,8 @@ from dataclasses import dataclass
 
 from cascade_rl.config.checks import check_fields, check_range, fail, setting
 
-__all__ = ["COMPILE_HELP", "MAX_SEED", "check_device", "check_dual_ascent", "LoggerConfig", "EvalConfig"]
+__all__ = ["COMPILE_HELP", "MAX_SEED", "check_device", "check_dual_ascent", "LoggerConfig",
+           "EvalConfig"]
 
 #: The help of ``compile`` (every command has it).
 COMPILE_HELP = ("compile the env step with `torch.compile(fullgraph=True)` (training's "
