@@ -12,8 +12,8 @@ from cascade_rl.config.checks import fail as _fail
 from cascade_rl.config.common import COMPILE_HELP, EvalConfig, LoggerConfig, check_device
 from cascade_rl.config.memory import check_grid_memory
 
-__all__ = ["ConfidenceConfig", "EvaluationCommandConfig", "TransferConfig", "SweepConfig",
-           "CertifyConfig"]
+__all__ = ["ConfidenceConfig", "ShardConfig", "EvaluationCommandConfig", "TransferConfig",
+           "SweepConfig", "CertifyConfig"]
 
 
 @dataclass
@@ -65,6 +65,23 @@ class ConfidenceConfig:
                   f"< 1 with {p}.rounds={self.rounds} (the earlier looks need some error)")
 
 
+@dataclass
+class ShardConfig:
+    """This job's share of the grid: shard ``index`` of ``count`` (contiguous, balanced pairs;
+    :func:`~cascade_rl.evaluation.certification.shard_pairs`), certified under the plan made
+    for the whole grid, so the jobs' ``sweep.json`` join into the whole sweep's
+    (``python -m cascade_rl.report MULTIRUN_DIR``; ``docs/certify.md``, "Sharded")."""
+
+    index: int = setting(0, "this job's shard of the grid's pairs (0-based), certified under "
+                         "the whole grid's plan")
+    count: int = setting(1, "shards the grid is split into (one job each, e.g. a Hydra multirun "
+                         "`shard.index=0,1 shard.count=2`; `report` joins them)")
+
+    def check(self, p: str) -> None:
+        _int_range(f"{p}.count", self.count, 1, 10**6)
+        _int_range(f"{p}.index", self.index, 0, self.count - 1)
+
+
 def _int_range(key: str, value, lo: int, hi: int) -> None:
     if isinstance(value, bool) or not isinstance(value, int):
         _fail(key, value, f"an integer in [{lo}, {hi}]")
@@ -92,10 +109,19 @@ class EvaluationCommandConfig:
     output: str = setting("result.json", "file written in the run dir")
     device: str = setting("cpu", "`cpu`, `cuda`, `cuda:N` or `mps`")
     threads: int = setting(1, "torch threads", low=1, high=1024)
+    workers: int = setting(0, "worker processes of the rollouts, one torch thread each (0: one "
+                           "per core); the results do not depend on it")
+    block_envs: int = setting(4096, "envs per block of the certificate's episodes (blocks cut "
+                              "across pairs; the counts do not depend on it)")
+    resume: bool = setting(False, "continue the certificate after the run dir's last finished "
+                           "round (`certificate_state.json`; a changed plan is refused)")
+    shard: ShardConfig = field(default_factory=ShardConfig)
     compile: bool = setting(False, COMPILE_HELP)
 
     def check(self, p: str = "") -> None:
         check_fields(self, "")
+        _int_range("workers", self.workers, 0, 1024)
+        _int_range("block_envs", self.block_envs, 1, 2**24)
         check_device(self.device)
         try:  # refused before any work, not after the initial states and the reduced rollout
             check_grid_memory(self.eval.num_initial_states, self.env.max_steps)
@@ -109,6 +135,10 @@ class TransferConfig(EvaluationCommandConfig):
     """``python -m cascade_rl.transfer``: one gain pair (``inner_loop``'s) on the closed loop."""
 
     output: str = setting("transfer.json", "file written in the run dir")
+
+    def check(self, p: str = "") -> None:
+        _one_shard(self)
+        super().check(p)
 
 
 @dataclass
@@ -138,3 +168,13 @@ class CertifyConfig(EvaluationCommandConfig):
                                   hi_open=True)
     output: str = setting("certify.json", "file written in the run dir")
     table: str = setting("certify.csv", "CSV table written in the run dir")
+
+    def check(self, p: str = "") -> None:
+        _one_shard(self)
+        super().check(p)
+
+
+def _one_shard(cfg) -> None:
+    if cfg.shard.count != 1:
+        _fail("shard.count", cfg.shard.count, "1 for this command (the sweep shards its grid: "
+              "python -m cascade_rl.sweep shard.count=...)")
