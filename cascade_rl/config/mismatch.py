@@ -7,7 +7,8 @@ episode draws its own plant from it, i.i.d. and independently of its initial con
 uniform range:
 
 * ``params``: the plant's parameters that its declaration lets vary (``varies=True``; the
-  quadrotor's ``mass`` and ``inertia``), by name. A number ``r`` is a range *relative to the
+  quadrotor's ``mass``, ``inertia`` and ``noise_std``), by name (``"*"``: every one of them
+  with a non-zero nominal value not named otherwise; relative widths only). A number ``r`` is a range *relative to the
   nominal value* ``x0``: uniform on ``[x0 (1 - r), x0 (1 + r)]`` (``mass: 0.2`` is the nominal
   mass ±20 %); a mapping ``{low: a, high: b}`` is an absolute range in the parameter's unit
   (``low == high``: one fixed value, ``mass: {low: 1.2, high: 1.2}``).
@@ -25,10 +26,10 @@ is checked once the plant is known: :func:`cascade_rl.plants.mismatch.resolve_mi
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
-from cascade_rl.config.checks import fail
+from cascade_rl.config.checks import fail, setting
 
 __all__ = ["MismatchConfig", "check_mismatch_shape", "scalar_range", "DEFAULT_LADDER"]
 
@@ -37,22 +38,18 @@ __all__ = ["MismatchConfig", "check_mismatch_shape", "scalar_range", "DEFAULT_LA
 class MismatchConfig:
     """A declared distribution of the deployed plant (module docstring; ``docs/mismatch.md``)."""
 
-    name: str = field(default="none", metadata={
-        "help": "label of the distribution (the option's name), shown in the certificate's "
-                "scope line, sweep.json's settings and the figures"})
-    params: Any = field(default_factory=dict, metadata={
-        "help": "parameter name -> relative half-width r (uniform on nominal*[1-r, 1+r]) or "
-                "{low, high} (absolute, the parameter's unit); only parameters the plant "
-                "declares varies=True"})
-    actuator_lag: Any = field(default=0.0, metadata={
-        "help": "first-order lag of the inner loop's control input, s: a number or "
-                "[low, high] (uniform)"})
-    measurement_delay: Any = field(default=0, metadata={
-        "help": "delay of the inner-state measurement, whole steps: an integer or [low, high] "
-                "(uniform integer)"})
-    measurement_noise: Any = field(default=0.0, metadata={
-        "help": "std of Gaussian noise on the inner-state measurement (inner state's units): "
-                "a number or [low, high] (uniform)"})
+    name: str = setting("none", "label of the distribution (the option's name), shown in the "
+                        "certificate's scope line, sweep.json's settings and the figures")
+    params: Any = setting({}, "parameter name -> relative half-width r (uniform on "
+                              "nominal*[1-r, 1+r]) or {low, high} (absolute, the parameter's "
+                              "unit); only parameters the plant declares varies=True")
+    actuator_lag: Any = setting(0.0, "first-order lag of the inner loop's control input, s: a "
+                                     "number or [low, high] (uniform)")
+    measurement_delay: Any = setting(0, "delay of the inner-state measurement, whole steps: an "
+                                        "integer or [low, high] (uniform integer)")
+    measurement_noise: Any = setting(0.0, "std of Gaussian noise on the inner-state measurement "
+                                          "(inner state's units): a number or [low, high] "
+                                          "(uniform)")
 
     def check(self, p: str) -> None:
         """The plant-neutral checks (types, signs, whole steps); the plant's names and
@@ -132,16 +129,17 @@ def check_mismatch_shape(cfg: MismatchConfig, p: str) -> None:
 
 def _level(name: str, rel: float = 0.0, lag: float = 0.0, noise: float = 0.0,
            delay: int = 0) -> MismatchConfig:
-    params = {"mass": rel, "inertia": rel} if rel else {}
+    params = {"*": rel} if rel else {}
     return MismatchConfig(name=name, params=params, actuator_lag=lag, measurement_delay=delay,
                           measurement_noise=noise)
 
 
-#: The default ladder (quadrotor parameter names): one component at a time, then together.
+#: The default ladder: one component at a time, then together; ``params: {"*": r}`` is every
+#: parameter the plant declares to vary with a non-zero nominal value (the quadrotor's mass
+#: and inertia), each within ±r of nominal.
 DEFAULT_LADDER = (
     _level("none"),
-    _level("mass_inertia_10", rel=0.1), _level("mass_inertia_20", rel=0.2),
-    _level("mass_inertia_30", rel=0.3),
+    _level("params_10", rel=0.1), _level("params_20", rel=0.2), _level("params_30", rel=0.3),
     _level("lag_20ms", lag=0.02), _level("lag_40ms", lag=0.04),
     _level("noise_0.01", noise=0.01), _level("noise_0.02", noise=0.02),
     _level("delay_1", delay=1),

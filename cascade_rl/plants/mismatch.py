@@ -166,7 +166,19 @@ def resolve_mismatch(plant, env, cfg: MismatchConfig | None, key: str = "mismatc
     decl = _declarations(type(nominal)) if cfg.params else {}
     varying = [n for n, d in decl.items() if d[4]]
     params = []
-    for name, spec in cfg.params.items():
+    items = dict(cfg.params)
+    if "*" in items:  # every varying parameter with a non-zero nominal value not named
+        spec = items.pop("*")
+        if isinstance(spec, dict):
+            fail(f"{key}.params.*", spec, "a relative half-width r in [0, 1) (every "
+                                          "parameter declared to vary, nominal*[1-r, 1+r])")
+        for name in varying:
+            x = torch.as_tensor(getattr(nominal, name)).reshape(-1)[0]
+            if name not in items and float(x) != 0:
+                items[name] = spec
+        items = {n: items[n] for n in varying if n in items} | {
+            n: v for n, v in items.items() if n not in varying}
+    for name, spec in items.items():
         pkey = f"{key}.params.{name}"
         if name not in decl or not decl[name][4]:
             what = (f"not a parameter of {plant.name}" if name not in decl
