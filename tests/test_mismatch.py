@@ -47,6 +47,7 @@ def test_flight_is_the_declared_default_mismatch():
     (["mismatch.measurement_noise=-1"], "mismatch.measurement_noise"),
     (["+mismatch.params.wingspan=0.1"], "mismatch.params.wingspan"),  # unknown name
     (["+mismatch.params.gravity=0.1"], "mismatch.params.gravity"),  # declared fixed
+    (["mismatch.params={'*':{low:1,high:2}}"], r"mismatch.params.\*"),
     (["mismatch.params={mass:{low:1}}"], "mismatch.params.mass"),
 ])
 def test_a_bad_distribution_is_one_named_line(overrides, key):
@@ -137,7 +138,7 @@ def test_a_degenerate_distribution_is_the_plant_built_with_its_values(tmp_path):
     path = save_test_policy(tmp_path / "p.pt")
     policy = load_eval_policy(path, "cpu")
     s = _sweep_settings(path, ["mismatch.name=fixed", "mismatch.actuator_lag=0.03",
-                               "+mismatch.params.mass={low:1.2,high:1.2}"])
+                               "mismatch.params={mass:{low:1.2,high:1.2}}"])
     fixed = Deployment(params=QuadrotorParams(mass=1.2), actuator_lag=0.03)
     n, gains = 6, {"omega_n": torch.tensor([2.0, 6.0]), "zeta": torch.tensor([0.5, 0.5])}
     drawn = draw_deployment(Q, s.mismatch, (n,), torch.Generator().manual_seed(0), env=s.env)

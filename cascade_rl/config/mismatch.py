@@ -8,8 +8,8 @@ uniform range:
 
 * ``params``: the plant's parameters that its declaration lets vary (``varies=True``; the
   quadrotor's ``mass``, ``inertia`` and ``noise_std``), by name (``"*"``: every one of them
-  with a non-zero nominal value not named otherwise; relative widths only). A number ``r`` is a range *relative to the
-  nominal value* ``x0``: uniform on ``[x0 (1 - r), x0 (1 + r)]`` (``mass: 0.2`` is the nominal
+  with a non-zero nominal value not named otherwise; relative widths only). A number ``r``
+  is a range *relative to the nominal value* ``x0``: uniform on ``[x0 (1 - r), x0 (1 + r)]`` (``mass: 0.2`` is the nominal
   mass ±20 %); a mapping ``{low: a, high: b}`` is an absolute range in the parameter's unit
   (``low == high``: one fixed value, ``mass: {low: 1.2, high: 1.2}``).
 * ``actuator_lag`` (s): time constant of a first-order lag of the inner loop's control input;
@@ -40,9 +40,10 @@ class MismatchConfig:
 
     name: str = setting("none", "label of the distribution (the option's name), shown in the "
                         "certificate's scope line, sweep.json's settings and the figures")
-    params: Any = setting({}, "parameter name -> relative half-width r (uniform on "
-                              "nominal*[1-r, 1+r]) or {low, high} (absolute, the parameter's "
-                              "unit); only parameters the plant declares varies=True")
+    params: Any = setting(None, "null (none drawn) or parameter name -> relative half-width r "
+                                "(uniform on nominal*[1-r, 1+r]) or {low, high} (absolute, "
+                                "the parameter's unit); only parameters the plant declares "
+                                "varies=True; '*': every one of them")
     actuator_lag: Any = setting(0.0, "first-order lag of the inner loop's control input, s: a "
                                      "number or [low, high] (uniform)")
     measurement_delay: Any = setting(0, "delay of the inner-state measurement, whole steps: an "
@@ -102,6 +103,8 @@ def check_mismatch_shape(cfg: MismatchConfig, p: str) -> None:
     """Types and signs of a :class:`MismatchConfig` that need no plant."""
     if not isinstance(cfg.name, str) or not cfg.name:
         fail(f"{p}.name", cfg.name, "a non-empty label")
+    if cfg.params is None:
+        return _check_scalars(cfg, p)
     if not isinstance(cfg.params, dict):
         fail(f"{p}.params", cfg.params, "a mapping parameter name -> relative half-width or "
                                         "{low, high}")
@@ -122,6 +125,10 @@ def check_mismatch_shape(cfg: MismatchConfig, p: str) -> None:
             if not 0 <= r < 1:
                 fail(key, spec, "a relative half-width r in [0, 1) (uniform on nominal*[1-r, "
                                 "1+r]; r >= 1 reaches a non-positive value) or {low, high}")
+    _check_scalars(cfg, p)
+
+
+def _check_scalars(cfg: MismatchConfig, p: str) -> None:
     scalar_range(f"{p}.actuator_lag", cfg.actuator_lag, unit="s")
     scalar_range(f"{p}.measurement_delay", cfg.measurement_delay, integer=True)
     scalar_range(f"{p}.measurement_noise", cfg.measurement_noise)
@@ -129,7 +136,7 @@ def check_mismatch_shape(cfg: MismatchConfig, p: str) -> None:
 
 def _level(name: str, rel: float = 0.0, lag: float = 0.0, noise: float = 0.0,
            delay: int = 0) -> MismatchConfig:
-    params = {"*": rel} if rel else {}
+    params = {"*": rel} if rel else None
     return MismatchConfig(name=name, params=params, actuator_lag=lag, measurement_delay=delay,
                           measurement_noise=noise)
 

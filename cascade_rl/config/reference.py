@@ -78,6 +78,11 @@ def cell(value) -> str:
             return "true" if v else "false"
         if isinstance(v, (list, tuple)):
             return "[" + ", ".join(text(x) for x in v) + "]"
+        if is_dataclass(v) and not isinstance(v, type):  # e.g. the ladder's levels
+            v = {f.name: getattr(v, f.name) for f in fields(v)}
+        if isinstance(v, dict):
+            return "{" + ", ".join(f"{k if str(k).isidentifier() else repr(str(k))}: "
+                                   f"{text(x)}" for k, x in v.items()) + "}"
         return str(v)
     return f"`{text(value)}`"
 

@@ -164,9 +164,9 @@ def resolve_mismatch(plant, env, cfg: MismatchConfig | None, key: str = "mismatc
     check_mismatch_shape(cfg, key)
     nominal = plant.params(env)
     decl = _declarations(type(nominal)) if cfg.params else {}
+    items = dict(cfg.params or {})
     varying = [n for n, d in decl.items() if d[4]]
     params = []
-    items = dict(cfg.params)
     if "*" in items:  # every varying parameter with a non-zero nominal value not named
         spec = items.pop("*")
         if isinstance(spec, dict):

@@ -102,6 +102,7 @@ def is_training_multirun(root: str | Path) -> bool:
 def judge(policy_path: str | Path, sweep, *, n: int, eval_seed: int, goal_radius: float) -> dict:
     """The reduced-model and gain-grid figures of one trained policy (the module doc), on the
     composed sweep settings ``sweep`` (a :class:`~cascade_rl.config.schema.SweepConfig`)."""
+    from cascade_rl.evaluation.certification import round_generator
     from cascade_rl.evaluation.gain_grid import evaluate_gain_grid
     from cascade_rl.evaluation.jobs import certificate_kwargs, grid_pairs
     from cascade_rl.evaluation.rollout import (
@@ -110,6 +111,7 @@ def judge(policy_path: str | Path, sweep, *, n: int, eval_seed: int, goal_radius
         rollout_records,
     )
     from cascade_rl.plants import get_plant
+    from cascade_rl.plants.mismatch import draw_deployment, refuse_bounds, resolve_mismatch
     from cascade_rl.policy.file import load_eval_policy
 
     env = sweep.env
@@ -127,8 +129,13 @@ def judge(policy_path: str | Path, sweep, *, n: int, eval_seed: int, goal_radius
     t0 = time.perf_counter()
     pairs, conf = grid_pairs(sweep.grid), sweep.confidence
     m = len(next(iter(pairs.values()))) if pairs else 1
+    mismatch = resolve_mismatch(plant, env, sweep.mismatch)  # --sweep mismatch=<option>
+    deployment = None if mismatch.nominal else draw_deployment(
+        plant, mismatch, (n,), round_generator(eval_seed, 0, "deployment"), env=env)
     rows = evaluate_gain_grid(policy, pairs, ics, env=env, inner_loop=sweep.inner_loop,
-                              seed=eval_seed, **certificate_kwargs(conf, m))
+                              seed=eval_seed, deployment=deployment,
+                              **certificate_kwargs(conf, m))
+    rows = refuse_bounds(rows, mismatch)
     out["grid_seconds"] = time.perf_counter() - t0
     names = list(plant.gain_names)
     cert = [r for r in rows if r["certified"]]
@@ -139,6 +146,7 @@ def judge(policy_path: str | Path, sweep, *, n: int, eval_seed: int, goal_radius
         "worst": {**{g: worst[g] for g in names}, P: worst[P]},
         "certified_pairs": len(cert),
         "certificate": {"region": conf.region, "level": conf.level,
+                        "mismatch": mismatch.describe(),
                         "target_failure": conf.target_failure, "pairs": m},
         "certified_region": {g: [min(r[g] for r in cert), max(r[g] for r in cert)]
                              for g in names} if cert else None,
