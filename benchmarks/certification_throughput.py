@@ -48,8 +48,8 @@ F = torch.nn.functional
 
 
 def plain_weights(policy) -> dict:
-    """The MLP's tensors from the policy's state dict (data, not code): the observation
-    scaling, the linear layers in order, the action box."""
+    """The MLP's tensors from the policy's state dict and its action box (data, not code):
+    the observation scaling, the linear layers in order."""
     sd = {k: v.detach().clone() for k, v in policy.state_dict().items()}
     loc = next(v for k, v in sd.items() if k.endswith("loc") and v.ndim == 1 and v.numel() == 4)
     scale = next(v for k, v in sd.items() if k.endswith("scale") and v.ndim == 1
@@ -57,7 +57,10 @@ def plain_weights(policy) -> dict:
     ws = sorted((k for k in sd if k.endswith(".weight") and sd[k].ndim == 2),
                 key=lambda k: [int(p) if p.isdigit() else p for p in k.split(".")])
     layers = [(sd[k], sd[k[: -len("weight")] + "bias"]) for k in ws]
-    return {"loc": loc, "scale": scale, "layers": layers}
+    box = next(m.distribution_kwargs for m in policy.modules()
+               if hasattr(m, "distribution_kwargs"))  # the action box the file declares
+    return {"loc": loc, "scale": scale, "layers": layers,
+            "low": torch.as_tensor(box["low"]).float(), "high": torch.as_tensor(box["high"]).float()}
 
 
 def plain_constants(env, loop) -> dict:
@@ -70,8 +73,7 @@ def plain_constants(env, loop) -> dict:
     return {"m": m, "g": g, "j": j, "dt": dt, "hover": hover,
             "a_f": f32(math.exp(-0.05 / loop.time_constant)),
             "f_low": f32(hover - env.dF_max), "f_high": f32(hover + env.dF_max),
-            "df_max": env.dF_max, "theta_max": env.theta_max, "moment_max": loop.moment_max,
-            "low": torch.tensor([-5.0, -0.1]), "high": torch.tensor([5.0, 0.1])}
+            "df_max": env.dF_max, "theta_max": env.theta_max, "moment_max": loop.moment_max}
 
 
 def plain_failures(w: dict, c: dict, omega_n, zeta, outer, steps: int) -> torch.Tensor:
@@ -79,7 +81,7 @@ def plain_failures(w: dict, c: dict, omega_n, zeta, outer, steps: int) -> torch.
     n = outer.shape[0]
     wn, z = omega_n.float()[:, None], zeta.float()[:, None]
     kp, kd = c["j"] * (wn * wn), (2 * c["j"] * z) * wn
-    mid, half = (c["high"] + c["low"]) / 2, (c["high"] - c["low"]) / 2
+    mid, half = (w["high"] + w["low"]) / 2, (w["high"] - w["low"]) / 2
     lim = 1.0 - torch.finfo(torch.float32).resolution
     inner, est, prev = torch.zeros(n, 2), torch.zeros(n, 1), torch.zeros(n, 1)
     failed = torch.zeros(n, dtype=torch.bool)
@@ -192,6 +194,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--blocks", type=int, default=4, help="timed blocks per size")
     ap.add_argument("--steps", type=int, default=200)
     ap.add_argument("--workers", type=int, default=0, help="0: one per core")
+    ap.add_argument("--no-wall", action="store_true", help="only the per-CPU-second table")
     args = ap.parse_args(argv)
     if not Path(args.policy).is_file():
         ap.error(f"--policy {args.policy}: no such file")
@@ -210,6 +213,8 @@ def main(argv: list[str] | None = None) -> None:
         r = per_cpu_second(policy, cfg, w, c, size, args.blocks, args.steps)
         print(f"| {size} | {r['library']:.3g} | {r['plain']:.3g} | **{r['ratio']:.2f}** | "
               f"{r['agree']} / {r['episodes']} |", flush=True)
+    if args.no_wall:
+        return
     print("\n| envs per block | workers | library wall (s) | plain wall (s) | library "
           "env-steps / s | plain env-steps / s | library / plain |")
     print("| ---: | ---: | ---: | ---: | ---: | ---: | ---: |")

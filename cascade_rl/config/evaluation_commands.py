@@ -97,7 +97,7 @@ class EvaluationCommandConfig:
     #: worker processes of the rollouts (0: one per core); the results do not depend on it
     workers: int = 0
     #: envs per block of the certificate's episodes
-    block_envs: int = 4096
+    block_envs: int = 16384
     #: continue the certificate from the run dir's finished rounds (same plan only)
     resume: bool = False
     shard: ShardConfig = field(default_factory=ShardConfig)

@@ -12,7 +12,8 @@ One path for both designs (``docs/certify.md``):
    same for every pair (common random numbers), so the blocks, the workers, a shard or a
    resume never change what an episode is.
 3. **Blocks** (:func:`round_blocks`): the round's ``(pending pair, episode)`` entries, pair-major,
-   cut into blocks of at most ``block_envs`` envs across pairs (balanced), each run by
+   cut into blocks of at most ``block_envs`` envs across pairs (balanced; without process noise
+   at least one per worker), each run by
    :func:`run_block` on one closed-loop env through
    :func:`~cascade_rl.evaluation.rollout.failed_episodes` (a failure flag per episode, nothing
    else), on a :class:`~cascade_rl.evaluation.parallel.WorkerPool`.
@@ -61,9 +62,9 @@ __all__ = ["DEFAULT_BLOCK_ENVS", "make_plan", "certification_cost", "round_gener
            "shard_pairs",
            "RoundState", "certify_pairs"]
 
-#: Envs per block by default: the fastest per CPU-second of 2048-32768 on the 2-core machine
-#: (the policy's activations stay in cache; ``docs/performance.md``).
-DEFAULT_BLOCK_ENVS = 4096
+#: Envs per block by default: the fastest per CPU-second of 2048-16384 on the 2-core machine,
+#: where the per-step overhead is spread the thinnest (``docs/performance.md``).
+DEFAULT_BLOCK_ENVS = 16384
 
 
 # ------------------------------------------------------------------------------------ plan
@@ -185,9 +186,11 @@ class Block:
 
 
 def round_blocks(look: int, pairs: torch.Tensor, n: int, block_envs: int,
-                 seed: int) -> list[Block]:
+                 seed: int, min_blocks: int = 1) -> list[Block]:
     """The ``len(pairs) * n`` entries of round ``look`` (pair-major) in balanced blocks of at
-    most ``block_envs`` envs, cutting across pairs.
+    most ``block_envs`` envs, cutting across pairs, and at least ``min_blocks`` of them (as
+    many as the entries allow: :func:`certify_pairs` asks for one per worker where an episode
+    does not depend on its block, i.e. without process noise).
 
     Examples:
         >>> [b.pairs.tolist() for b in round_blocks(1, torch.tensor([4, 7]), 3, 4, seed=0)]
@@ -199,7 +202,7 @@ def round_blocks(look: int, pairs: torch.Tensor, n: int, block_envs: int,
     total = pairs.numel() * int(n)
     if total == 0:
         return []
-    k = -(-total // int(block_envs))
+    k = min(total, max(-(-total // int(block_envs)), int(min_blocks)))
     out = []
     for i in range(k):
         flat = torch.arange(total * i // k, total * (i + 1) // k)
@@ -384,13 +387,17 @@ def certify_pairs(policy, gains: Mapping[str, Sequence[float]], plan: RoundPlan,
         log(f"  resumed {state.path} after round {cert.look}/{plan.rounds}")
     own = pool is None
     pool = pool or WorkerPool(workers)
+    # without process noise an episode is a function of its pair and draw alone, so the
+    # blocks may follow the workers (every worker busy in the small rounds); with noise a
+    # block's draws depend on its entries, so the blocks must not depend on the workers
+    min_blocks = pool.workers if float(env.noise_std) == 0 else 1
     t_all = time.perf_counter()
     try:
         while not cert.done:
             local, n_new = cert.pending(), cert.round_episodes()
             look = cert.look + 1
             draws = round_draws(plant, n_new, seed, look)
-            blocks = round_blocks(look, mine[local], n_new, block_envs, seed)
+            blocks = round_blocks(look, mine[local], n_new, block_envs, seed, min_blocks)
             t0 = time.perf_counter()
             tasks = [(policy, env, inner_loop, {k: v[b.pairs] for k, v in run_values.items()},
                       b, draws.take(b.episodes), device, compile, int(block_envs))

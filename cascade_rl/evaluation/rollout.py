@@ -161,7 +161,9 @@ def failed_episodes(env: EnvBase, policy, initial_states: torch.Tensor, *,
         total = torch.zeros(env.batch_size, dtype=obs0.dtype, device=env.device)
         bad = torch.zeros((), dtype=torch.bool, device=env.device)
         for t in range(steps):
-            action = stepper.checked_action(act(obs))
+            action = act(obs)
+            if t == 0 or action.dtype != stepper.action_dtype:  # the policy keeps its shape
+                action = stepper.checked_action(action)
             new, out, flag = stepper(carry, action)
             if checked:
                 stepper.check_step(carry, action, new, out, t)
@@ -236,14 +238,27 @@ def _lean_network(net):
             any(not isinstance(m, nn.Tanh) for m in layers[1::2]) or len(layers) % 2 != 1:
         return None
     weights = [(m.weight, m.bias) for m in layers[0::2]]
+    if any(b is None for _, b in weights) or torch.is_grad_enabled() and \
+            any(w.requires_grad for w, _ in weights):
+        return None  # (make_actor's layers have biases; under autograd: the module)
     loc, scale = scaler.loc, scaler.scale
-    f = torch.nn.functional.linear
+    buffers: dict = {}
 
     def forward(obs: torch.Tensor) -> torch.Tensor:
-        x = (obs - loc) / scale
-        for w, b in weights[:-1]:
-            x = f(x, w, b).tanh_()
-        return f(x, *weights[-1])
+        # ``addmm`` into buffers kept per batch shape: ``F.linear``'s kernel and values
+        # without a fresh activation buffer per layer and step (the first touch of fresh pages
+        # costs more than the layer on a VM); the output is read before the next call
+        key = (tuple(obs.shape), obs.dtype, obs.device)
+        if key not in buffers:
+            rows = obs.reshape(-1, obs.shape[-1]).shape[0]
+            buffers[key] = [torch.empty(rows, w.shape[0], dtype=obs.dtype, device=obs.device)
+                            for w, _ in weights]
+        x = ((obs - loc) / scale).reshape(-1, obs.shape[-1])
+        for (w, b), out in zip(weights[:-1], buffers[key]):
+            x = torch.addmm(b, x, w.t(), out=out).tanh_()
+        w, b = weights[-1]
+        y = torch.addmm(b, x, w.t(), out=buffers[key][-1])
+        return y.reshape(*obs.shape[:-1], w.shape[0])
 
     return forward
 
