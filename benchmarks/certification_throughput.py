@@ -60,7 +60,8 @@ def plain_weights(policy) -> dict:
     box = next(m.distribution_kwargs for m in policy.modules()
                if hasattr(m, "distribution_kwargs"))  # the action box the file declares
     return {"loc": loc, "scale": scale, "layers": layers,
-            "low": torch.as_tensor(box["low"]).float(), "high": torch.as_tensor(box["high"]).float()}
+            "low": torch.as_tensor(box["low"]).float(),
+            "high": torch.as_tensor(box["high"]).float()}
 
 
 def plain_constants(env, loop) -> dict:
