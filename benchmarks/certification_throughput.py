@@ -148,14 +148,40 @@ def _plain_run(block):
     return plain_failures(_PLAIN["w"], _PLAIN["c"], wn, z, ics, _PLAIN["steps"])
 
 
-def per_cpu_second(policy, cfg, w, c, size: int, blocks: int, steps: int) -> dict:
-    """Env-steps per CPU-second of both, alternating block by block, and their flags' match."""
+def before_failures(policy, cfg, block):
+    """The path this issue started from, for the ``before`` column: the figures' rollout
+    (``rollout_records``: every per-step record, then ``episode_figures``) with the loaded
+    policy run as a module (``load_eval_policy`` switched its log-prob off, after which the
+    tensor path did not recognise it: a TensorDict per step)."""
+    from tensordict.nn import TensorDictModule
+
+    from cascade_rl.evaluation.rollout import episode_figures, rollout_records
+    from cascade_rl.plants import get_plant
+
+    plant = get_plant(cfg.env.plant)
+    wn, z, ics, _ = block
+    env = plant.make_closed_loop_env(cfg.env, cfg.inner_loop, (wn.numel(),),
+                                     {"omega_n": wn.float(), "zeta": z.float()}, seed=0)
+    module = TensorDictModule(policy.module, ["observation"], ["action"])
+    records = rollout_records(env, module, ics, plant=plant, steps=cfg.env.max_steps)
+    return episode_figures(records, plant)["failed"]
+
+
+def per_cpu_second(policy, cfg, w, c, size: int, blocks: int, steps: int,
+                   before: bool = False) -> dict:
+    """Env-steps per CPU-second of both (and of the path before this issue with
+    ``before``), alternating block by block, and their flags' match."""
     work = make_blocks(size, blocks + 1)
     run_block(library_task(policy, cfg, work[0]))  # warm-up (env built, caches)
     plain_failures(w, c, *work[0][:3], steps)
-    lib = plain = 0.0
+    lib = plain = old = 0.0
     agree = total = 0
     for block in work[1:]:
+        if before:
+            t = time.process_time()
+            old_flags = before_failures(policy, cfg, block)
+            old += time.process_time() - t
+            agree -= int((old_flags != plain_failures(w, c, *block[:3], steps)).sum())
         t = time.process_time()
         a = run_block(library_task(policy, cfg, block))
         lib += time.process_time() - t
@@ -166,7 +192,8 @@ def per_cpu_second(policy, cfg, w, c, size: int, blocks: int, steps: int) -> dic
         total += a.numel()
     steps_all = size * blocks * steps
     return {"size": size, "library": steps_all / lib, "plain": steps_all / plain,
-            "ratio": plain / lib, "agree": agree, "episodes": total}
+            "ratio": plain / lib, "agree": agree, "episodes": total,
+            "before": steps_all / old if before else None}
 
 
 def wall_all_cores(policy, cfg, w, c, size: int, blocks: int, steps: int,
@@ -196,6 +223,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--steps", type=int, default=200)
     ap.add_argument("--workers", type=int, default=0, help="0: one per core")
     ap.add_argument("--no-wall", action="store_true", help="only the per-CPU-second table")
+    ap.add_argument("--before", action="store_true",
+                    help="also time the path this issue started from (per CPU-second)")
     args = ap.parse_args(argv)
     if not Path(args.policy).is_file():
         ap.error(f"--policy {args.policy}: no such file")
@@ -208,12 +237,15 @@ def main(argv: list[str] | None = None) -> None:
           f"{default_workers()} cores, one torch thread per process; {args.blocks} blocks "
           f"x {args.steps} steps per size")
     print("\n| envs per block | library env-steps / CPU-s | plain env-steps / CPU-s | "
-          "library / plain | flags agree |")
-    print("| ---: | ---: | ---: | ---: | ---: |")
+          "library / plain | flags agree |" + (" before env-steps / CPU-s | before / plain |"
+                                               if args.before else ""))
+    print("| ---: | ---: | ---: | ---: | ---: |" + (" ---: | ---: |" if args.before else ""))
     for size in args.sizes:
-        r = per_cpu_second(policy, cfg, w, c, size, args.blocks, args.steps)
+        r = per_cpu_second(policy, cfg, w, c, size, args.blocks, args.steps, args.before)
+        extra = (f" {r['before']:.3g} | {r['before'] / r['plain']:.2f} |" if args.before
+                 else "")
         print(f"| {size} | {r['library']:.3g} | {r['plain']:.3g} | **{r['ratio']:.2f}** | "
-              f"{r['agree']} / {r['episodes']} |", flush=True)
+              f"{r['agree']} / {r['episodes']} |" + extra, flush=True)
     if args.no_wall:
         return
     print("\n| envs per block | workers | library wall (s) | plain wall (s) | library "
