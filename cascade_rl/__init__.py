@@ -8,7 +8,15 @@ Layout: ``plants/`` (one package per plant behind :class:`~cascade_rl.plants.Cas
 run one way, bottom to top (``docs/concepts.md``, "Layers").
 """
 
-from cascade_rl.policy.file import load_policy
-
 __version__ = "0.1.0"
 __all__ = ["load_policy", "__version__"]
+
+
+def __getattr__(name: str):
+    """``cascade_rl.load_policy`` on first use: importing any module of the package runs this
+    file first, so it imports nothing at import time (the layers stay one way)."""
+    if name == "load_policy":
+        from cascade_rl.policy.file import load_policy
+
+        return load_policy
+    raise AttributeError(f"module 'cascade_rl' has no attribute {name!r}")

@@ -79,19 +79,20 @@ def _imports(name: str, path: Path, nodes=None) -> set[str]:
     return targets - own
 
 
-#: The layers, bottom to top: each a name and the modules it holds (a module and everything
-#: below it; the longest match decides). A module may import its own layer and those below.
+#: The layers, bottom to top: each a name and the modules it holds, every one listed: a name is
+#: that module only, ``pkg.*`` the package ``pkg`` and every module under it (the longest match
+#: decides). A module may import its own layer and those below; a module matching no entry
+#: fails :func:`test_every_module_has_a_layer`.
 LAYERS = (
-    ("foundation", ("cascade_rl.config", "cascade_rl.config.checks", "cascade_rl.config.schema",
-                    "cascade_rl.config.memory", "cascade_rl.io", "cascade_rl.validation",
+    ("foundation", ("cascade_rl.config.*", "cascade_rl.io", "cascade_rl.validation",
                     "cascade_rl.tracking")),
-    ("parts", ("cascade_rl.transforms", "cascade_rl.safety", "cascade_rl.objectives")),
-    ("envs", ("cascade_rl.envs",)),
-    ("plants", ("cascade_rl.plants",)),
-    ("policy", ("cascade_rl.policy",)),
-    ("evaluation", ("cascade_rl.evaluation",)),
-    ("training", ("cascade_rl.training",)),
-    ("reporting", ("cascade_rl.reporting",)),
+    ("parts", ("cascade_rl.transforms.*", "cascade_rl.safety.*", "cascade_rl.objectives.*")),
+    ("envs", ("cascade_rl.envs.*",)),
+    ("plants", ("cascade_rl.plants.*",)),
+    ("policy", ("cascade_rl.policy.*",)),
+    ("evaluation", ("cascade_rl.evaluation.*",)),
+    ("training", ("cascade_rl.training.*",)),
+    ("reporting", ("cascade_rl.reporting.*",)),
     ("entry points", ("cascade_rl", "cascade_rl.cli", "cascade_rl.config.settings",
                       "cascade_rl.config.reference", "cascade_rl.train", "cascade_rl.transfer",
                       "cascade_rl.sweep", "cascade_rl.certify", "cascade_rl.report",
@@ -103,31 +104,39 @@ FORBIDDEN = {"cascade_rl.envs.step": ("cascade_rl.transforms",)}
 
 
 def _layer(name: str) -> int:
-    """The index in :data:`LAYERS` of module ``name`` (its longest listed prefix)."""
+    """The index in :data:`LAYERS` of module ``name`` (its longest matching entry)."""
     best, found = -1, None
-    for i, (_, prefixes) in enumerate(LAYERS):
-        for prefix in prefixes:
-            if (name == prefix or name.startswith(prefix + ".")) and len(prefix) > best:
-                best, found = len(prefix), i
+    for i, (_, entries) in enumerate(LAYERS):
+        for entry in entries:
+            package = entry.removesuffix(".*")
+            matches = name == package or (entry.endswith(".*") and name.startswith(package + "."))
+            if matches and len(package) > best:
+                best, found = len(package), i
     if found is None:
         raise KeyError(f"{name} is in no layer of LAYERS: place it")
     return found
 
 
-def _all_imports(name: str, path: Path) -> set[str]:
+def _all_imports(name: str, path: Path, packages: dict[str, Path] = MODULES) -> set[str]:
     """The cascade_rl modules ``name`` imports anywhere (module level, functions, methods,
-    ``TYPE_CHECKING`` blocks), as :func:`_imports` names them."""
+    ``TYPE_CHECKING`` blocks), as :func:`_imports` names them, and those its packages'
+    ``__init__`` (from ``packages``) import at import time: importing ``name`` runs them first,
+    the package root's included."""
     tree = ast.parse(path.read_text())
     nodes = [n for n in ast.walk(tree) if isinstance(n, (ast.Import, ast.ImportFrom))]
-    return _imports(name, path, nodes)
+    found = _imports(name, path, nodes)
+    for package in _ancestors(name):
+        if package in packages:
+            found |= _imports(package, packages[package]) - set(_ancestors(name)) - {name}
+    return found
 
 
-def _violations(modules: dict[str, Path]) -> list[str]:
+def _violations(modules: dict[str, Path], packages: dict[str, Path] = MODULES) -> list[str]:
     """Every import that runs up a layer or is in :data:`FORBIDDEN`, as ``a -> b`` lines."""
     found = []
     for name, path in modules.items():
         here = _layer(name)
-        for target in sorted(_all_imports(name, path)):
+        for target in sorted(_all_imports(name, path, packages)):
             there = _layer(target)
             if there > here:
                 found.append(f"{name} ({LAYERS[here][0]}) -> {target} ({LAYERS[there][0]})")
@@ -146,8 +155,27 @@ def test_every_module_has_a_layer():
     assert not unplaced, unplaced
 
 
+def test_a_module_in_no_layer_is_refused():
+    assert _layer("cascade_rl.config.checks") == 0 and _layer("cascade_rl") == len(LAYERS) - 1
+    for name in ("cascade_rl.helpers", "cascade_rl.evaluationx", "cascade_rlx"):
+        with pytest.raises(KeyError, match="in no layer"):
+            _layer(name)
+
+
 def test_layers_run_one_way():
     assert _violations(MODULES) == []
+
+
+def test_the_package_root_import_counts_for_every_module(tmp_path):
+    """Importing any module runs ``cascade_rl/__init__`` first: an eager import there is an
+    import of every module (a root importing the policy file puts it under the config)."""
+    root = tmp_path / "__init__.py"
+    root.write_text(MODULES["cascade_rl"].read_text()
+                    + "\nfrom cascade_rl.policy.file import load_policy  # noqa\n")
+    packages = {**MODULES, "cascade_rl": root}
+    found = _violations({"cascade_rl.config.checks": MODULES["cascade_rl.config.checks"]},
+                        packages)
+    assert "cascade_rl.config.checks (foundation) -> cascade_rl.policy.file (policy)" in found
 
 
 def test_a_function_local_import_up_a_layer_is_caught(tmp_path):

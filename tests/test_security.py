@@ -317,8 +317,7 @@ def test_every_command_and_console_script_runs_no_code_named_by_a_file(tmp_path)
                          ("cascade-sweep", cases["sweep"][1]),
                          ("cascade-train", cases["train_resume"][1])):
         exe = shutil.which(script, path=str(bin_dir))
-        if exe is None:
-            pytest.skip(f"{script} is not installed in {bin_dir}")
+        assert exe is not None, f"{script} is not installed in {bin_dir} (`make venv` installs it)"
         proc = subprocess.run([exe, *args], cwd=tmp_path, env=ENV, capture_output=True,
                               text=True, timeout=240)
         assert proc.returncode == 2 and "evilplant.EvilPlant" in proc.stderr, proc.stderr

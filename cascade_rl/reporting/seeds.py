@@ -13,12 +13,10 @@ initial conditions drawn from the plant's distribution with a seed no training u
   variation ``D``;
 - on the sweep config's gain grid (no noise, the same ``n`` initial conditions at every pair):
   failing pairs, certified pairs (the sweep config's ``confidence``: jointly over the grid at
-  95 %, failure <= 0.01, by default) and their region, the worst pair and,
-  for the quadrotor's ``(omega_n, zeta)`` grid, the paper's region (``omega_n <= 5`` and
-  ``zeta <= 0.6``: failing pairs inside and outside it, the worst pair outside it) and whether
-  the transfer target of docs/transfer.md holds (0 failures at every pair with ``omega_n >= 6``,
-  <= 0.005 at the other pairs outside the region), and the Spearman rank correlation of failure
-  with tracking error.
+  95 %, failure <= 0.01, by default) and their region, the worst pair, the plant's own
+  figures around the paper's region where it declares them (``paper_region``: the quadrotor's,
+  :func:`~cascade_rl.plants.quadrotor.paper_region.paper_region`), and the Spearman rank
+  correlation of failure with tracking error.
 
 A seed's judgement is kept in its job dir (``judgement.json``, reused while ``n``, ``eval_seed``,
 the sweep overrides and the policy file are unchanged), so the report runs again cheaply. The
@@ -147,7 +145,8 @@ def judge(policy_path: str | Path, sweep, *, n: int, eval_seed: int, goal_radius
                                                 [r["tracking_error"] for r in rows]),
         "grid": [{k: r[k] for k in (*names, P, "tracking_error", "D")} for r in rows],
     })
-    out.update(_paper_region(rows) if names == ["omega_n", "zeta"] else {
+    region = getattr(plant, "paper_region", None)  # the plant's own claim, if it makes one
+    out.update(region(rows) if region is not None else {
         "pairs_failing_outside": None, "pairs_failing_inside": None, "transfer_holds": None})
     out["task_done"] = out["reduced_failure"] <= 0.025 and out["in_ball"] >= 0.9
     return out
@@ -166,28 +165,6 @@ def _sweep_settings(compose, policy_path, plant_name: str, sweep_overrides):
                           f"judgement runs the trained policy, so it needs the training's plant "
                           f"{plant_name!r} (e.g. --sweep env={plant_name})")
     return sweep
-
-
-def _paper_region(rows: list[dict]) -> dict:
-    """The quadrotor grid's figures around the paper's region and the transfer target."""
-    def inside(r):
-        return r["omega_n"] <= 5 and r["zeta"] <= 0.6 + 1e-9
-
-    ins, outs = [r for r in rows if inside(r)], [r for r in rows if not inside(r)]
-    worst = max(outs, key=lambda r: r[P]) if outs else None
-    high = [r[P] for r in rows if r["omega_n"] >= 6]
-    out = {
-        "pairs_failing_outside": sum(r[P] > 0 for r in outs),
-        "pairs_failing_inside": sum(r[P] > 0 for r in ins),
-        "worst_outside": {"omega_n": worst["omega_n"], "zeta": worst["zeta"], P: worst[P]}
-        if worst else None,
-        "max_failure_omega_ge_6": max(high) if high else None,
-        "max_failure_other_outside": max([r[P] for r in outs if r["omega_n"] < 6] or [0.0]),
-        "mean_failure_inside": sum(r[P] for r in ins) / len(ins) if ins else None,
-    }
-    out["transfer_holds"] = ((out["max_failure_omega_ge_6"] or 0.0) == 0.0
-                             and out["max_failure_other_outside"] <= 0.005)
-    return out
 
 
 def seed_rows(root: str | Path, compose, *, n: int = 1000, eval_seed: int = 99991,

@@ -10,6 +10,7 @@ from cascade_rl.plants.quadrotor import physics as quad
 from cascade_rl.plants.quadrotor.config import QuadrotorEnvConfig, QuadrotorInnerLoopConfig
 from cascade_rl.plants.quadrotor.envs import PHYSICS, make_closed_loop_env
 from cascade_rl.plants.quadrotor.error_dynamics import error_dynamics
+from cascade_rl.plants.quadrotor.paper_region import paper_region
 from cascade_rl.plants.schema import GainAxis
 from cascade_rl.plants.schema import as_decimal as _f32
 from cascade_rl.plants.schema import as_float64 as _f64
@@ -84,6 +85,8 @@ class QuadrotorPlant(CascadePlant):
         cost_text="1{p_x > 9}",
         saturated_reason="pitch moment saturated (linear certificate does not apply)",
     )
+    #: the seed table's figures around the paper's region (other plants declare none)
+    paper_region = staticmethod(paper_region)
 
     def params(self, env: QuadrotorEnvConfig) -> quad.QuadrotorParams:
         return quad.QuadrotorParams(noise_std=env.noise_std)
