@@ -42,9 +42,9 @@ from cascade_rl.config.settings import compose_settings
 from cascade_rl.evaluation.certification import DEFAULT_BLOCK_ENVS, certify_pairs
 from cascade_rl.evaluation.jobs import grid_pairs
 from cascade_rl.io import atomic_write_json, atomic_write_text
+from cascade_rl.policy.file import load_eval_policy
 from cascade_rl.safety.confidence import zero_failure_n
 from cascade_rl.safety.sequential import plan_fixed, plan_rounds
-from cascade_rl.training.checkpoint import load_eval_policy
 
 
 def _where(res: dict) -> dict:

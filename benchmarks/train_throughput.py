@@ -24,8 +24,9 @@ from torchrl.objectives import ClipPPOLoss
 from cascade_rl.config import TrainConfig
 from cascade_rl.config.settings import compose_settings
 from cascade_rl.plants.quadrotor import physics as quad
+from cascade_rl.training.building import actor_spec
 from cascade_rl.training.collect import episode_collector
-from cascade_rl.training.trainer import PPOLagrangianTrainer, actor_spec
+from cascade_rl.training.trainer import PPOLagrangianTrainer
 
 
 def torchrl_fps(cfg: TrainConfig, iterations: int, torchrl_collector: bool = False,

@@ -18,7 +18,7 @@ from dataclasses import asdict
 from pathlib import Path
 
 from cascade_rl import cli
-from cascade_rl.config.schema import CertifyConfig
+from cascade_rl.config import CertifyConfig
 from cascade_rl.evaluation import jobs
 from cascade_rl.plants import get_plant
 from cascade_rl.policy.file import load_eval_policy

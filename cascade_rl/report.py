@@ -22,8 +22,8 @@ import sys
 from pathlib import Path
 
 from cascade_rl import cli
+from cascade_rl.config import LoggerConfig
 from cascade_rl.config.checks import ConfigError
-from cascade_rl.config.schema import LoggerConfig
 from cascade_rl.config.settings import compose_settings
 from cascade_rl.evaluation.shards import find_shards, merge_sweeps
 from cascade_rl.reporting import seeds

@@ -22,7 +22,7 @@ from dataclasses import asdict
 from pathlib import Path
 
 from cascade_rl import cli
-from cascade_rl.config.schema import SweepConfig
+from cascade_rl.config import SweepConfig
 from cascade_rl.evaluation import jobs
 from cascade_rl.plants import get_plant
 from cascade_rl.policy.file import load_eval_policy

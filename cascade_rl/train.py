@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 from cascade_rl import cli
-from cascade_rl.config.schema import TrainConfig
+from cascade_rl.config import TrainConfig
 from cascade_rl.io import atomic_write_json
 from cascade_rl.reporting.seeds import SUMMARY_FILE
 from cascade_rl.training.certified import check_certifiable

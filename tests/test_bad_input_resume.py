@@ -19,7 +19,8 @@ from policy_helpers import SMALL_TRAIN, save_test_policy, small_train_cfg
 from cascade_rl import train
 from cascade_rl.config.settings import compose
 from cascade_rl.plants.quadrotor import QuadrotorEnvConfig
-from cascade_rl.training.checkpoint import load_eval_policy, load_policy, load_resume_state
+from cascade_rl.policy.file import load_eval_policy, load_policy
+from cascade_rl.training.checkpoint import load_resume_state
 from cascade_rl.training.trainer import PPOLagrangianTrainer
 
 

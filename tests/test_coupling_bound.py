@@ -11,7 +11,8 @@ import math
 import pytest
 import torch
 
-from cascade_rl.evaluation.gain_grid import FIGURE_KEYS, _diverged_dict, evaluate_gain_grid
+from cascade_rl.evaluation.gain_grid import evaluate_gain_grid
+from cascade_rl.evaluation.grid_rows import FIGURE_KEYS, _diverged_dict
 from cascade_rl.evaluation.rollout import evaluation_initial_states, rollout_records
 from cascade_rl.plants import get_plant
 from cascade_rl.plants.quadrotor import QuadrotorEnvConfig, QuadrotorInnerLoopConfig

@@ -22,12 +22,8 @@ import torch
 
 from cascade_rl.config.settings import compose_settings
 from cascade_rl.evaluation import jobs
-from cascade_rl.evaluation.gain_grid import (
-    FIGURE_KEYS,
-    evaluate_gain_grid,
-    evaluate_reduced,
-    grid_keys,
-)
+from cascade_rl.evaluation.gain_grid import evaluate_gain_grid, evaluate_reduced
+from cascade_rl.evaluation.grid_rows import FIGURE_KEYS, grid_keys
 from cascade_rl.evaluation.rollout import evaluation_initial_states, rollout_records
 from cascade_rl.plants import BUILTIN, get_plant
 from cascade_rl.policy.file import DeterministicPolicy, save_policy

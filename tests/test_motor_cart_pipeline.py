@@ -14,12 +14,8 @@ from tensordict import TensorDict
 
 from cascade_rl.config import ConfigError, SweepConfig
 from cascade_rl.config.settings import compose_settings, to_settings
-from cascade_rl.evaluation.gain_grid import (
-    DIVERGED_REASON,
-    evaluate_gain_grid,
-    grid_keys,
-    pair_keys,
-)
+from cascade_rl.evaluation.gain_grid import evaluate_gain_grid
+from cascade_rl.evaluation.grid_rows import DIVERGED_REASON, grid_keys, pair_keys
 from cascade_rl.evaluation.rollout import evaluation_initial_states
 from cascade_rl.plants import get_plant
 from cascade_rl.plants.motor_cart import MotorCartEnvConfig, MotorCartInnerLoopConfig
@@ -28,8 +24,8 @@ from cascade_rl.policy.network import make_actor
 from cascade_rl.reporting import report
 from cascade_rl.safety import lipschitz_tv
 from cascade_rl.sweep import run_from_config as sweep_main
+from cascade_rl.training.building import actor_spec
 from cascade_rl.training.run import run as train_run
-from cascade_rl.training.trainer import actor_spec
 from cascade_rl.transfer import run_from_config as transfer_main
 
 CART = get_plant("motor_cart")

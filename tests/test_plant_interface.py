@@ -14,7 +14,7 @@ from cascade_rl.config import ConfigError
 from cascade_rl.config.settings import compose_settings
 from cascade_rl.envs import ReducedEnv
 from cascade_rl.plants import CascadePlant, get_plant
-from cascade_rl.training.trainer import shaping_transforms
+from cascade_rl.training.building import shaping_transforms
 
 TANK = "one_way_plant.OneWayTankPlant"
 

@@ -13,11 +13,9 @@ from cascade_rl.config import ConfigError, TrainConfig
 from cascade_rl.config.settings import compose, compose_settings, to_settings
 from cascade_rl.objectives import LagrangeMultiplier, PPOLagrangianLoss
 from cascade_rl.policy.network import make_actor, make_critic
-from cascade_rl.training.trainer import (
-    PPOLagrangianTrainer,
-    multiplier_kwargs,
-    reference_increments,
-)
+from cascade_rl.training.building import multiplier_kwargs
+from cascade_rl.training.reference_constraint import reference_increments
+from cascade_rl.training.trainer import PPOLagrangianTrainer
 
 
 def small_cfg(**over) -> TrainConfig:

@@ -15,7 +15,7 @@ from policy_helpers import SMALL, compose_eval, save_test_policy
 
 from cascade_rl import report as report_cmd
 from cascade_rl.config import LoggerConfig
-from cascade_rl.evaluation.gain_grid import _diverged_dict, grid_keys
+from cascade_rl.evaluation.grid_rows import _diverged_dict, grid_keys
 from cascade_rl.plants import get_plant
 from cascade_rl.plants.quadrotor import QuadrotorEnvConfig, QuadrotorInnerLoopConfig
 from cascade_rl.reporting import report

@@ -256,7 +256,7 @@ def test_a_plant_named_in_a_file_is_compared_never_imported(tmp_path, monkeypatc
 
     from cascade_rl import certify, sweep, train, transfer
     from cascade_rl.config.settings import compose
-    from cascade_rl.reporting.report import collect
+    from cascade_rl.reporting.table import collect
 
     marker, policy, run_dir, sweep_dir = _files_naming(tmp_path, key, plant)
     monkeypatch.chdir(tmp_path)

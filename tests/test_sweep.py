@@ -18,12 +18,8 @@ from tensordict.nn import TensorDictModule
 
 from cascade_rl.config import ConfigError, SweepConfig
 from cascade_rl.config.settings import to_settings
-from cascade_rl.evaluation.gain_grid import (
-    DIVERGED_REASON,
-    evaluate_gain_grid,
-    grid_keys,
-    pair_keys,
-)
+from cascade_rl.evaluation.gain_grid import evaluate_gain_grid
+from cascade_rl.evaluation.grid_rows import DIVERGED_REASON, grid_keys, pair_keys
 from cascade_rl.evaluation.rollout import evaluation_initial_states as _initial_states
 from cascade_rl.evaluation.rollout import rollout_records
 from cascade_rl.plants import get_plant

@@ -18,7 +18,7 @@ from wandb_reader import read_wandb_offline_run, wandb_offline_runs
 
 from cascade_rl.config import LoggerConfig, TrainConfig
 from cascade_rl.config.settings import compose_settings
-from cascade_rl.evaluation.gain_grid import grid_keys
+from cascade_rl.evaluation.grid_rows import grid_keys
 from cascade_rl.plants import get_plant
 from cascade_rl.reporting import report
 from cascade_rl.sweep import run_from_config as sweep_main

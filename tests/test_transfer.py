@@ -13,7 +13,7 @@ import pytest
 import torch
 from policy_helpers import SMALL, compose_eval, save_test_policy
 
-from cascade_rl.evaluation.gain_grid import pair_keys
+from cascade_rl.evaluation.grid_rows import pair_keys
 from cascade_rl.io import atomic_save
 from cascade_rl.plants import get_plant
 from cascade_rl.safety import lipschitz_tv

@@ -13,7 +13,8 @@ from cascade_rl.evaluation.rollout import episode_figures, rollout_records
 from cascade_rl.objectives import LagrangeMultiplier
 from cascade_rl.plants import get_plant
 from cascade_rl.plants.quadrotor import ReducedQuadrotorEnv
-from cascade_rl.training.trainer import PPOLagrangianTrainer, multiplier_kwargs
+from cascade_rl.training.building import multiplier_kwargs
+from cascade_rl.training.trainer import PPOLagrangianTrainer
 from cascade_rl.transforms import CostSum, GoalShaping, LookaheadCost
 
 MARGIN, TAU = 0.05, 0.8
@@ -169,7 +170,7 @@ def test_reference_constraint_steps_on_the_relative_error(tmp_path):
 def test_asymmetric_output_bound_keeps_the_initial_policy_at_hover():
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-    from cascade_rl.training.trainer import actor_spec
+    from cascade_rl.training.building import actor_spec
 
     cfg = small_train_cfg(**{"actor.output_bound": [5.0, 0.1], "actor.output_low": [5.0, 0.3]})
     spec = actor_spec(cfg)

@@ -20,8 +20,8 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
+from cascade_rl.config import CertifyConfig, SweepConfig, TrainConfig, TransferConfig
 from cascade_rl.config.checks import ConfigError, check_list, fail
-from cascade_rl.config.schema import CertifyConfig, SweepConfig, TrainConfig, TransferConfig
 from cascade_rl.plants import BUILTIN, CascadePlant, EnvConfig, get_plant
 
 __all__ = ["to_settings", "register_configs", "plant_of", "gain_grid", "typed_node", "compose",

@@ -68,12 +68,12 @@ DEFAULT_BLOCK_ENVS = 4096
 
 # ------------------------------------------------------------------------------------ plan
 def make_plan(conf, num_pairs: int, fixed_episodes: int) -> RoundPlan:
-    """The looks of ``conf`` (a :class:`~cascade_rl.config.schema.ConfidenceConfig`) for a grid
+    """The looks of ``conf`` (a :class:`~cascade_rl.config.ConfidenceConfig`) for a grid
     of ``num_pairs`` pairs: adaptive, :func:`~cascade_rl.safety.sequential.plan_rounds`; fixed,
     one look at ``fixed_episodes`` episodes per pair.
 
     Examples:
-        >>> from cascade_rl.config.schema import ConfidenceConfig
+        >>> from cascade_rl.config import ConfidenceConfig
         >>> make_plan(ConfidenceConfig(design="adaptive", rounds=3), 99, 1000).sizes
         (100, 277, 766)
         >>> make_plan(ConfidenceConfig(), 99, 1000).sizes

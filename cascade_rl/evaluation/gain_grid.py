@@ -6,15 +6,15 @@ closed-loop full-order env for ``G`` gain pairs × ``N`` initial conditions as o
 of shape ``[G, N]`` (per-env gains), once on the reduced model from the same ``N`` initial
 conditions, both through :func:`~cascade_rl.evaluation.rollout.rollout_records`, and returns one
 flat, JSON-ready dict per pair: the measured figures and the Theorem-1 terms and bounds (keys:
-:func:`pair_keys`: the plant's gain names, then :data:`FIGURE_KEYS` and :data:`REDUCED_KEYS`).
+:func:`~.grid_rows.pair_keys`: the plant's gain names, then the figure and reduced keys).
 
 Units, the row keys and the bound terms of a row (see ``docs/sweep.md``):
 :mod:`cascade_rl.evaluation.grid_rows`; the ``"settings"`` block and the split of the
 reduced figures: :mod:`cascade_rl.evaluation.grid_output`.
 
 Every plant (``env.plant``) runs the same code path with its own envs, gains (the row keys,
-e.g. ``k_p``/``k_i`` for the motor cart; see :func:`grid_keys`), inner reference, certificate and
-Lipschitz constant (:class:`~cascade_rl.plants.CascadePlant`).
+e.g. ``k_p``/``k_i`` for the motor cart; see :func:`~.grid_rows.grid_keys`), inner reference,
+certificate and Lipschitz constant (:class:`~cascade_rl.plants.CascadePlant`).
 
 Divergence: the env raises ``ValueError`` on a non-finite state. A batch that raises is split in
 halves and re-run until the offending pairs are alone; such a pair is reported with
@@ -32,28 +32,18 @@ from collections.abc import Mapping, Sequence
 import torch
 
 from cascade_rl.config.memory import MAX_BYTES, check_grid_memory
-from cascade_rl.evaluation.grid_output import run_settings, split_reduced
 from cascade_rl.evaluation.grid_rows import (
-    DIVERGED_REASON,
-    FIGURE_KEYS,
-    REDUCED_KEYS,
     _diverged_dict,
     _figures,
     _num,
     _pair_dicts,
     _with_confidence,
-    grid_keys,
-    pair_keys,
 )
 from cascade_rl.evaluation.rollout import rollout_records
 from cascade_rl.plants import EnvConfig, InnerLoopConfig, get_plant
 from cascade_rl.safety.coupling import CouplingMonitor
 
-__all__ = [
-    "FIGURE_KEYS", "REDUCED_KEYS", "DIVERGED_REASON",
-    "evaluate_gain_grid", "evaluate_reduced",
-    "split_reduced", "run_settings", "grid_keys", "pair_keys", "check_grid_memory", "MAX_BYTES",
-]
+__all__ = ["evaluate_gain_grid", "evaluate_reduced"]
 
 
 def _chunks(g: int, n: int, max_envs: int, workers: int, noisy: bool) -> list[list[int]]:

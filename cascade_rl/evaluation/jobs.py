@@ -13,10 +13,11 @@ from pathlib import Path
 
 import torch
 
-from cascade_rl.config.schema import CertifyConfig, SweepConfig, TransferConfig
+from cascade_rl.config import CertifyConfig, SweepConfig, TransferConfig
 from cascade_rl.evaluation.certification import RoundState, certify_pairs, make_plan, shard_pairs
 from cascade_rl.evaluation.certify_csv import format_certify_csv
-from cascade_rl.evaluation.gain_grid import evaluate_gain_grid, run_settings, split_reduced
+from cascade_rl.evaluation.gain_grid import evaluate_gain_grid
+from cascade_rl.evaluation.grid_output import run_settings, split_reduced
 from cascade_rl.evaluation.parallel import WorkerPool
 from cascade_rl.evaluation.rollout import evaluation_initial_states
 from cascade_rl.io import atomic_write_json, atomic_write_text
@@ -59,7 +60,7 @@ def reduced_block(reduced: dict, delta: float) -> dict:
 
 def certificate_kwargs(conf, num_pairs: int) -> dict:
     """:func:`~cascade_rl.evaluation.gain_grid.evaluate_gain_grid`'s certificate arguments for
-    ``conf`` (a :class:`~cascade_rl.config.schema.ConfidenceConfig`) over ``num_pairs`` pairs:
+    ``conf`` (a :class:`~cascade_rl.config.ConfidenceConfig`) over ``num_pairs`` pairs:
     the level, the target and the per-pair level its region statement needs."""
     return {"confidence": conf.level, "target_failure": conf.target_failure,
             "certify_confidence": pair_level(conf.level, max(num_pairs, 1), conf.region)}
@@ -170,7 +171,7 @@ def certificate_settings(conf, num_pairs: int) -> dict:
     ``None``), ``pair_confidence_level`` (each pair's bound) and ``design``.
 
     Examples:
-        >>> from cascade_rl.config.schema import ConfidenceConfig
+        >>> from cascade_rl.config import ConfidenceConfig
         >>> s = certificate_settings(ConfidenceConfig(), 99)
         >>> s["region"], s["correction"], round(s["pair_confidence_level"], 6)
         ('joint', 'Bonferroni', 0.999495)

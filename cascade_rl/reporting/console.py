@@ -5,11 +5,10 @@ from __future__ import annotations
 
 import math
 
-from cascade_rl.evaluation.certify_csv import format_certify_csv
 from cascade_rl.reporting.table import Table, _axes, _gains_of, _row_key, _sorted
 
-__all__ = ["format_pair", "format_certify_table", "format_certify_csv", "cost_margin_note",
-           "format_grid", "bound_summary", "region_summary", "BOUND_ROUTES", "SCOPE"]
+__all__ = ["format_pair", "format_certify_table", "cost_margin_note", "format_grid",
+           "bound_summary", "region_summary", "BOUND_ROUTES", "SCOPE"]
 
 #: What the Monte-Carlo certificate is about (printed with it).
 SCOPE = ("scope: the simulated full-order closed loop from initial conditions drawn from the "

@@ -22,8 +22,8 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
-from cascade_rl.config.schema import LoggerConfig
-from cascade_rl.reporting.console import bound_summary, format_grid, region_summary
+from cascade_rl.config import LoggerConfig
+from cascade_rl.reporting.console import format_grid
 from cascade_rl.reporting.heatmaps import (
     plot_bound_heatmap,
     plot_heatmap,
@@ -31,11 +31,7 @@ from cascade_rl.reporting.heatmaps import (
 )
 from cascade_rl.reporting.table import ReportError, Table, _cell, collect, write_table
 
-__all__ = [
-    "ReportError", "Table", "collect", "write_table", "format_grid", "plot_heatmap",
-    "plot_bound_heatmap", "log_report", "build_report", "bound_summary", "region_summary",
-    "vacuous_bound_note",
-]
+__all__ = ["log_report", "build_report"]
 
 
 # --------------------------------------------------------------------------------- logging

@@ -99,7 +99,7 @@ def is_training_multirun(root: str | Path) -> bool:
 
 def judge(policy_path: str | Path, sweep, *, n: int, eval_seed: int, goal_radius: float) -> dict:
     """The reduced-model and gain-grid figures of one trained policy (the module doc), on the
-    composed sweep settings ``sweep`` (a :class:`~cascade_rl.config.schema.SweepConfig`)."""
+    composed sweep settings ``sweep`` (a :class:`~cascade_rl.config.SweepConfig`)."""
     from cascade_rl.evaluation.gain_grid import evaluate_gain_grid
     from cascade_rl.evaluation.jobs import certificate_kwargs, grid_pairs
     from cascade_rl.evaluation.rollout import (

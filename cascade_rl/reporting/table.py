@@ -21,7 +21,7 @@ from pathlib import Path
 import torch
 from omegaconf import OmegaConf
 
-from cascade_rl.evaluation.gain_grid import FIGURE_KEYS, REDUCED_KEYS
+from cascade_rl.evaluation.grid_rows import FIGURE_KEYS, REDUCED_KEYS
 from cascade_rl.evaluation.jobs import reduced_block
 from cascade_rl.io import atomic_write_json, atomic_write_text, read_json_file
 from cascade_rl.safety.confidence import clopper_pearson_lower, clopper_pearson_upper, pair_level

@@ -8,8 +8,8 @@ import math
 from torchrl.collectors import Collector
 from torchrl.envs import Compose, EnvBase, TransformedEnv
 
+from cascade_rl.config import TrainConfig
 from cascade_rl.config.checks import ConfigError
-from cascade_rl.config.schema import TrainConfig
 from cascade_rl.plants import get_plant
 from cascade_rl.training.collect import episode_collector
 from cascade_rl.transforms import CostSum, GoalShaping, InitialStateCurriculum, LookaheadCost

@@ -31,8 +31,8 @@ from pathlib import Path
 
 import torch
 
+from cascade_rl.config import NO_NOISE_CERTIFICATE, TrainConfig
 from cascade_rl.config.checks import ConfigError
-from cascade_rl.config.schema import NO_NOISE_CERTIFICATE, TrainConfig
 from cascade_rl.evaluation.gain_grid import evaluate_gain_grid
 from cascade_rl.evaluation.jobs import grid_pairs
 from cascade_rl.evaluation.rollout import evaluation_initial_states

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import torch
 
+from cascade_rl.config import TrainConfig
 from cascade_rl.config.checks import ConfigError
-from cascade_rl.config.schema import TrainConfig
 from cascade_rl.io import atomic_write_json
 from cascade_rl.tracking import finish, log_metrics, log_summary, make_logger, truncate_csv_log
 from cascade_rl.training.checkpoint import load_resume_state

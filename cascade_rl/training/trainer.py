@@ -2,7 +2,7 @@
 
 The trainer's parts are built by :mod:`cascade_rl.training.building` (env, networks'
 spec, multiplier, collector); the reference-variation constraint is
-:mod:`cascade_rl.training.reference_constraint`. Their names are re-exported here.
+:mod:`cascade_rl.training.reference_constraint`.
 """
 
 from __future__ import annotations
@@ -15,8 +15,8 @@ from pathlib import Path
 import torch
 from tensordict import TensorDictBase
 
+from cascade_rl.config import TrainConfig
 from cascade_rl.config.checks import ConfigError
-from cascade_rl.config.schema import TrainConfig
 from cascade_rl.evaluation.rollout import (
     episode_figures,
     evaluation_initial_states,
@@ -36,14 +36,11 @@ from cascade_rl.training.building import (
     make_reduced_env,
     make_training_env,
     multiplier_kwargs,
-    shaping_transforms,
 )
 from cascade_rl.training.checkpoint import load_resume_state
-from cascade_rl.training.reference_constraint import ReferenceConstraint, reference_increments
+from cascade_rl.training.reference_constraint import ReferenceConstraint
 
-__all__ = ["PPOLagrangianTrainer", "discounted_cost_estimate", "make_reduced_env",
-           "multiplier_kwargs", "reference_increments", "actor_spec", "config_changes",
-           "shaping_transforms"]
+__all__ = ["PPOLagrangianTrainer", "discounted_cost_estimate", "config_changes"]
 
 #: Config keys a resumed run may change (they do not change what is trained).
 RESUMABLE_KEYS = ("resume", "resume_allow_changes", "checkpoint", "progress", "checkpoint_every",
