@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from cascade_rl.evaluation.gain_grid import evaluate_gain_grid
-from cascade_rl.evaluation.grid_rows import FIGURE_KEYS, _diverged_dict
+from cascade_rl.evaluation.grid_rows import FIGURE_KEYS, diverged_row
 from cascade_rl.evaluation.rollout import evaluation_initial_states, rollout_records
 from cascade_rl.plants import get_plant
 from cascade_rl.plants.quadrotor import QuadrotorEnvConfig, QuadrotorInnerLoopConfig
@@ -161,7 +161,7 @@ def test_coupling_bound_is_vacuous_without_noise(grids):
         assert r["bound_coupling_vacuous"] and r["bound_coupling"] is None
         assert r["bound_coupling_reason"] == NO_NOISE_REASON == r["bound_tv_reason"]
         assert r["decoupling"] is None and r["tv_sum"] is None
-    row = _diverged_dict({"omega_n": 6.0, "zeta": 0.5}, env=QuadrotorEnvConfig(noise_std=0.1),
+    row = diverged_row({"omega_n": 6.0, "zeta": 0.5}, env=QuadrotorEnvConfig(noise_std=0.1),
                          inner_loop=QuadrotorInnerLoopConfig(), delta=0.025, margin=0.2)
     assert row["bound_coupling_vacuous"] and "diverged" in row["bound_coupling_reason"]
 

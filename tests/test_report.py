@@ -15,7 +15,7 @@ from policy_helpers import SMALL, compose_eval, save_test_policy
 
 from cascade_rl import report as report_cmd
 from cascade_rl.config import LoggerConfig
-from cascade_rl.evaluation.grid_rows import _diverged_dict, grid_keys
+from cascade_rl.evaluation.grid_rows import diverged_row, grid_keys
 from cascade_rl.plants import get_plant
 from cascade_rl.plants.quadrotor import QuadrotorEnvConfig, QuadrotorInnerLoopConfig
 from cascade_rl.reporting import report
@@ -132,10 +132,10 @@ def test_empty_or_absent_dir_is_a_clear_error(tmp_path, capsys):
 def test_heatmaps_with_diverged_missing_and_vacuous_cells(tmp_path):
     kw = {"env": QuadrotorEnvConfig(), "inner_loop": QuadrotorInnerLoopConfig(), "delta": 0.025,
           "margin": 0.2}
-    ok = {**_diverged_dict({"omega_n": 2.0, "zeta": 0.2}, **kw), "diverged": False,
+    ok = {**diverged_row({"omega_n": 2.0, "zeta": 0.2}, **kw), "diverged": False,
           "failure_probability": 0.1, "safe_probability": 0.9, "tracking_error": 0.01, "bound": 0.5,
           "bound_vacuous": False, "bound_fit": 0.95, "bound_fit_vacuous": False}
-    rows = [ok, _diverged_dict({"omega_n": 6.0, "zeta": 0.2}, **kw),
+    rows = [ok, diverged_row({"omega_n": 6.0, "zeta": 0.2}, **kw),
             {**ok, "zeta": 0.5, "tracking_error": 1e-4}]
     table = report.Table(rows, missing=[{"omega_n": 6.0, "zeta": 0.5}])
     report.plot_heatmap(table, "failure_probability", tmp_path / "f.png", title="t", label="p")

@@ -33,11 +33,11 @@ import torch
 
 from cascade_rl.config.memory import MAX_BYTES, check_grid_memory
 from cascade_rl.evaluation.grid_rows import (
-    _diverged_dict,
-    _figures,
-    _num,
-    _pair_dicts,
-    _with_confidence,
+    diverged_row,
+    num,
+    pair_dicts,
+    row_figures,
+    with_confidence,
 )
 from cascade_rl.evaluation.rollout import rollout_records
 from cascade_rl.plants import EnvConfig, InnerLoopConfig, get_plant
@@ -94,8 +94,8 @@ def _grid_chunk(task: tuple) -> list[dict]:
             half = g // 2
             return (_grid_chunk((policy, {k: v[:half] for k, v in sub.items()}, *task[2:])) +
                     _grid_chunk((policy, {k: v[half:] for k, v in sub.items()}, *task[2:])))
-        return [_diverged_dict({k: float(v[0]) for k, v in sub.items()}, **kw)]
-    return _pair_dicts(sub, records, **kw, monitor=monitor, coupling=coupling)
+        return [diverged_row({k: float(v[0]) for k, v in sub.items()}, **kw)]
+    return pair_dicts(sub, records, **kw, monitor=monitor, coupling=coupling)
 
 
 def evaluate_reduced(policy, initial_states: torch.Tensor, *, env: EnvConfig, seed: int = 2024,
@@ -112,10 +112,10 @@ def evaluate_reduced(policy, initial_states: torch.Tensor, *, env: EnvConfig, se
     red = plant.make_reduced_env(env, n, cost_margin=0.0, seed=seed, device=device)
     records = rollout_records(red, policy, initial_states.to(red.device), plant=plant,
                               steps=env.max_steps, compile=compile)
-    fig = _figures(records, plant)
-    return {"reduced_failure_probability": _num(fig["failed"].mean()),
-            "reduced_return": _num(fig["return"].mean()),
-            "reduced_final_distance": _num(fig["final_distance"].mean())}
+    fig = row_figures(records, plant)
+    return {"reduced_failure_probability": num(fig["failed"].mean()),
+            "reduced_return": num(fig["return"].mean()),
+            "reduced_final_distance": num(fig["final_distance"].mean())}
 
 
 def evaluate_gain_grid(
@@ -221,6 +221,6 @@ def evaluate_gain_grid(
     for chunk_rows in (pool.map(_grid_chunk, tasks) if pool is not None
                        else map(_grid_chunk, tasks)):
         rows += chunk_rows
-    rows = _with_confidence(rows, n, confidence if certify_confidence is None
+    rows = with_confidence(rows, n, confidence if certify_confidence is None
                             else certify_confidence, target_failure, names)
     return [{**row, **label, **reduced} for row, label in zip(rows, labels)]

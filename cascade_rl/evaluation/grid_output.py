@@ -11,7 +11,7 @@ from pathlib import Path
 from cascade_rl.evaluation.grid_rows import FIGURE_KEYS, REDUCED_KEYS
 from cascade_rl.plants import EnvConfig, InnerLoopConfig, get_plant
 
-__all__ = ["split_reduced", "run_settings"]
+__all__ = ["split_reduced", "run_settings", "file_sha256"]
 
 
 def split_reduced(pairs: list[dict]) -> tuple[list[dict], dict]:
@@ -22,7 +22,7 @@ def split_reduced(pairs: list[dict]) -> tuple[list[dict], dict]:
     return [{k: p.get(k) for k in keys} for p in pairs], reduced
 
 
-def _sha256(path: Path) -> str:
+def file_sha256(path: Path) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as f:
         for chunk in iter(lambda: f.read(1 << 20), b""):
@@ -43,7 +43,7 @@ def run_settings(policy_path: str | Path, *, env: EnvConfig, inner_loop: InnerLo
     plant = get_plant(env.plant)
     path = Path(policy_path).resolve()
     return {
-        "policy": str(path), "policy_sha256": _sha256(path),
+        "policy": str(path), "policy_sha256": file_sha256(path),
         "num_initial_states": int(num_initial_states), "seed": int(seed), "delta": float(delta),
         "noise_std": float(env.noise_std), "horizon": int(env.max_steps),
         **plant.settings(env, inner_loop), "lyapunov_margin": float(lyapunov_margin),

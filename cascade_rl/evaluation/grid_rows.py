@@ -60,7 +60,8 @@ from cascade_rl.safety.coupling import (
     coupling_bound,
 )
 
-__all__ = ["FIGURE_KEYS", "REDUCED_KEYS", "DIVERGED_REASON", "grid_keys", "pair_keys"]
+__all__ = ["FIGURE_KEYS", "REDUCED_KEYS", "DIVERGED_REASON", "grid_keys", "pair_keys", "num",
+           "row_figures", "diverged_row", "pair_dicts", "with_confidence"]
 
 #: Reason of a vacuous bound at a pair whose closed loop went non-finite.
 DIVERGED_REASON = "closed loop diverged (non-finite state)"
@@ -98,13 +99,13 @@ def pair_keys(plant: CascadePlant) -> tuple[str, ...]:
     return grid_keys(plant) + REDUCED_KEYS
 
 
-def _num(x) -> float | None:
+def num(x) -> float | None:
     """A finite Python float, or ``None`` for NaN/inf."""
     x = float(x)
     return x if math.isfinite(x) else None
 
 
-def _figures(records: dict, plant: CascadePlant) -> dict:
+def row_figures(records: dict, plant: CascadePlant) -> dict:
     """Per-episode figures ``[*B]`` in float64 (``failed`` as 0.0 / 1.0)."""
     fig = episode_figures({k: v.double() for k, v in records.items()}, plant)
     fig["failed"] = fig["failed"].double()
@@ -141,21 +142,21 @@ def _coupling_columns(monitor: CouplingMonitor | None, g: int, *, env: EnvConfig
     for i in range(g):
         point = 1.0 - float(delta) - float(cb.tv_sum[i])
         out.append({
-            "tv_sum": _num(cb.tv_sum[i]), "decoupling": _num(cb.decoupling[i]),
-            "decoupling_upper": _num(cb.decoupling_upper[i]),
-            "reduced_failure_upper": _num(cb.reduced_upper[i]),
-            "bound_coupling": None if cb.vacuous[i] else _num(cb.bound[i]),
+            "tv_sum": num(cb.tv_sum[i]), "decoupling": num(cb.decoupling[i]),
+            "decoupling_upper": num(cb.decoupling_upper[i]),
+            "reduced_failure_upper": num(cb.reduced_upper[i]),
+            "bound_coupling": None if cb.vacuous[i] else num(cb.bound[i]),
             "bound_coupling_vacuous": bool(cb.vacuous[i]),
             "bound_coupling_reason": NON_POSITIVE_REASON if cb.vacuous[i] else "ok",
-            "bound_tv": None if cb.vacuous_tv[i] else _num(cb.bound_tv[i]),
+            "bound_tv": None if cb.vacuous_tv[i] else num(cb.bound_tv[i]),
             "bound_tv_vacuous": bool(cb.vacuous_tv[i]),
             "bound_tv_reason": NON_POSITIVE_REASON if cb.vacuous_tv[i] else "ok",
-            "bound_tv_point": _num(point) if point > 0 else None,
+            "bound_tv_point": num(point) if point > 0 else None,
         })
     return out
 
 
-def _pair_dicts(gains: dict[str, torch.Tensor], records: dict, *, env: EnvConfig,
+def pair_dicts(gains: dict[str, torch.Tensor], records: dict, *, env: EnvConfig,
                 inner_loop: InnerLoopConfig, delta: float, margin: float,
                 plant: CascadePlant, monitor: CouplingMonitor | None = None,
                 coupling: dict | None = None) -> list[dict]:
@@ -164,7 +165,7 @@ def _pair_dicts(gains: dict[str, torch.Tensor], records: dict, *, env: EnvConfig
     ``gains``: the plant's two gains, name -> ``[G]``.
     """
     ro = {k: v.double() for k, v in records.items()}
-    fig = _figures(records, plant)
+    fig = row_figures(records, plant)
     ref = ro["reference"].clamp(*plant.reference_bounds(env))  # each side on its own
     terms = rollout_terms(ro["tracking_error"], ref)
     cert = plant.certificate(gains, env=env, inner_loop=inner_loop, margin=margin)
@@ -182,33 +183,33 @@ def _pair_dicts(gains: dict[str, torch.Tensor], records: dict, *, env: EnvConfig
                                 delta=delta)
     out = []
     for g in range(ro["cost"].shape[0]):
-        p_fail = _num(fig["failed"][g].mean())
-        p_safe = _num((1.0 - fig["failed"][g]).mean())
+        p_fail = num(fig["failed"][g].mean())
+        p_safe = num((1.0 - fig["failed"][g]).mean())
         code = int(analytic.reason[g])  # no contraction outranks saturation, which outranks
         a_vac = bool(analytic.vacuous[g]) or bool(saturated[g])  # the noise and sign reasons
         a_reason = sat_reason if saturated[g] and code != NO_CONTRACTION else REASONS[code]
         out.append({
             **{name: float(v[g]) for name, v in gains.items()}, "diverged": False,
             "failure_probability": p_fail, "safe_probability": p_safe,
-            "tracking_error": _num(err[g].mean(-1).mean()),
-            "max_tracking_error": _num(err[g].max()),
-            "return": _num(fig["return"][g].mean()),
-            "final_distance": _num(fig["final_distance"][g].mean()),
+            "tracking_error": num(err[g].mean(-1).mean()),
+            "max_tracking_error": num(err[g].max()),
+            "return": num(fig["return"][g].mean()),
+            "final_distance": num(fig["final_distance"][g].mean()),
             "control_saturated": bool(saturated[g]),
-            "e0": _num(terms.e0[g]), "e0_P": _num(e0_p[g]), "D": _num(terms.D[g]),
-            "rho": _num(cert.rho[g]), "alpha": _num(cert.alpha[g]), "beta": _num(cert.beta[g]),
-            "c_e": _num(cert.c_e[g]), "alpha_fit": _num(alpha_fit[g]),
-            "beta_fit": _num(beta_fit[g]), "L": _num(L), "L_P": _num(L_p[g]),
+            "e0": num(terms.e0[g]), "e0_P": num(e0_p[g]), "D": num(terms.D[g]),
+            "rho": num(cert.rho[g]), "alpha": num(cert.alpha[g]), "beta": num(cert.beta[g]),
+            "c_e": num(cert.c_e[g]), "alpha_fit": num(alpha_fit[g]),
+            "beta_fit": num(beta_fit[g]), "L": num(L), "L_P": num(L_p[g]),
             "delta_bound": float(delta),
-            "bound": None if a_vac else _num(analytic.value[g]), "bound_vacuous": a_vac,
+            "bound": None if a_vac else num(analytic.value[g]), "bound_vacuous": a_vac,
             "bound_reason": a_reason,
-            "bound_fit": _num(fitted.value[g]), "bound_fit_vacuous": bool(fitted.vacuous[g]),
+            "bound_fit": num(fitted.value[g]), "bound_fit_vacuous": bool(fitted.vacuous[g]),
             "bound_fit_reason": REASONS[int(fitted.reason[g])], **coupled[g],
         })
     return out
 
 
-def _diverged_dict(gains: Mapping[str, float], *, env: EnvConfig, inner_loop: InnerLoopConfig,
+def diverged_row(gains: Mapping[str, float], *, env: EnvConfig, inner_loop: InnerLoopConfig,
                    delta: float, margin: float, plant: CascadePlant | None = None) -> dict:
     """A pair whose closed loop went non-finite: failed, nothing measured, bounds vacuous."""
     plant = plant or get_plant(env.plant)
@@ -219,9 +220,9 @@ def _diverged_dict(gains: Mapping[str, float], *, env: EnvConfig, inner_loop: In
     row.update({
         **{name: float(v) for name, v in gains.items()}, "diverged": True,
         "failure_probability": 1.0,
-        "safe_probability": 0.0, "control_saturated": False, "rho": _num(cert.rho),
-        "alpha": _num(cert.alpha), "beta": _num(cert.beta), "c_e": _num(cert.c_e),
-        "L": _num(L), "L_P": _num(L * cert.c_e), "delta_bound": float(delta),
+        "safe_probability": 0.0, "control_saturated": False, "rho": num(cert.rho),
+        "alpha": num(cert.alpha), "beta": num(cert.beta), "c_e": num(cert.c_e),
+        "L": num(L), "L_P": num(L * cert.c_e), "delta_bound": float(delta),
         "bound_vacuous": True, "bound_reason": DIVERGED_REASON,
         "bound_fit_vacuous": True, "bound_fit_reason": DIVERGED_REASON,
         "bound_coupling_vacuous": True, "bound_coupling_reason": DIVERGED_REASON,
@@ -230,7 +231,7 @@ def _diverged_dict(gains: Mapping[str, float], *, env: EnvConfig, inner_loop: In
     return row
 
 
-def _with_confidence(rows: list[dict], n: int, confidence: float, target: float,
+def with_confidence(rows: list[dict], n: int, confidence: float, target: float,
                      gain_names: Sequence[str]) -> list[dict]:
     """Adds ``failure_count``, ``failure_upper`` (Clopper–Pearson, ``confidence``),
     ``certified`` (``failure_upper <= target``), ``refuted`` (the lower bound at

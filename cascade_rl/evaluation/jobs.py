@@ -128,9 +128,9 @@ def plan_key(cfg, gains: dict[str, list[float]]) -> dict:
 
 
 def _policy_sha256(path) -> str:
-    from cascade_rl.evaluation.grid_output import _sha256
+    from cascade_rl.evaluation.grid_output import file_sha256
 
-    return _sha256(Path(path).resolve())
+    return file_sha256(Path(path).resolve())
 
 
 #: The adaptive certificate's finished rounds, in the run dir (:class:`RoundState`).

@@ -9,7 +9,7 @@ from tensordict import TensorDictBase
 from tensordict.utils import NestedKey, expand_as_right
 from torchrl.envs.transforms import Transform
 
-from cascade_rl.transforms.inner_loop import _deep_clone
+from cascade_rl.transforms.inner_loop import deep_clone
 from cascade_rl.transforms.tensor_part import TensorPart
 
 __all__ = ["InitialStateCurriculum"]
@@ -52,7 +52,7 @@ class InitialStateCurriculum(Transform):
 
     def clone(self) -> InitialStateCurriculum:
         """An independent copy (the anchor is copied, not shared)."""
-        return _deep_clone(self)
+        return deep_clone(self)
 
     @property
     def weight(self) -> float:

@@ -24,7 +24,7 @@ from cascade_rl.transforms.controller import InnerLoopController
 from cascade_rl.transforms.tensor_part import TensorPart
 from cascade_rl.validation import check_finite
 
-__all__ = ["InnerLoop"]
+__all__ = ["InnerLoop", "deep_clone"]
 
 
 class InnerLoop(Transform):
@@ -159,7 +159,7 @@ class InnerLoop(Transform):
 
     def clone(self) -> InnerLoop:
         """An independent copy: gains, offsets and the controller are copied, not shared."""
-        return _deep_clone(self)
+        return deep_clone(self)
 
     def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get(self.action_key)
@@ -337,7 +337,7 @@ def take(x: torch.Tensor, sl: slice | None, index: torch.Tensor) -> torch.Tensor
     return x[..., sl] if sl is not None else x.index_select(-1, index)
 
 
-def _deep_clone(transform: Transform) -> Transform:
+def deep_clone(transform: Transform) -> Transform:
     """``copy.deepcopy`` of a transform detached from its env (TorchRL's ``clone`` is shallow:
     child modules and buffers would be shared with the original)."""
     saved = {k: transform.__dict__.get(k) for k in ("_parent", "_container")}

@@ -11,7 +11,7 @@ from tensordict.utils import NestedKey, expand_as_right
 from torchrl.data import Binary, Composite, Unbounded
 from torchrl.envs.transforms import Transform
 
-from cascade_rl.transforms.inner_loop import _deep_clone, as_slice, take
+from cascade_rl.transforms.inner_loop import as_slice, deep_clone, take
 from cascade_rl.transforms.tensor_part import TensorPart
 from cascade_rl.validation import check_positive
 
@@ -103,7 +103,7 @@ class ReferenceRateFilter(Transform):
 
     def clone(self) -> ReferenceRateFilter:
         """An independent copy that reads the bounds of the env it is put in (not this one's)."""
-        copy = _deep_clone(self)
+        copy = deep_clone(self)
         copy._bounds = None
         return copy
 

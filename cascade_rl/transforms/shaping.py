@@ -24,7 +24,7 @@ from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 from torchrl.envs.transforms import Transform
 
-from cascade_rl.transforms.inner_loop import _deep_clone
+from cascade_rl.transforms.inner_loop import deep_clone
 from cascade_rl.transforms.tensor_part import TensorPart
 from cascade_rl.validation import check_positive
 
@@ -79,7 +79,7 @@ class LookaheadCost(Transform):
         self.state_key, self.cost_key = state_key, cost_key
 
     def clone(self) -> LookaheadCost:
-        return _deep_clone(self)
+        return deep_clone(self)
 
     def shape_cost(self, state: torch.Tensor, cost: torch.Tensor) -> torch.Tensor:
         """The shaped cost ``[*B, 1]`` of post-step states ``[*B, n]`` and their cost."""
@@ -145,7 +145,7 @@ class GoalShaping(Transform):
         self.state_key = state_key
 
     def clone(self) -> GoalShaping:
-        return _deep_clone(self)
+        return deep_clone(self)
 
     def shape_reward(self, state: torch.Tensor, reward: torch.Tensor) -> torch.Tensor:
         """The shaped reward ``[*B, 1]`` of post-step states ``[*B, n]`` and their reward."""
