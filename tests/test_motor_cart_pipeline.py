@@ -165,7 +165,7 @@ def test_saturated_and_diverging_cart_pairs():
     bad = rows[1]
     assert bad["diverged"] and bad["failure_probability"] == 1.0
     assert bad["bound_reason"] == DIVERGED_REASON and bad["alpha"] is None
-    assert bad["control_saturated"] is False
+    assert bad["control_saturated"] is None  # not measured: the loop left the numbers
     # with the default 10 N limit the same loop saturates instead of diverging
     (sat,) = evaluate_gain_grid(pol, cart_gains([200.0], [0.0]), ics, env=ENV,
                                 inner_loop=MotorCartInnerLoopConfig())

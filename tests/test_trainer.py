@@ -40,6 +40,19 @@ def test_two_iterations_finite_losses_and_checkpoint(tmp_path, capsys):
             assert math.isfinite(h[k])
 
 
+def test_a_run_that_ends_trained_before_the_curriculum_releases_says_when(tmp_path):
+    """A criterion any policy meets (failure <= 0.999, any final distance) with the curriculum
+    still pulling at the end (60 iterations of decay, 2 run): the last evaluation says trained,
+    and so does ``trained_at`` (it was null). Early stopping still waits for the release."""
+    loose = {"lagrangian.delta": 0.999, "eval.goal_distance": 1e9, "eval.min_in_goal": 0.0}
+    summary = run(small_cfg(**loose), tmp_path / "a")
+    assert summary["eval/trained"] == 1.0 and summary["trained_at"] == 2
+    # released at iteration 1: early stopping at the first trained iterate, as before
+    summary = run(small_cfg(**loose, **{"curriculum.decay_iterations": 1, "algo.iterations": 3}),
+                  tmp_path / "b")
+    assert summary["trained_at"] == 1 and summary["iterations"] == 1
+
+
 def test_the_main_job_prints_training_progress_off_a_terminal(tmp_path, capsys):
     """``make run > log``: the main job's training prints its progress lines too (then the
     sweep's summary), so a log or CI shows the run moving."""

@@ -1,9 +1,9 @@
 """A plant's physics as functions: what the generic reduced and full envs step.
 
 A plant writes its physics once, as tensor functions, and gets both TorchRL envs from
-:class:`~cascade_rl.envs.reduced.ReducedEnv` and :class:`~cascade_rl.envs.full.FullEnv`; the two
-share the outer update, so the cascade identity holds by construction when ``reduced_step``
-passes the reference where ``full_step`` passes the pre-step inner state
+:class:`~cascade_rl.envs.plant_env.ReducedEnv` and :class:`~cascade_rl.envs.plant_env.FullEnv`;
+the two share the outer update, so the cascade identity holds by construction when
+``reduced_step`` passes the reference where ``full_step`` passes the pre-step inner state
 (``docs/new_plant.md``, "Conventions").
 """
 

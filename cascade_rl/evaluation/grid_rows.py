@@ -211,7 +211,8 @@ def pair_dicts(gains: dict[str, torch.Tensor], records: dict, *, env: EnvConfig,
 
 def diverged_row(gains: Mapping[str, float], *, env: EnvConfig, inner_loop: InnerLoopConfig,
                    delta: float, margin: float, plant: CascadePlant | None = None) -> dict:
-    """A pair whose closed loop went non-finite: failed, nothing measured, bounds vacuous."""
+    """A pair whose closed loop went non-finite: failed, nothing measured (saturation
+    included: ``control_saturated`` is ``None``), bounds vacuous."""
     plant = plant or get_plant(env.plant)
     cert = plant.certificate({k: float(v) for k, v in gains.items()}, env=env,
                              inner_loop=inner_loop, margin=margin)
@@ -220,7 +221,7 @@ def diverged_row(gains: Mapping[str, float], *, env: EnvConfig, inner_loop: Inne
     row.update({
         **{name: float(v) for name, v in gains.items()}, "diverged": True,
         "failure_probability": 1.0,
-        "safe_probability": 0.0, "control_saturated": False, "rho": num(cert.rho),
+        "safe_probability": 0.0, "control_saturated": None, "rho": num(cert.rho),
         "alpha": num(cert.alpha), "beta": num(cert.beta), "c_e": num(cert.c_e),
         "L": num(L), "L_P": num(L * cert.c_e), "delta_bound": float(delta),
         "bound_vacuous": True, "bound_reason": DIVERGED_REASON,

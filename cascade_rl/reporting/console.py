@@ -145,14 +145,18 @@ def region_summary(settings: dict, rows: list[dict]) -> str:
           not certified (1): omega_n=2 zeta=0.5 3/1000 failures, bound 0.0087
           scope: the simulated full-order closed loop from initial conditions drawn from the
           evaluation distribution (docs/spec.md §6); nothing more
+        >>> "listed below" in region_summary(s, rows[1:])  # every pair certified: none listed
+        False
     """
     g1, g2 = settings.get("gain_names") or _gains_of(rows)
     level, target = settings["confidence_level"], settings["target_failure"]
     pair_lvl = settings.get("pair_confidence_level", level)
     cert = [r for r in rows if r.get("certified")]
+    left = [r for r in rows if not r.get("certified")]
     where = (f" (spanning {g1} in [{min(r[g1] for r in cert):g}, {max(r[g1] for r in cert):g}], "
-             f"{g2} in [{min(r[g2] for r in cert):g}, {max(r[g2] for r in cert):g}]; the "
-             "pairs not certified are listed below)" if cert else "")
+             f"{g2} in [{min(r[g2] for r in cert):g}, {max(r[g2] for r in cert):g}]"
+             + ("; the pairs not certified are listed below)" if left else ")")
+             if cert else "")
     design = settings.get("design", "fixed")
     plan = settings.get("certificate") or {}
     looks = len(plan.get("sizes") or ()) if design == "adaptive" else 0
@@ -176,7 +180,6 @@ def region_summary(settings: dict, rows: list[dict]) -> str:
         per = f"fixed design, {eps[0] if len(eps) == 1 else eps} episodes per pair"
     lines = [f"certified region: {len(cert)} of {len(rows)} pairs{where}: failure <= "
              f"{target:g} {how}, {per}"]
-    left = [r for r in rows if not r.get("certified")]
     if left:
         items = []
         for r in left:

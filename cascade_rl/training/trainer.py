@@ -324,8 +324,11 @@ class PPOLagrangianTrainer(ReferenceConstraint):
         metrics["time/collect_fraction"] = t_collect / dt
         if self.iteration % self.cfg.eval.every == 0 or self.iteration == self.cfg.algo.iterations:
             metrics.update(self.evaluate())
+            # the first trained iterate once the curriculum has released (early stopping never
+            # cuts the curriculum short), or the last one if the run ends before it releases
             if metrics["eval/trained"] and self.trained_at is None and (
                 self._curriculum_weight(self.iteration) == 0.0
+                or self.iteration >= self.cfg.algo.iterations
             ):
                 self.trained_at = self.iteration
         if any(not math.isfinite(v) for v in metrics.values() if isinstance(v, float)):
