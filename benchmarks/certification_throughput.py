@@ -48,8 +48,8 @@ F = torch.nn.functional
 
 
 def plain_weights(policy) -> dict:
-    """The MLP's tensors from the policy's state dict (data, not code): the observation
-    scaling, the linear layers in order, the action box."""
+    """The MLP's tensors from the policy's state dict and its action box (data, not code):
+    the observation scaling, the linear layers in order."""
     sd = {k: v.detach().clone() for k, v in policy.state_dict().items()}
     loc = next(v for k, v in sd.items() if k.endswith("loc") and v.ndim == 1 and v.numel() == 4)
     scale = next(v for k, v in sd.items() if k.endswith("scale") and v.ndim == 1
@@ -57,7 +57,11 @@ def plain_weights(policy) -> dict:
     ws = sorted((k for k in sd if k.endswith(".weight") and sd[k].ndim == 2),
                 key=lambda k: [int(p) if p.isdigit() else p for p in k.split(".")])
     layers = [(sd[k], sd[k[: -len("weight")] + "bias"]) for k in ws]
-    return {"loc": loc, "scale": scale, "layers": layers}
+    box = next(m.distribution_kwargs for m in policy.modules()
+               if hasattr(m, "distribution_kwargs"))  # the action box the file declares
+    return {"loc": loc, "scale": scale, "layers": layers,
+            "low": torch.as_tensor(box["low"]).float(),
+            "high": torch.as_tensor(box["high"]).float()}
 
 
 def plain_constants(env, loop) -> dict:
@@ -70,8 +74,7 @@ def plain_constants(env, loop) -> dict:
     return {"m": m, "g": g, "j": j, "dt": dt, "hover": hover,
             "a_f": f32(math.exp(-0.05 / loop.time_constant)),
             "f_low": f32(hover - env.dF_max), "f_high": f32(hover + env.dF_max),
-            "df_max": env.dF_max, "theta_max": env.theta_max, "moment_max": loop.moment_max,
-            "low": torch.tensor([-5.0, -0.1]), "high": torch.tensor([5.0, 0.1])}
+            "df_max": env.dF_max, "theta_max": env.theta_max, "moment_max": loop.moment_max}
 
 
 def plain_failures(w: dict, c: dict, omega_n, zeta, outer, steps: int) -> torch.Tensor:
@@ -79,7 +82,7 @@ def plain_failures(w: dict, c: dict, omega_n, zeta, outer, steps: int) -> torch.
     n = outer.shape[0]
     wn, z = omega_n.float()[:, None], zeta.float()[:, None]
     kp, kd = c["j"] * (wn * wn), (2 * c["j"] * z) * wn
-    mid, half = (c["high"] + c["low"]) / 2, (c["high"] - c["low"]) / 2
+    mid, half = (w["high"] + w["low"]) / 2, (w["high"] - w["low"]) / 2
     lim = 1.0 - torch.finfo(torch.float32).resolution
     inner, est, prev = torch.zeros(n, 2), torch.zeros(n, 1), torch.zeros(n, 1)
     failed = torch.zeros(n, dtype=torch.bool)
@@ -145,14 +148,40 @@ def _plain_run(block):
     return plain_failures(_PLAIN["w"], _PLAIN["c"], wn, z, ics, _PLAIN["steps"])
 
 
-def per_cpu_second(policy, cfg, w, c, size: int, blocks: int, steps: int) -> dict:
-    """Env-steps per CPU-second of both, alternating block by block, and their flags' match."""
+def before_failures(policy, cfg, block):
+    """The path this issue started from, for the ``before`` column: the figures' rollout
+    (``rollout_records``: every per-step record, then ``episode_figures``) with the loaded
+    policy run as a module (``load_eval_policy`` switched its log-prob off, after which the
+    tensor path did not recognise it: a TensorDict per step)."""
+    from tensordict.nn import TensorDictModule
+
+    from cascade_rl.evaluation.rollout import episode_figures, rollout_records
+    from cascade_rl.plants import get_plant
+
+    plant = get_plant(cfg.env.plant)
+    wn, z, ics, _ = block
+    env = plant.make_closed_loop_env(cfg.env, cfg.inner_loop, (wn.numel(),),
+                                     {"omega_n": wn.float(), "zeta": z.float()}, seed=0)
+    module = TensorDictModule(policy.module, ["observation"], ["action"])
+    records = rollout_records(env, module, ics, plant=plant, steps=cfg.env.max_steps)
+    return episode_figures(records, plant)["failed"]
+
+
+def per_cpu_second(policy, cfg, w, c, size: int, blocks: int, steps: int,
+                   before: bool = False) -> dict:
+    """Env-steps per CPU-second of both (and of the path before this issue with
+    ``before``), alternating block by block, and their flags' match."""
     work = make_blocks(size, blocks + 1)
     run_block(library_task(policy, cfg, work[0]))  # warm-up (env built, caches)
     plain_failures(w, c, *work[0][:3], steps)
-    lib = plain = 0.0
+    lib = plain = old = 0.0
     agree = total = 0
     for block in work[1:]:
+        if before:
+            t = time.process_time()
+            old_flags = before_failures(policy, cfg, block)
+            old += time.process_time() - t
+            agree -= int((old_flags != plain_failures(w, c, *block[:3], steps)).sum())
         t = time.process_time()
         a = run_block(library_task(policy, cfg, block))
         lib += time.process_time() - t
@@ -163,7 +192,8 @@ def per_cpu_second(policy, cfg, w, c, size: int, blocks: int, steps: int) -> dic
         total += a.numel()
     steps_all = size * blocks * steps
     return {"size": size, "library": steps_all / lib, "plain": steps_all / plain,
-            "ratio": plain / lib, "agree": agree, "episodes": total}
+            "ratio": plain / lib, "agree": agree, "episodes": total,
+            "before": steps_all / old if before else None}
 
 
 def wall_all_cores(policy, cfg, w, c, size: int, blocks: int, steps: int,
@@ -192,6 +222,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--blocks", type=int, default=4, help="timed blocks per size")
     ap.add_argument("--steps", type=int, default=200)
     ap.add_argument("--workers", type=int, default=0, help="0: one per core")
+    ap.add_argument("--no-wall", action="store_true", help="only the per-CPU-second table")
+    ap.add_argument("--before", action="store_true",
+                    help="also time the path this issue started from (per CPU-second)")
     args = ap.parse_args(argv)
     if not Path(args.policy).is_file():
         ap.error(f"--policy {args.policy}: no such file")
@@ -204,12 +237,17 @@ def main(argv: list[str] | None = None) -> None:
           f"{default_workers()} cores, one torch thread per process; {args.blocks} blocks "
           f"x {args.steps} steps per size")
     print("\n| envs per block | library env-steps / CPU-s | plain env-steps / CPU-s | "
-          "library / plain | flags agree |")
-    print("| ---: | ---: | ---: | ---: | ---: |")
+          "library / plain | flags agree |" + (" before env-steps / CPU-s | before / plain |"
+                                               if args.before else ""))
+    print("| ---: | ---: | ---: | ---: | ---: |" + (" ---: | ---: |" if args.before else ""))
     for size in args.sizes:
-        r = per_cpu_second(policy, cfg, w, c, size, args.blocks, args.steps)
+        r = per_cpu_second(policy, cfg, w, c, size, args.blocks, args.steps, args.before)
+        extra = (f" {r['before']:.3g} | {r['before'] / r['plain']:.2f} |" if args.before
+                 else "")
         print(f"| {size} | {r['library']:.3g} | {r['plain']:.3g} | **{r['ratio']:.2f}** | "
-              f"{r['agree']} / {r['episodes']} |", flush=True)
+              f"{r['agree']} / {r['episodes']} |" + extra, flush=True)
+    if args.no_wall:
+        return
     print("\n| envs per block | workers | library wall (s) | plain wall (s) | library "
           "env-steps / s | plain env-steps / s | library / plain |")
     print("| ---: | ---: | ---: | ---: | ---: | ---: | ---: |")

@@ -9,9 +9,10 @@ uniform range:
 * ``params``: the plant's parameters that its declaration lets vary (``varies=True``; the
   quadrotor's ``mass``, ``inertia`` and ``noise_std``), by name (``"*"``: every one of them
   with a non-zero nominal value not named otherwise; relative widths only). A number ``r``
-  is a range *relative to the nominal value* ``x0``: uniform on ``[x0 (1 - r), x0 (1 + r)]`` (``mass: 0.2`` is the nominal
-  mass ±20 %); a mapping ``{low: a, high: b}`` is an absolute range in the parameter's unit
-  (``low == high``: one fixed value, ``mass: {low: 1.2, high: 1.2}``).
+  is a range *relative to the nominal value* ``x0``: uniform on ``[x0 (1 - r), x0 (1 + r)]``
+  (``mass: 0.2`` is the nominal mass ±20 %); a mapping ``{low: a, high: b}`` is an absolute
+  range in the parameter's unit (``low == high``: one fixed value,
+  ``mass: {low: 1.2, high: 1.2}``).
 * ``actuator_lag`` (s): time constant of a first-order lag of the inner loop's control input;
   a number (fixed) or ``[low, high]`` (uniform).
 * ``measurement_delay`` (whole steps): delay of the inner-state measurement the inner loop
