@@ -21,15 +21,9 @@ class ConstraintConfig:
     ``D = E sum_{t>=1} |r_t - r_{t-1}|`` (the reference's unit per episode; the quadrotor's
     ``r = theta*`` in rad) of Theorem 1.
 
-    ``kind="lagrangian"``: a second constraint ``D <= d_max`` with its own multiplier
-    ``lambda_2`` (dual ascent with ``lambda_0``/``lr``/``lr_up``/``lambda_max``);
-    ``kind="penalty"``: a fixed coefficient ``coeff`` instead. ``penalize`` is where the term
-    acts: ``reward`` (penalised reward ``reward - lambda_1 c - lambda_2 |r_t - r_{t-1}|``
-    on the collected, sampled references) or ``policy`` (``lambda_2 T mean_t |r(s_t) -
-    r(s_{t-1})|`` of the deterministic reference at the collected states, added to the
-    actor loss). ``measure`` is the D the multiplier is updated with: ``sampled`` (the collected
-    references: the CMDP's expectation) or ``deterministic`` (the deterministic policy's
-    reference at the collected states).
+    ``penalize=policy`` adds ``lambda_2 T mean_t |r(s_t) - r(s_{t-1})|`` of the deterministic
+    reference at the collected states to the actor loss; ``penalize=reward`` penalises the
+    reward with ``lambda_2 |r_t - r_{t-1}|`` of the collected, sampled references.
     """
 
     kind: str = setting("none", "reference-variation control: `none`, `lagrangian` (a second "
@@ -71,12 +65,7 @@ class SafetyConfig:
     """Certified training (``docs/certify.md``): with ``target_delta`` set, ``train`` trains,
     measures the Theorem-1 terms of the result on the closed loop at ``gains`` with
     ``env.noise_std``, sets ``lagrangian.delta`` to the certified reduced-order ``delta_R`` and
-    continues, for at most ``rounds`` rounds.
-
-    ``gains``: the gain pairs to certify at, a mapping gain name -> list of values (their
-    product; a gain left out takes ``inner_loop``'s value), or null for ``inner_loop``'s pair,
-    e.g. ``safety.gains='{zeta: [0.5, 0.7]}'``.
-    """
+    continues, for at most ``rounds`` rounds."""
 
     target_delta: float | None = setting(
         None, "target full-order failure probability; set: train, certify, tighten "

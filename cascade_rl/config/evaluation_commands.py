@@ -18,19 +18,9 @@ __all__ = ["ConfidenceConfig", "ShardConfig", "EvaluationCommandConfig", "Transf
 
 @dataclass
 class ConfidenceConfig:
-    """The Monte-Carlo certificate of the gain pairs (``docs/certify.md``, ``docs/spec.md`` §8).
-
-    An exact (Clopper–Pearson) one-sided upper bound on each pair's failure probability from
-    its episodes; a pair is certified when the bound is at most ``target_failure``.
-    ``region``: ``joint`` makes the certified set hold simultaneously over the ``m`` pairs at
-    ``level`` (Bonferroni: each pair at ``1 - (1 - level) / m``; with 0 failures that needs
-    ``N >= ln(m / (1 - level)) / target_failure``, 756 for the paper's 99 pairs), ``per_pair``
-    each pair on its own at ``level`` (``N >= 299``). ``design``: ``fixed`` certifies from the
-    sweep's ``eval.num_initial_states`` episodes; ``adaptive`` samples the pairs in ``rounds``
-    rounds of fresh initial conditions (the first with ``first_round`` episodes per pair),
-    stops a pair once certified or refuted, and spends ``final_share`` of each pair's error at
-    the last look and the rest evenly over the earlier ones
-    (:func:`~cascade_rl.safety.sequential.plan_rounds`)."""
+    """The Monte-Carlo certificate of the gain pairs (``docs/certify.md``, ``docs/spec.md`` §8):
+    an exact (Clopper–Pearson) upper bound on each pair's failure probability from its episodes;
+    the adaptive design's rounds: :func:`~cascade_rl.safety.sequential.plan_rounds`."""
 
     level: float = setting(
         0.95, "Monte-Carlo certificate: the stated confidence (family-wise over the pairs with "

@@ -17,11 +17,7 @@ __all__ = ["PolicyConfig", "AlgoConfig", "LagrangianConfig", "CurriculumConfig",
 
 @dataclass
 class PolicyConfig:
-    """Actor/critic networks. ``output_bound``: the policy's own bound per entry of the reduced
-    action (``|a_i| <= output_bound[i]``, tanh-squashed; tighter than the env's, which still
-    clips), or null for the env's bounds. ``output_low``: the bound of the low side instead
-    (``-output_low[i] <= a_i <= output_bound[i]``; null: symmetric), e.g. more pitch to brake
-    away from the wall than to approach it."""
+    """Actor/critic networks and the policy's own output bounds (each key's help says what)."""
 
     hidden: list[int] = setting([64, 64], "hidden layer sizes of actor and critics")
     activation: str = setting("tanh", "`tanh`, `relu` or `elu`",
@@ -137,14 +133,7 @@ class CurriculumConfig:
 
 @dataclass
 class ShapingConfig:
-    """Training-only task shaping (``conf/shaping/``; :mod:`cascade_rl.transforms.shaping`).
-
-    ``lookahead`` (s): the training cost also counts a step whose position ``lookahead``
-    seconds ahead at the current velocity crosses the tightened wall ``x_max - env.cost_margin``
-    (0: off). ``goal_coeff``: a reward of ``-goal_coeff·||p - goal_target||`` per step (0:
-    off); ``goal_target`` the position (the plant's goal entries), ``None``: the position of
-    the plant's curriculum anchor.
-    """
+    """Training-only task shaping (``conf/shaping/``; :mod:`cascade_rl.transforms.shaping`)."""
 
     lookahead: float = setting(
         1.0, "s; the training cost also counts a step whose position this far ahead at the "
