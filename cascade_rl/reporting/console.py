@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import math
 
-from cascade_rl.reporting.table import Table, _axes, _gains_of, _row_key, _sorted
+from cascade_rl.reporting.table import Table, gains_of, row_key, sorted_rows, table_axes
 
 __all__ = ["format_pair", "format_certify_table", "cost_margin_note", "format_grid",
            "bound_summary", "region_summary", "BOUND_ROUTES", "SCOPE"]
@@ -83,10 +83,10 @@ def format_certify_table(pairs: list[dict], gain_names: tuple[str, ...]) -> str:
 def format_grid(rows: list[dict], key: str, title: str, missing: list[dict] = ()) -> str:
     """A text matrix of ``key`` for the console: the second gain's values as rows (top =
     largest), the first gain's as columns (the gains are the rows' first two keys)."""
-    gains = _gains_of(rows, missing)
-    table = Table(_sorted(rows, gains), list(missing))
-    ws, zs = _axes(table, gains)
-    cells = {_row_key(r, gains): r for r in rows}
+    gains = gains_of(rows, missing)
+    table = Table(sorted_rows(rows, gains), list(missing))
+    ws, zs = table_axes(table, gains)
+    cells = {row_key(r, gains): r for r in rows}
     corner = f"{gains[1]}\\{gains[0]}"
     lines = [f"{title} (rows {gains[1]}, columns {gains[0]}):",
              f"{corner:<7} " + " ".join(f"{w:>6g}" for w in ws)]
@@ -148,7 +148,7 @@ def region_summary(settings: dict, rows: list[dict]) -> str:
         >>> "listed below" in region_summary(s, rows[1:])  # every pair certified: none listed
         False
     """
-    g1, g2 = settings.get("gain_names") or _gains_of(rows)
+    g1, g2 = settings.get("gain_names") or gains_of(rows)
     level, target = settings["confidence_level"], settings["target_failure"]
     pair_lvl = settings.get("pair_confidence_level", level)
     cert = [r for r in rows if r.get("certified")]

@@ -6,18 +6,18 @@ from __future__ import annotations
 from pathlib import Path
 
 from cascade_rl.io import atomic_write
-from cascade_rl.reporting.table import Table, _axes, _row_key
+from cascade_rl.reporting.table import Table, row_key, table_axes
 
 __all__ = ["plot_heatmap", "plot_bound_heatmap", "BOUND_PANELS", "vacuous_bound_note"]
 
 def _grids(table: Table, key: str):
     import numpy as np
 
-    ws, zs = _axes(table)
+    ws, zs = table_axes(table)
     value = np.full((len(zs), len(ws)), np.nan)
     status = np.full((len(zs), len(ws)), "missing", dtype=object)
     for r in table.rows:
-        w, z = _row_key(r, table.gains)
+        w, z = row_key(r, table.gains)
         i, j = zs.index(z), ws.index(w)
         v = r.get(key)
         value[i, j] = np.nan if v is None else float(v)

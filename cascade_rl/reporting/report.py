@@ -29,7 +29,7 @@ from cascade_rl.reporting.heatmaps import (
     plot_heatmap,
     vacuous_bound_note,
 )
-from cascade_rl.reporting.table import ReportError, Table, _cell, collect, write_table
+from cascade_rl.reporting.table import ReportError, Table, collect, format_cell, write_table
 
 __all__ = ["log_report", "build_report"]
 
@@ -79,7 +79,7 @@ def log_report(logger, table: Table, images: dict[str, Path]) -> None:
             logger.experiment.add_image(f"report/{name}", mpimg.imread(str(p))[..., :3],
                                         global_step=0, dataformats="HWC")
         header = "| " + " | ".join(keys) + " |\n|" + "---|" * len(keys) + "\n"
-        body = "".join("| " + " | ".join(_cell(c) for c in row) + " |\n" for row in data)
+        body = "".join("| " + " | ".join(format_cell(c) for c in row) + " |\n" for row in data)
         logger.experiment.add_text("report/grid", header + body, global_step=0)
 
 

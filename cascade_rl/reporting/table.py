@@ -27,7 +27,8 @@ from cascade_rl.io import atomic_write_json, atomic_write_text, read_json_file
 from cascade_rl.safety.confidence import clopper_pearson_lower, clopper_pearson_upper, pair_level
 from cascade_rl.validation import result_number_problem
 
-__all__ = ["ReportError", "Table", "collect", "write_table"]
+__all__ = ["ReportError", "Table", "collect", "write_table", "format_cell", "table_axes",
+           "gains_of", "row_key", "sorted_rows"]
 
 #: Settings that legitimately differ between the jobs of one multirun (besides the gains).
 _PER_JOB = ("wall_time_s",)
@@ -63,7 +64,7 @@ class Table:
     def gains(self) -> tuple[str, str]:
         """The two gain names (x axis, y axis)."""
         names = self.settings.get("gain_names")
-        return tuple(names) if names else _gains_of(self.rows, self.missing)
+        return tuple(names) if names else gains_of(self.rows, self.missing)
 
     @property
     def labels(self) -> dict:
@@ -88,11 +89,11 @@ def _key(g1, g2) -> tuple[float, float]:
     return (round(float(g1), 9), round(float(g2), 9))
 
 
-def _row_key(row: dict, gains: tuple[str, str]) -> tuple[float, float]:
+def row_key(row: dict, gains: tuple[str, str]) -> tuple[float, float]:
     return _key(row[gains[0]], row[gains[1]])
 
 
-def _gains_of(rows, missing=()) -> tuple[str, str]:
+def gains_of(rows, missing=()) -> tuple[str, str]:
     """The gain names of rows (their first two keys, as every grid row starts with them)."""
     for r in (*rows, *missing):
         if isinstance(r, dict) and len(r) >= 2:
@@ -118,8 +119,8 @@ def _row_problem(row, gains) -> str | None:
     return result_number_problem(row)
 
 
-def _sorted(rows: list[dict], gains: tuple[str, str]) -> list[dict]:
-    return sorted(rows, key=lambda r: _row_key(r, gains))
+def sorted_rows(rows: list[dict], gains: tuple[str, str]) -> list[dict]:
+    return sorted(rows, key=lambda r: row_key(r, gains))
 
 
 # ----------------------------------------------------------------------------- aggregation
@@ -184,12 +185,12 @@ def _from_sweep(doc: dict, path: Path | str = "sweep.json") -> Table:
                   or not all(isinstance(n, str) for n in names)):
         raise ReportError(f"{path}: settings.gain_names={names!r}: two gain names are needed")
     if not names:
-        table.settings = {**table.settings, "gain_names": list(_gains_of(rows))}
+        table.settings = {**table.settings, "gain_names": list(gains_of(rows))}
     for i, row in enumerate(grid):
         problem = _row_problem(row, table.gains)
         if problem:
             raise ReportError(f"{path}: grid row {i} is malformed ({problem})")
-    table.rows = _sorted([{k: r.get(k) for k in table.keys} for r in rows], table.gains)
+    table.rows = sorted_rows([{k: r.get(k) for k in table.keys} for r in rows], table.gains)
     return table
 
 
@@ -209,7 +210,7 @@ def _from_multirun(root: Path, files: list[Path]) -> Table:
         names = job.get("gain_names")
         if g is None and isinstance(names, list) and len(names) == 2:
             g = tuple(str(n) for n in names)
-        g = g or _gains_of([res])
+        g = g or gains_of([res])
         if any(k not in res for k in g):
             warnings.append(f"result of another plant (gains other than {list(g)}) skipped: "
                             f"{path}")
@@ -218,7 +219,7 @@ def _from_multirun(root: Path, files: list[Path]) -> Table:
         if problem:
             warnings.append(f"malformed transfer result skipped ({problem}): {path}")
             continue
-        key = _row_key(res, g)
+        key = row_key(res, g)
         if key in found:
             warnings.append(f"duplicate result for {g[0]}={res[g[0]]:g} "
                             f"{g[1]}={res[g[1]]:g} skipped: {path}")
@@ -244,7 +245,7 @@ def _from_multirun(root: Path, files: list[Path]) -> Table:
     missing = [{g[0]: w, g[1]: z} for (w, z) in sorted(expected - set(found))]
     settings = {**(settings or {}), "gain_names": list(g)}
     rows = _joint(list(found.values()), settings)
-    return Table(_sorted(rows, g), missing, settings,
+    return Table(sorted_rows(rows, g), missing, settings,
                  reduced_block(reduced, settings.get("delta", math.nan)), "multirun", warnings)
 
 
@@ -288,7 +289,7 @@ def _expected_pairs(root: Path, found: dict, warnings: list[str],
     for cfg_path in root.rglob(".hydra/config.yaml"):
         try:
             il = OmegaConf.load(cfg_path).get("inner_loop", {})
-            expected.add(_row_key(il, gains))
+            expected.add(row_key(il, gains))
         except Exception:  # not a transfer job's config
             continue
     return expected | set(found)
@@ -314,7 +315,7 @@ def _grid_of_multirun(path: Path, warnings: list[str], gains: tuple[str, str]) -
 
 
 # ---------------------------------------------------------------------------------- output
-def _cell(value) -> str:
+def format_cell(value) -> str:
     if value is None:
         return ""
     if isinstance(value, bool):
@@ -329,14 +330,14 @@ def write_table(table: Table, out_dir: str | Path) -> tuple[Path, Path]:
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(table.keys)
     for row in table.rows:
-        writer.writerow([_cell(row.get(k)) for k in table.keys])
+        writer.writerow([format_cell(row.get(k)) for k in table.keys])
     atomic_write_text(buf.getvalue(), out_dir / "table.csv")
     atomic_write_json(table.to_json(), out_dir / "table.json")
     return out_dir / "table.csv", out_dir / "table.json"
 
 
-def _axes(table: Table, gains=None) -> tuple[list[float], list[float]]:
+def table_axes(table: Table, gains=None) -> tuple[list[float], list[float]]:
     gains = gains or table.gains
-    keys = [_row_key(r, gains) for r in table.rows]
-    keys += [_row_key(m, gains) for m in table.missing]
+    keys = [row_key(r, gains) for r in table.rows]
+    keys += [row_key(m, gains) for m in table.missing]
     return sorted({k[0] for k in keys}), sorted({k[1] for k in keys})
