@@ -99,3 +99,25 @@ def test_a_skip_in_a_loop_is_seen():
     source = ("import pytest\nfor x in xs:\n    if x is None:\n        pytest.skip('no')\n"
               "    assert x\npytest.skip('fine here')\n")
     assert skips_in_loops(source) == [4]
+
+
+def private_imports(source: str) -> list[tuple[int, str]]:
+    """``(line, name)`` of each private name (``_x``, not a dunder) imported from a cascade_rl
+    module."""
+    return [(node.lineno, a.name) for node in ast.walk(ast.parse(source))
+            if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("cascade_rl")
+            for a in node.names if a.name.startswith("_") and not a.name.startswith("__")]
+
+
+def test_no_private_helper_is_imported_across_the_library():
+    found = [f"{path.relative_to(ROOT)}:{line}: {name}" for path in sorted(PACKAGE.rglob("*.py"))
+             for line, name in private_imports(path.read_text())]
+    assert not found, ("a private helper imported by another module (make it public where it "
+                       "is defined, or move it): " + "; ".join(found))
+
+
+def test_a_private_import_is_seen():
+    source = ("from cascade_rl.reporting.table import Table, _axes\n"
+              "from cascade_rl.safety.fit import __all__ as _fit\n"
+              "from cascade_rl.config.checks import fail as _fail\n")
+    assert private_imports(source) == [(1, "_axes")]
