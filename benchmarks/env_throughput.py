@@ -260,7 +260,7 @@ def records_path(env, steps: int, plant) -> None:
     """:func:`~cascade_rl.evaluation.rollout.rollout_records`: the path the sweep, transfer and
     the trainer's evaluation run (preallocated ``[*B, T]`` records, no ``step_mdp``)."""
     policy = TensorDictModule(RandomPolicy(), ["observation"], ["action"])
-    s0 = plant.sample_initial_state(env.batch_size, torch.Generator().manual_seed(1))
+    s0 = plant.physics.sample_outer(env.batch_size, torch.Generator().manual_seed(1))
     rollout_records(env, policy, s0, plant=plant, steps=steps)
 
 

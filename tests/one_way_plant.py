@@ -19,8 +19,9 @@ from dataclasses import dataclass
 
 import torch
 
-from cascade_rl.envs import CascadePhysics, ClosedLoopEnv, FullEnv
+from cascade_rl.envs import CascadePhysics
 from cascade_rl.plants import (
+    Bounds,
     CascadePlant,
     EnvConfig,
     GainAxis,
@@ -34,7 +35,7 @@ from cascade_rl.plants import (
 from cascade_rl.plants.motor_cart.physics import error_dynamics
 from cascade_rl.plants.pi_loop import pi_error_state
 from cascade_rl.safety import lipschitz_tv
-from cascade_rl.transforms import PIInnerLoop
+from cascade_rl.transforms import PIController
 
 H_GOAL, H_MAX = 0.5, 0.8
 
@@ -99,35 +100,16 @@ class OneWayTankPlant(CascadePlant):
     env_config = TankEnvConfig
     inner_loop_config = TankInnerLoopConfig
     gains = (GainAxis("k_p", r"$k_p$"), GainAxis("k_i", r"$k_i$ (1/s)"))
+    action = Bounds(("q_max",), low=(0.0,))  # q* in [0, q_max]
+    control = Bounds(("u_max",), low=(0.0,))  # the pump: u in [0, u_max]
     task = PlantTask(anchor=(H_GOAL,), final_distance=lambda h: (h[..., 0] - H_GOAL).abs())
     safety = SafetyModel(
         error_dynamics=_error_dynamics, error_state=pi_error_state,
-        lipschitz=lambda env: lipschitz_tv(env.noise_std, 1.0, float(TankParams().dt), 1.0),
-        control_bounds=lambda il: (0.0, il.u_max))
+        lipschitz=lambda env: lipschitz_tv(env.noise_std, 1.0, float(TankParams().dt), 1.0))
     labels = PlantLabels(tracking_title=r"mean tracking error $|q - q^*|$ (m/s)",
                          tracking_unit="m/s", cost_text="1{h > 0.8}",
                          saturated_reason="pump command saturated (linear certificate does "
                                           "not apply)")
 
-    def params(self, env) -> TankParams:
-        return TankParams(noise_std=env.noise_std)
-
-    def action_bounds(self, env):
-        return [0.0], [float(env.q_max)]
-
-    def full_env(self, env, inner_loop, batch_size, seed, device="cpu"):
-        return FullEnv(PHYSICS, torch.tensor([0.0]), torch.tensor([float(inner_loop.u_max)]),
-                       params=self.params(env), batch_size=batch_size, device=device,
-                       max_steps=env.max_steps, seed=seed)
-
-    def make_closed_loop_env(self, env, inner_loop, batch_size, gains, *, seed, device="cpu"):
-        base = self.full_env(env, inner_loop, batch_size, seed, device)
-        spec = self.reduced_action_spec(env, base.batch_size, base.device)
-        loop = PIInnerLoop(torch.as_tensor(gains["k_p"], device=device),
-                           torch.as_tensor(gains["k_i"], device=device), spec,
-                           dt=float(TankParams().dt), reference_index=[0], control_index=[0],
-                           tracked_index=[0])
-        return ClosedLoopEnv(base, loop.to(device))
-
-    def settings(self, env, inner_loop):
-        return {"q_max": float(env.q_max), "u_max": float(inner_loop.u_max), "cost_margin": 0.0}
+    def controller(self, gains, params, inner_loop):
+        return PIController(gains["k_p"], gains["k_i"], dt=float(params.dt), tracked_index=[0])

@@ -52,7 +52,7 @@ def test_the_plant_declares_one_sided_bounds(tank):
 def test_saturation_at_the_low_bound_is_flagged_and_refuses_the_certificate(tank):
     plant, env, il = tank
     # the command goes below the low bound 0 but stays above -u_max: a |u| > u_max test misses it
-    cl = plant.make_closed_loop_env(env, il, (8,), {"k_p": torch.tensor(il.k_p),
+    cl = plant.closed_loop_env(env, il, (8,), {"k_p": torch.tensor(il.k_p),
                                                     "k_i": torch.tensor(il.k_i)}, seed=0)
     ics = evaluation_initial_states(plant, 8)
     td = cl.reset(TensorDict({"outer_state": ics}, [8]))

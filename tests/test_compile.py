@@ -34,7 +34,7 @@ QUAD = get_plant("quadrotor")
 
 def closed(noise=0.0, n=4):
     return make_closed_loop_env(n, omega_n=torch.linspace(3.0, 9.0, n), zeta=0.6, seed=0,
-                                params=QuadrotorParams(noise_std=noise))
+                                noise_std=noise)
 
 
 def reduced(noise=0.0, n=4):

@@ -121,7 +121,7 @@ def test_coupling_bound_shapes_dtypes_and_confidence_split():
 # ----------------------------------------------------------------------- the quadrotor model
 def test_transition_gap_is_the_physics_difference_and_recovers_the_noise(policy):
     env = QuadrotorEnvConfig(max_steps=20, noise_std=0.05)
-    cl = QUAD.make_closed_loop_env(env, QuadrotorInnerLoopConfig(), (2, 256),
+    cl = QUAD.closed_loop_env(env, QuadrotorInnerLoopConfig(), (2, 256),
                                    {"omega_n": torch.tensor([[3.0], [8.0]]).expand(2, 256),
                                     "zeta": torch.full((2, 256), 0.5)}, seed=5)
     seen = []

@@ -111,7 +111,7 @@ def test_rollout_records_are_inference_tensors_with_grad_mode_on(name):
     gains = {k: torch.tensor(v) for k, v in jobs.grid_pairs(_grid(plant)).items()}
     g = len(next(iter(gains.values())))
     reduced = plant.make_reduced_env(env_cfg, N, cost_margin=0.0, seed=0)
-    closed = plant.make_closed_loop_env(env_cfg, plant.inner_loop_config(), (g, N),
+    closed = plant.closed_loop_env(env_cfg, plant.inner_loop_config(), (g, N),
                                         {k: v[:, None].expand(g, N) for k, v in gains.items()},
                                         seed=0)
     with torch.enable_grad():
@@ -242,7 +242,7 @@ def test_rollout_policy_on_tensors_equals_the_module(name):
         out = []
         for policy in (opaque, actor, DeterministicPolicy(actor)):
             if closed:
-                env = plant.make_closed_loop_env(
+                env = plant.closed_loop_env(
                     env_cfg, plant.inner_loop_config(), (g, N),
                     {k: v[:, None].expand(g, N) for k, v in gains.items()}, seed=0)
                 out.append(rollout_records(env, policy, ics.expand(g, N, -1), plant=plant,

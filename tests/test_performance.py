@@ -101,10 +101,10 @@ def _reference_records(env, policy, s0, plant, steps):
         rec = {k: [] for k in keys + ["reference"]}
         for _ in range(steps):
             td = env.step(policy(td))
-            rec["reference"].append(td.get("action")[..., plant.reference_index])
+            rec["reference"].append(td.get("action")[..., plant.physics.reference_index])
             for k in keys:
                 v = td.get(("next", k))
-                rec[k].append(v[..., plant.control_index] if k == "plant_action" else v[..., 0])
+                rec[k].append(v[..., plant.physics.control_index] if k == "plant_action" else v[..., 0])
             final = td.get(("next", "outer_state"))
             td = step_mdp(td)
         out = {k: torch.stack(v, -1) for k, v in rec.items()}
@@ -129,13 +129,13 @@ def test_rollout_records_bit_identical(closed, noise_std):
     net = torch.nn.Sequential(torch.nn.Linear(4, 2), torch.nn.Tanh())
     torch.manual_seed(0)
     policy = TensorDictModule(net, ["observation"], ["action"])
-    s0 = plant.sample_initial_state((3, 7), torch.Generator().manual_seed(3))
+    s0 = plant.physics.sample_outer((3, 7), torch.Generator().manual_seed(3))
 
     def make():
         p = quad.QuadrotorParams(noise_std=noise_std)
         if closed:
             return make_closed_loop_env((3, 7), torch.tensor([2.0, 6.0, 9.0])[:, None].expand(3, 7),
-                                        0.6, params=p, max_steps=40, seed=5)
+                                        0.6, noise_std=noise_std, max_steps=40, seed=5)
         return ReducedQuadrotorEnv(batch_size=(3, 7), params=p, max_steps=40, seed=5)
 
     ref = _reference_records(make(), policy, s0, plant, 40)

@@ -14,6 +14,7 @@ from cascade_rl.config import ConfigError
 from cascade_rl.config.settings import compose_settings
 from cascade_rl.envs import ReducedEnv
 from cascade_rl.plants import CascadePlant, get_plant
+from cascade_rl.plants.base import MIGRATION
 from cascade_rl.training.trainer import shaping_transforms
 
 TANK = "one_way_plant.OneWayTankPlant"
@@ -22,14 +23,14 @@ TANK = "one_way_plant.OneWayTankPlant"
 def test_what_the_envs_know_is_derived_from_the_physics():
     plant = get_plant(TANK)
     env = plant.env_config()
-    assert plant.obs_dim == PHYSICS.outer_dim == 1
-    assert (plant.reference_index, plant.control_index) == (0, 0)
+    assert plant.physics.outer_dim == PHYSICS.outer_dim == 1
+    assert (plant.physics.reference_index, plant.physics.control_index) == (0, 0)
     red = plant.make_reduced_env(env, 3, cost_margin=0.0, seed=0)
     assert isinstance(red, ReducedEnv) and red.batch_size == (3,)
     assert red.action_spec.space.low.tolist() == [[0.0]] * 3  # one-sided, from action_bounds
     gen = torch.Generator().manual_seed(1)
     want = PHYSICS.sample_outer((5,), torch.Generator().manual_seed(1))
-    assert torch.equal(plant.sample_initial_state((5,), gen), want)
+    assert torch.equal(plant.physics.sample_outer((5,), gen), want)
     spec = plant.reduced_action_spec(env, (2, 4))
     assert spec.shape == (2, 4, 1) and spec.space.high.unique().tolist() == [1.0]
     # no observation scaling declared: none (not the networks' default, the quadrotor's)
@@ -49,18 +50,45 @@ def test_every_missing_piece_is_named_at_once(monkeypatch):
         get_plant("half_plant.HalfPlant")
     msg = str(err.value)
     for piece in ("env_config", "inner_loop_config", "gains", "labels", "task", "safety",
-                  "params()", "action_bounds()", "make_closed_loop_env()", "settings()"):
+                  "action", "control", "controller()"):
         assert piece in msg, piece
     assert "physics" not in msg.split("declare")[1]
     assert "task (a PlantTask, got dict)" in msg
 
 
+def test_a_plant_of_the_previous_interface_gets_what_replaces_each_old_member(monkeypatch):
+    class OldPlant(CascadePlant):  # the previous interface: four methods, no action/control
+        name, physics = "old", PHYSICS
+
+        def params(self, env):
+            return None
+
+        def action_bounds(self, env):
+            return [-1.0], [1.0]
+
+        def make_closed_loop_env(self, env, inner_loop, batch_size, gains, *, seed, device="cpu"):
+            return None
+
+        def settings(self, env, inner_loop):
+            return {}
+
+    module = types.ModuleType("old_plant")
+    module.OldPlant = OldPlant
+    monkeypatch.setitem(sys.modules, "old_plant", module)
+    with pytest.raises(ValueError) as err:
+        get_plant("old_plant.OldPlant")
+    msg = str(err.value)
+    for member in ("make_closed_loop_env", "params", "action_bounds", "settings"):
+        assert MIGRATION[member] in msg, member
+    assert "controller()" in msg and "action" in msg and "control" in msg
+
+
 def test_shaping_follows_from_what_the_plant_declares():
     cfg = compose_settings("train", ["shaping.lookahead=1.0", "shaping.goal_coeff=0.5"])
     quad = get_plant("quadrotor")
-    assert len(shaping_transforms(cfg, quad, list(quad.curriculum_anchor))) == 2
+    assert len(shaping_transforms(cfg, quad, list(quad.task.anchor))) == 2
     tank = OneWayTankPlant()  # no wall, no goal entries: no look-ahead cost, no goal pull
-    assert tank.wall is None and tank.goal_index is None
+    assert tank.task.wall is None and tank.task.goal_index is None
     assert shaping_transforms(cfg, tank, [0.5]) == []
 
 

@@ -35,7 +35,9 @@ from cascade_rl.plants.quadrotor import (
 from cascade_rl.transforms import (
     CostSum,
     InitialStateCurriculum,
+    PDController,
     PDInnerLoop,
+    PIController,
     PIInnerLoop,
     ReferenceRateFilter,
 )
@@ -196,7 +198,8 @@ def test_pd_inner_loop_clone_is_independent():
     loop = env.inner_loop
     offset = loop.feedthrough_offset.clone()
     clone = loop.clone()
-    assert isinstance(clone, PDInnerLoop) and clone.parent is None and loop.parent is not None
+    assert isinstance(clone.controller, PDController) and clone.parent is None
+    assert loop.parent is not None
     clone.set_gains(omega_n=torch.tensor([7.0, 8.0]), zeta=0.9)
     clone.feedthrough_offset.add_(1.0)
     clone.controller.inertia.mul_(2.0)
@@ -218,7 +221,7 @@ def test_pi_inner_loop_clone_is_independent():
     _step_env(env)
     loop = env.inner_loop
     clone = loop.clone()
-    assert isinstance(clone, PIInnerLoop) and clone.parent is None
+    assert isinstance(clone.controller, PIController) and clone.parent is None
     clone.set_gains(k_p=3.0, k_i=torch.tensor([1.0, 1.0, 1.0]))
     clone.feedthrough_offset.add_(1.0)
     assert float(loop.gains["k_p"]) == 1.0
@@ -314,7 +317,7 @@ def test_named_access_after_editing_the_transform_chain(where):
 def test_named_access_on_the_cart_and_bad_gains():
     env = cart_closed_loop(B, seed=0)
     env.insert_transform(0, ObservationNorm(loc=0.0, scale=2.0, in_keys=["observation"]))
-    assert isinstance(env.inner_loop, PIInnerLoop) and env.reference_filter is None
+    assert isinstance(env.inner_loop.controller, PIController) and env.reference_filter is None
     actions = fixed_actions(env)
     before = rollout(env, CART_S0, actions)
     env.set_gains(k_p=torch.tensor([0.0, 1.0, 2.0, 3.0]))

@@ -178,7 +178,7 @@ def test_asymmetric_output_bound_keeps_the_initial_policy_at_hover():
     from cascade_rl.policy.network import make_actor
 
     actor = make_actor(**spec)
-    obs = get_plant("quadrotor").sample_initial_state((64,), torch.Generator().manual_seed(0))
+    obs = get_plant("quadrotor").physics.sample_outer((64,), torch.Generator().manual_seed(0))
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         act = actor(TensorDict({"observation": obs}, [64]))["action"]
     assert act[:, 1].abs().max() < 0.01  # near level pitch, not the box's centre (-0.1)

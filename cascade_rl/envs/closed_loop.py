@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 
 import torch
 from torchrl.envs import Compose, EnvBase, Transform, TransformedEnv
@@ -33,11 +33,24 @@ class ClosedLoopEnv(TransformedEnv):
         inner_loop (InnerLoop): closes the inner loop.
         reference_filter (ReferenceRateFilter, optional): the reference-rate estimate the inner
             loop reads; it is placed after the loop (inverse transforms run last to first).
+
+    Keyword Args:
+        actuator (sequence of Transform): transforms between the loop's plant action and the
+            plant (e.g. :class:`~cascade_rl.transforms.ActuatorLag`), placed before the loop
+            in the ``Compose`` (their inverse runs after its). Defaults to none.
+        measurement (sequence of Transform): transforms that write what the loop reads of the
+            plant (e.g. :class:`~cascade_rl.transforms.MeasurementDelay`), placed last (their
+            forward runs after the plant's step, in order). Defaults to none.
+
+    The ``Compose`` is ``[*actuator, inner_loop, reference_filter?, *measurement]``.
     """
 
     def __init__(self, base_env: EnvBase, inner_loop: InnerLoop,
-                 reference_filter: ReferenceRateFilter | None = None, **kwargs):
-        parts = [inner_loop] + ([reference_filter] if reference_filter is not None else [])
+                 reference_filter: ReferenceRateFilter | None = None, *,
+                 actuator: Sequence[Transform] = (), measurement: Sequence[Transform] = (),
+                 **kwargs):
+        parts = [*actuator, inner_loop,
+                 *([reference_filter] if reference_filter is not None else []), *measurement]
         super().__init__(base_env, Compose(*parts), **kwargs)
 
     def _step(self, tensordict):

@@ -34,15 +34,20 @@ class CascadePhysics:
             pre-step ``x``.
         sample_outer (callable): ``(shape, generator, device) -> s_0 [*shape, outer_dim]``.
         reward_cost (callable): ``(s' [*B, outer_dim], task, margin) -> (reward, cost)``, each
-            ``[*B, 1]``, of a post-step outer state (``margin``: the training-only tightening).
+            ``[*B, 1]``, of a post-step outer state (``task``: the plant's ``task.goal``, the
+            env's ``task`` argument; ``margin``: the training-only tightening).
         noise_dim (int): standard-normal draws per step and env (``noise``: ``[*B, noise_dim]``,
             or ``None`` when the env's ``params.noise_std`` is 0). Defaults to 1.
-        params (callable): ``() -> params``: the default parameters (a dataclass of tensors).
-        task (callable): ``() -> task``: the default task (goal and safe set), passed to
-            ``reward_cost``.
+        params (callable): ``() -> params``: the default parameters (a
+            :class:`~cascade_rl.plants.PlantParams` subclass: validated tensors).
         reference_index (int): the cascade's layout: the reduced-action entry that is the inner
             reference (it stands for the tracked inner state in ``reduced_step``). Defaults to 0.
         control_index (int): the plant-input entry the inner loop drives. Defaults to 0.
+        input_offset (callable, optional): ``params -> offset`` (a tensor broadcastable to the
+            batch): the plant input's feed-through entries are the reduced action's other
+            entries plus it (the quadrotor's hover thrust ``m g``: ``F = m g + dF``). The inner
+            loop adds the nominal one; the full env's bounds are the reduced ones plus the
+            deployed plant's. ``None``: 0.
     """
 
     outer_dim: int
@@ -52,7 +57,7 @@ class CascadePhysics:
     sample_outer: Callable[..., Tensor]
     reward_cost: Callable[[Tensor, Any, float], tuple[Tensor, Tensor]]
     params: Callable[[], Any]
-    task: Callable[[], Any] = type(None)
     noise_dim: int = 1
     reference_index: int = 0
     control_index: int = 0
+    input_offset: Callable[[Any], Tensor] | None = None

@@ -10,14 +10,17 @@ parameters, process noise and finite checks.
 Examples:
     >>> from torchrl.envs.utils import check_env_specs
     >>> from cascade_rl.plants.motor_cart.envs import PHYSICS
+    >>> from cascade_rl.plants.motor_cart.physics import MotorCartTask
     >>> env = ReducedEnv(PHYSICS, torch.tensor([-2.0]), torch.tensor([2.0]), batch_size=[3],
-    ...                  max_steps=5, seed=0)
+    ...                  task=MotorCartTask(), max_steps=5, seed=0)
     >>> check_env_specs(env)
     >>> env.rollout(5)["next", "outer_state"].shape
     torch.Size([3, 5, 2])
 """
 
 from __future__ import annotations
+
+from dataclasses import fields
 
 import torch
 
@@ -31,11 +34,38 @@ class _PhysicsEnv(CascadeEnvBase):
     """Sampling, reward and cost from the physics (both envs)."""
 
     def __init__(self, physics: CascadePhysics, state_dims, action_low, action_high, *,
-                 params=None, task=None, **kwargs):
+                 params=None, task=None, param_sampler=None, **kwargs):
         self.physics = physics
-        self.task = physics.task() if task is None else task
+        self.task = task
+        self.param_sampler = param_sampler
         super().__init__(state_dims, action_low, action_high,
                          params=physics.params() if params is None else params, **kwargs)
+
+    def _reset(self, tensordict=None, **kwargs):
+        if self.param_sampler is not None:
+            self._redraw_params(tensordict)
+        return super()._reset(tensordict, **kwargs)
+
+    def _redraw_params(self, tensordict) -> None:
+        """New parameters for the rows being reset (all rows without a mask), drawn by
+        ``param_sampler(batch_shape, self.rng)`` after nothing else of the reset (the
+        initial states are sampled after it, from the same generator)."""
+        drawn = self.param_sampler(self.batch_size, self.rng)
+        if not isinstance(drawn, type(self.params)):
+            raise ValueError(f"param_sampler returned {type(drawn).__name__}, the env steps "
+                             f"{type(self.params).__name__}")
+        self._check_params(drawn, self.batch_size)
+        drawn = drawn.to(self.device)
+        reset = None if tensordict is None else tensordict.get("_reset", None)
+        if reset is not None:
+            mask = self._checked_mask(reset).reshape(self.batch_size)
+            drawn = type(drawn)(**{
+                f.name: torch.where(mask, getattr(drawn, f.name).expand(self.batch_size),
+                                    getattr(self.params, f.name).expand(self.batch_size))
+                for f in fields(drawn)})
+        self.params = drawn
+        std = getattr(drawn, "noise_std", None)
+        self._noisy = std is not None and bool((std > 0).any())
 
     def _sample_state(self, shape):
         return {OUTER_STATE: self.physics.sample_outer(shape, self.rng, self.device)}
@@ -58,7 +88,11 @@ class ReducedEnv(_PhysicsEnv):
 
     Keyword Args:
         params: the physics' parameters (default ``physics.params()``); fields may carry ``B``.
-        task: goal and safe set (default ``physics.task()``).
+        param_sampler (callable, optional): ``(batch_shape, generator) -> params``: new
+            parameters at every reset for the rows reset (domain randomisation, drawn i.i.d.
+            per episode from the env's generator before the initial states).
+        task: what ``physics.reward_cost`` receives as its task (the plant's ``task.goal``:
+            goal and safe set); ``None`` by default.
         **kwargs: :class:`~cascade_rl.envs.CascadeEnvBase`'s (``batch_size``, ``device``,
             ``max_steps``, ``cost_margin``, ``seed``).
     """

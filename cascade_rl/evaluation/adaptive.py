@@ -33,7 +33,7 @@ def round_initial_states(plant, n: int, seed: int, look: int) -> torch.Tensor:
     """Round ``look``'s ``[n, obs_dim]`` fresh evaluation initial conditions (the evaluation
     distribution, generator seeded with ``(seed, look)``; independent across rounds)."""
     gen = torch.Generator().manual_seed(int(seed) * 1_000_003 + 7_919 * int(look) + 1)
-    return plant.sample_initial_state((int(n),), gen)
+    return plant.physics.sample_outer((int(n),), gen)
 
 
 class _Envs:
@@ -48,7 +48,7 @@ class _Envs:
     def get(self, size: int):
         if size not in self.envs:
             gains = {k: torch.full((size,), float(v)) for k, v in self.first.items()}
-            self.envs[size] = self.plant.make_closed_loop_env(
+            self.envs[size] = self.plant.closed_loop_env(
                 self.env, self.inner_loop, (size,), gains, seed=self.seed + len(self.envs),
                 device=self.device)
         return self.envs[size]
@@ -110,7 +110,7 @@ def failure_counts(policy, gains: Mapping[str, torch.Tensor | Sequence[float]],
     values = {k: torch.as_tensor(gains[k], dtype=torch.get_default_dtype()).reshape(-1)
               for k in names}
     g = values[names[0]].numel()
-    n, d = initial_states.shape[0], plant.obs_dim
+    n, d = initial_states.shape[0], plant.physics.outer_dim
     if initial_states.ndim != 2 or initial_states.shape[-1] != d:
         raise ValueError(f"initial_states must be [n, {d}], got {tuple(initial_states.shape)}")
     if int(max_envs) < 1:

@@ -157,7 +157,7 @@ def evaluate_gain_grid(
         raise ValueError(f"the gains must have one length each, got {shapes}")
     labels = [dict(zip(names, vals)) for vals in zip(*(as_given[k].tolist() for k in names))]
     values = {k: v.to(torch.get_default_dtype()) for k, v in as_given.items()}
-    d = plant.obs_dim
+    d = plant.physics.outer_dim
     if initial_states.ndim != 2 or initial_states.shape[-1] != d:
         raise ValueError(f"initial_states must be [N, {d}], got {tuple(initial_states.shape)}")
     n = initial_states.shape[0]
@@ -174,7 +174,7 @@ def evaluate_gain_grid(
     def run(idx: list[int], seed: int) -> list[dict]:
         g = len(idx)
         sub = {k: v[idx] for k, v in values.items()}
-        cl = plant.make_closed_loop_env(env, inner_loop, (g, n),
+        cl = plant.closed_loop_env(env, inner_loop, (g, n),
                                         {k: v[:, None].expand(g, n) for k, v in sub.items()},
                                         seed=seed, device=device)
         monitor = CouplingMonitor(lambda td: plant.transition_gap(td, env),

@@ -12,7 +12,7 @@ Bound terms (see ``docs/sweep.md``; the conventions in ``docs/new_plant.md``):
 
 * ``e0``, ``D``: :func:`~cascade_rl.safety.rollout_terms` on the per-step tracking error
   ``|x_t - r_t|`` (the env's ``("next", "tracking_error")``) and the policy's inner reference
-  ``r_t`` (the action's entry ``plant.reference_index``, clipped to
+  ``r_t`` (the action's entry ``plant.physics.reference_index``, clipped to
   ``plant.reference_bounds(env)``, low and high each on its own).
 * analytic ``alpha``, ``beta``, ``c_e``: the plant's
   :meth:`~cascade_rl.plants.CascadePlant.certificate` (P-norm of its error state ``xi``,
@@ -170,7 +170,7 @@ def _pair_dicts(gains: dict[str, torch.Tensor], records: dict, *, env: EnvConfig
     cert = plant.certificate(gains, env=env, inner_loop=inner_loop, margin=margin)
     e0_p = p_norm(ro["xi0"], cert.P[:, None]).mean(-1)
     alpha_fit, beta_fit = _fit(terms.e, terms.d)
-    L = plant.lipschitz(env)
+    L = plant.safety.lipschitz(env)
     L_p = L * cert.c_e
     analytic = transfer_bound(delta, L_p, cert.alpha, cert.beta, e0_p, terms.D)
     fitted = transfer_bound(delta, L, alpha_fit, beta_fit, terms.e0, terms.D)
@@ -214,7 +214,7 @@ def _diverged_dict(gains: Mapping[str, float], *, env: EnvConfig, inner_loop: In
     plant = plant or get_plant(env.plant)
     cert = plant.certificate({k: float(v) for k, v in gains.items()}, env=env,
                              inner_loop=inner_loop, margin=margin)
-    L = plant.lipschitz(env)
+    L = plant.safety.lipschitz(env)
     row = dict.fromkeys(grid_keys(plant))
     row.update({
         **{name: float(v) for name, v in gains.items()}, "diverged": True,

@@ -43,7 +43,7 @@ def evaluation_initial_states(plant: CascadePlant, n: int = 100, seed: int = 202
     """
     if n < 1:
         raise ValueError(f"n must be >= 1, got {n}")
-    return plant.sample_initial_state((n,), torch.Generator().manual_seed(int(seed)))
+    return plant.physics.sample_outer((n,), torch.Generator().manual_seed(int(seed)))
 
 
 @torch.inference_mode()
@@ -142,7 +142,7 @@ def _fast_records(stepper: TensorStep, env: EnvBase, policy, td, steps: int,
     """:func:`rollout_records`' loop on the env's :class:`TensorStep`: no TensorDict per step
     but the policy's input, one deferred finite check."""
     closed = "tracking_error" in keys
-    ref_i, ctrl_i = plant.reference_index, plant.control_index
+    ref_i, ctrl_i = plant.physics.reference_index, plant.physics.control_index
     batch = env.batch_size
     shape = (steps, *batch)
     in_keys = list(getattr(policy, "in_keys", []) or [])
@@ -174,7 +174,7 @@ def _fast_records(stepper: TensorStep, env: EnvBase, policy, td, steps: int,
             _record(record, shape, t, values)
             if closed and t == 0:
                 step_td = TensorDict({**carry, "action": action, "next": {**new, **out}}, batch)
-                xi0 = plant.initial_error_state(step_td, env, gains)
+                xi0 = plant.safety.error_state(step_td, env, gains)
             carry, obs = new, out["observation"]
         return record, xi0, carry[OUTER_STATE], bad
 
@@ -190,7 +190,7 @@ def _env_records(env: EnvBase, policy, td, steps: int, plant: CascadePlant, gain
                  keys: list[str], step_hook=None):
     """:func:`rollout_records`' loop through ``env.step`` (envs without a TensorStep)."""
     closed = "tracking_error" in keys
-    ref_i, ctrl_i = plant.reference_index, plant.control_index
+    ref_i, ctrl_i = plant.physics.reference_index, plant.physics.control_index
     # preallocated time-major [T, *B] records: one contiguous row written per step (a column
     # of [*B, T] would touch a cache line per env), turned into [*B, T] by one copy at the end
     shape = (steps, *env.batch_size)
@@ -208,7 +208,7 @@ def _env_records(env: EnvBase, policy, td, steps: int, plant: CascadePlant, gain
                 values.append(v[..., ctrl_i] if k == "plant_action" else v[..., 0])
             _record(record, shape, t, values)
             if closed and t == 0:
-                xi0 = plant.initial_error_state(td, env, gains)
+                xi0 = plant.safety.error_state(td, env, gains)
             final = nxt.get(OUTER_STATE)
             # the next step's input is the "next" entry itself: it holds every state entry the
             # env reads and the observation the policy reads (what step_mdp keeps); the root's
@@ -230,7 +230,7 @@ def episode_figures(records: dict[str, torch.Tensor], plant: CascadePlant) -> di
         "failed": cost.sum(-1) >= 1,
         "cost": cost.sum(-1),
         "return": records["reward"].sum(-1),
-        "final_distance": plant.final_distance(records["final"]),
+        "final_distance": plant.task.final_distance(records["final"]),
         "reference_variation": (ref[..., 1:] - ref[..., :-1]).abs().sum(-1),
     }
     if "tracking_error" in records:

@@ -6,11 +6,12 @@ other plant is a :class:`CascadePlant` subclass named by its import path in ``en
 """
 
 from cascade_rl.plants.base import CascadePlant
-from cascade_rl.plants.declarations import PlantLabels, PlantTask, SafetyModel
+from cascade_rl.plants.declarations import Bounds, PlantLabels, PlantTask, SafetyModel
+from cascade_rl.plants.deployment import Deployment
 from cascade_rl.plants.params import PlantParams, param
 from cascade_rl.plants.registry import BUILTIN, get_plant, same_plant
 from cascade_rl.plants.schema import EnvConfig, GainAxis, InnerLoopConfig, bounded
 
-__all__ = ["CascadePlant", "EnvConfig", "InnerLoopConfig", "GainAxis", "PlantLabels", "PlantTask",
+__all__ = ["Bounds", "CascadePlant", "Deployment", "EnvConfig", "InnerLoopConfig", "GainAxis", "PlantLabels", "PlantTask",
            "SafetyModel", "PlantParams", "param", "bounded", "BUILTIN", "get_plant",
            "same_plant"]

@@ -57,7 +57,7 @@ def _gains(plant: CascadePlant, inner_loop: InnerLoopConfig, shape) -> dict[str,
 
 def _specs(plant, env, inner_loop, n, seed) -> None:
     envs = {"reduced": plant.make_reduced_env(env, n, cost_margin=0.0, seed=seed),
-            "closed-loop": plant.make_closed_loop_env(env, inner_loop, (n,),
+            "closed-loop": plant.closed_loop_env(env, inner_loop, (n,),
                                                       _gains(plant, inner_loop, (n,)),
                                                       seed=seed)}
     for which, e in envs.items():
@@ -76,9 +76,9 @@ def _actions(plant, env, n, gen) -> torch.Tensor:
 def _identity(plant, env, inner_loop, n, seed) -> float:
     gen = torch.Generator().manual_seed(seed)
     red = plant.make_reduced_env(env, n, cost_margin=0.0, seed=seed)
-    cl = plant.make_closed_loop_env(env, inner_loop, (n,), _gains(plant, inner_loop, (n,)),
+    cl = plant.closed_loop_env(env, inner_loop, (n,), _gains(plant, inner_loop, (n,)),
                                     seed=seed)
-    outer = plant.sample_initial_state((n,), gen)
+    outer = plant.physics.sample_outer((n,), gen)
     action = _actions(plant, env, n, gen)
     loop = cl.inner_loop
     ref_lo, ref_hi = (torch.tensor(b) for b in plant.action_bounds(env))
@@ -100,7 +100,7 @@ def _identity(plant, env, inner_loop, n, seed) -> float:
 
 
 def _error_dynamics(plant, env, inner_loop, n, steps, seed, tol) -> dict:
-    cl = plant.make_closed_loop_env(env, inner_loop, (n,), _gains(plant, inner_loop, (n,)),
+    cl = plant.closed_loop_env(env, inner_loop, (n,), _gains(plant, inner_loop, (n,)),
                                     seed=seed)
     gen = torch.Generator().manual_seed(seed + 1)
     cert = plant.certificate(_gains(plant, inner_loop, (1,)), env=env, inner_loop=inner_loop,
@@ -108,18 +108,18 @@ def _error_dynamics(plant, env, inner_loop, n, steps, seed, tol) -> dict:
     A, B = cert.A[0], cert.B[0]
     low, high = (torch.tensor(b) for b in plant.action_bounds(env))
     mid, half = (low + high) / 2, (high - low) / 2
-    i_ref = plant.reference_index
+    i_ref = plant.physics.reference_index
     u_lo, u_hi = plant.control_bounds(inner_loop)
     phase = 2 * math.pi * torch.rand(n, generator=gen)
-    td = cl.reset(TensorDict({OUTER_STATE: plant.sample_initial_state((n,), gen)}, [n]))
+    td = cl.reset(TensorDict({OUTER_STATE: plant.physics.sample_outer((n,), gen)}, [n]))
     xi, ref, ok = [], [], []
     for t in range(steps):
         action = mid.expand(n, -1).clone()
         action[:, i_ref] = mid[i_ref] + 0.5 * half[i_ref] * torch.sin(phase + 0.3 * t)
         td = cl.step(td.set("action", action))
-        xi.append(plant.initial_error_state(td, cl, None))
+        xi.append(plant.safety.error_state(td, cl, None))
         ref.append(action[:, i_ref].double())
-        u = td.get(("next", "plant_action"))[:, plant.control_index]
+        u = td.get(("next", "plant_action"))[:, plant.physics.control_index]
         ok.append((u >= u_lo) & (u <= u_hi))
         td = td.get("next")
     xi, ref, ok = torch.stack(xi, 1), torch.stack(ref, 1), torch.stack(ok, 1)  # [n, T, ...]

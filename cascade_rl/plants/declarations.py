@@ -6,10 +6,38 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 
-__all__ = ["PlantLabels", "PlantTask", "SafetyModel"]
+__all__ = ["Bounds", "PlantLabels", "PlantTask", "SafetyModel"]
+
+
+@dataclass(frozen=True)
+class Bounds:
+    """Per-entry bounds read from a config: each entry a config field name (its value) or a
+    number; ``low`` ``None``: ``-high`` entry by entry.
+
+    Examples:
+        >>> from types import SimpleNamespace
+        >>> Bounds(("dF_max", "theta_max")).of(SimpleNamespace(dF_max=5.0, theta_max=0.5))
+        ([-5.0, -0.5], [5.0, 0.5])
+        >>> Bounds(("q_max",), low=(0.0,)).of(SimpleNamespace(q_max=1.0))
+        ([0.0], [1.0])
+    """
+
+    high: tuple[str | float, ...]
+    low: tuple[str | float, ...] | None = None
+
+    def of(self, config) -> tuple[list[float], list[float]]:
+        """``(low, high)`` as lists of floats for a config."""
+        def value(v):
+            return float(getattr(config, v)) if isinstance(v, str) else float(v)
+        high = [value(h) for h in self.high]
+        low = [-h for h in high] if self.low is None else [value(v) for v in self.low]
+        if len(low) != len(high):
+            raise ValueError(f"Bounds: {len(low)} low and {len(high)} high entries")
+        return low, high
 
 
 @dataclass(frozen=True)
@@ -31,6 +59,9 @@ class PlantTask:
 
     Attributes:
         anchor (tuple of float): the default curriculum anchor (an outer state).
+        goal (object, optional): what the physics' ``reward_cost(s', task, margin)`` receives
+            as ``task`` (the goal and safe set, e.g. a
+            :class:`~cascade_rl.plants.goal_task.GoalTask`); ``None`` where it reads none.
         final_distance (callable): ``outer [*B, obs_dim] -> [*B]``, the distance to the goal
             (the unit of the goal coordinates; ``eval.goal_distance`` and ``eval.goal_radius``
             are in it).
@@ -42,14 +73,19 @@ class PlantTask:
             fraction (``eval.min_in_goal``); ``None``: neither.
         obs_loc, obs_scale (tuple of float, optional): the networks' fixed observation scaling
             (where the task's states lie); ``None``: none.
+        policy_bound (tuple of float, optional): the default actor's own output bound, one
+            entry per action entry (``actor.output_bound: null`` reads it; the quadrotor's
+            gentle brake ``(5.0, 0.1)``); ``None``: the env's bounds.
     """
 
     anchor: tuple[float, ...]
     final_distance: Callable[[torch.Tensor], torch.Tensor]
+    goal: Any = None
     wall: tuple[int, int, float] | None = None
     goal_index: tuple[int, ...] | None = None
     obs_loc: tuple[float, ...] | None = None
     obs_scale: tuple[float, ...] | None = None
+    policy_bound: tuple[float, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -66,9 +102,6 @@ class SafetyModel:
             env's own).
         lipschitz (callable): ``env -> L``: the TV Lipschitz constant of the reduced kernel per
             unit of tracking error.
-        control_bounds (callable): ``inner_loop -> (low, high)`` of the inner loop's control
-            input: outside them the loop saturates and the linear model does not apply (each
-            side on its own: a one-way actuator has ``low = 0``).
         transition_gap (callable, optional): ``(td, env) -> (gap, residual)``, the coupling
             bound's inputs (see :meth:`CascadePlant.transition_gap`); ``None``: no such model.
     """
@@ -76,5 +109,4 @@ class SafetyModel:
     error_dynamics: Callable
     error_state: Callable
     lipschitz: Callable
-    control_bounds: Callable
     transition_gap: Callable | None = None

@@ -129,7 +129,7 @@ def check_policy_fits(policy, path, env) -> None:
                          f"env.plant={env.plant!r}")
     obs_dim = int(spec.get("obs_dim", 4))
     n_action = len(spec.get("action_high", []))
-    want_obs, want_action = plant.obs_dim, len(plant.action_bounds(env)[1])
+    want_obs, want_action = plant.physics.outer_dim, len(plant.action_bounds(env)[1])
     if (obs_dim, n_action) != (want_obs, want_action):
         raise ValueError(f"policy file {path} maps {obs_dim} observation entries to {n_action} "
                          f"action entries; {plant.name} needs {want_obs} -> {want_action}")

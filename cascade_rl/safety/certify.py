@@ -260,7 +260,7 @@ def summary_message(summary: dict, target_delta: float,
 def l_unit(plant, env) -> float | None:
     """The plant's ``L`` at ``noise_std = 1`` (``L ∝ 1/noise_std``), or ``None`` without one."""
     try:
-        return float(plant.lipschitz(replace(env, noise_std=1.0)))
+        return float(plant.safety.lipschitz(replace(env, noise_std=1.0)))
     except Exception:  # a plant without a noise model
         return None
 

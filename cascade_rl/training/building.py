@@ -34,12 +34,12 @@ def shaping_transforms(cfg: TrainConfig, plant, anchor: list[float]) -> list:
         ConfigError: a ``goal_target`` of the wrong length.
     """
     s, out = cfg.shaping, []
-    if s.lookahead > 0 and plant.wall is not None:
-        pos, vel, x_max = plant.wall
+    if s.lookahead > 0 and plant.task.wall is not None:
+        pos, vel, x_max = plant.task.wall
         out.append(LookaheadCost(pos, vel, x_max, horizon=s.lookahead,
                                  margin=cfg.env.cost_margin))
-    if s.goal_coeff > 0 and plant.goal_index is not None:
-        index = list(plant.goal_index)
+    if s.goal_coeff > 0 and plant.task.goal_index is not None:
+        index = list(plant.task.goal_index)
         target = ([anchor[i] for i in index] if s.goal_target is None
                   else list(s.goal_target))
         if len(target) != len(index):
@@ -106,10 +106,10 @@ def make_training_env(cfg: TrainConfig, plant) -> tuple[EnvBase, InitialStateCur
     """
     e = cfg.env
     anchor = cfg.curriculum.anchor
-    anchor = list(plant.curriculum_anchor) if anchor is None else list(anchor)
-    if len(anchor) != plant.obs_dim:
+    anchor = list(plant.task.anchor) if anchor is None else list(anchor)
+    if len(anchor) != plant.physics.outer_dim:
         raise ConfigError(
-            f"invalid config value curriculum.anchor={anchor!r}: allowed {plant.obs_dim} "
+            f"invalid config value curriculum.anchor={anchor!r}: allowed {plant.physics.outer_dim} "
             f"finite numbers (the outer state of {plant.name}) or null"
         )
     base = make_reduced_env(cfg, e.num_envs, cost_margin=e.cost_margin, seed=cfg.seed)

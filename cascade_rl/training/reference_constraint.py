@@ -53,7 +53,7 @@ class ReferenceConstraint:
         con = self.cfg.constraint
         if con.kind == "none":
             return {}
-        idx, bounds = self.plant.reference_index, self.plant.reference_bounds(self.cfg.env)
+        idx, bounds = self.plant.physics.reference_index, self.plant.reference_bounds(self.cfg.env)
         traj = batch.get(("collector", "traj_ids"), None)
         inc = reference_increments(batch.get("action")[..., idx].clamp(*bounds), traj)
         out = {"train/reference_variation": inc.sum(-1).mean().item()}
@@ -94,7 +94,7 @@ class ReferenceConstraint:
         """``T * mean |r(s_t) - r(s_{t-1})|`` of the *deterministic* inner reference over
         the minibatch's steps (differentiable; a per-episode D), ``constraint.penalize=policy``.
         """
-        idx = self.plant.reference_index
+        idx = self.plant.physics.reference_index
         obs = torch.cat([minibatch.get("observation"), minibatch.get("prev_observation")])
         with set_exploration_type(ExplorationType.DETERMINISTIC):
             ref = self.actor(TensorDict({"observation": obs}, obs.shape[:-1])).get("action")

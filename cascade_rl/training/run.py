@@ -38,7 +38,7 @@ def train_memory_bytes(cfg: TrainConfig) -> dict[str, int]:
     from cascade_rl.plants import get_plant
 
     e, hidden = cfg.env, [int(h) for h in cfg.actor.hidden]
-    sizes = [get_plant(e.plant).obs_dim, *hidden, 4]
+    sizes = [get_plant(e.plant).physics.outer_dim, *hidden, 4]
     params = sum((a + 1) * b for a, b in zip(sizes, sizes[1:]))
     networks = 3 * 4 * 4 * params + 3 * 4 * 3 * cfg.algo.minibatch_size * sum(hidden)
     rollout = (e.num_envs + cfg.eval.num_initial_states) * e.max_steps * BYTES_PER_ENV_STEP

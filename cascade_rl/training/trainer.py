@@ -272,7 +272,7 @@ class PPOLagrangianTrainer(ReferenceConstraint):
             "eval/trained": float(
                 is_trained(m, self.cfg.lagrangian.delta, ev.goal_distance)
                 # no in-goal part for a plant that declares no goal entries
-                and (in_goal >= ev.min_in_goal or self.plant.goal_index is None) and (
+                and (in_goal >= ev.min_in_goal or self.plant.task.goal_index is None) and (
                     # a reference-variation constraint is part of "trained" (docs/certify.md)
                     self.cfg.constraint.kind != "lagrangian"
                     or m["reference_variation"].mean().item() <= self.cfg.constraint.d_max)),

@@ -8,6 +8,7 @@ supplies (``cascade_rl.plants.<plant>``).
 from cascade_rl.transforms.controller import InnerLoopController
 from cascade_rl.transforms.cost_sum import CostSum
 from cascade_rl.transforms.curriculum import InitialStateCurriculum
+from cascade_rl.transforms.deployment import ActuatorLag, MeasurementDelay, MeasurementNoise
 from cascade_rl.transforms.inner_loop import InnerLoop
 from cascade_rl.transforms.pd import PDController, PDInnerLoop
 from cascade_rl.transforms.pi import PIController, PIInnerLoop
@@ -15,6 +16,9 @@ from cascade_rl.transforms.reference_rate import ReferenceRateFilter
 from cascade_rl.transforms.shaping import GoalShaping, LookaheadCost
 
 __all__ = [
+    "ActuatorLag",
+    "MeasurementDelay",
+    "MeasurementNoise",
     "CostSum",
     "GoalShaping",
     "InitialStateCurriculum",

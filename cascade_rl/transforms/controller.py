@@ -30,6 +30,11 @@ class InnerLoopController(nn.Module):
     nonnegative_gains: tuple[str, ...] = ()
     #: size of the controller's carried state (0: stateless)
     state_size: int = 0
+    #: the tensordict entries ``forward`` reads after the inner state (and its own state), in
+    #: order: the inner loop's ``controller_keys`` (e.g. ``("reference_rate_estimate",)``)
+    inputs: tuple[str, ...] = ()
+    #: the inner-state entries it tracks (the inner loop's ``tracked_index``)
+    tracked_index: tuple[int, ...] = (0,)
 
     def __init__(self, **gains):
         super().__init__()

@@ -44,6 +44,7 @@ class PDController(InnerLoopController):
 
     gain_names = ("omega_n", "zeta")
     nonnegative_gains = ("zeta",)
+    inputs = ("reference_rate_estimate",)
 
     def __init__(
         self,
@@ -62,6 +63,7 @@ class PDController(InnerLoopController):
                 "must be non-empty and of the same length"
             )
         self.position_index, self.rate_index = list(position_index), list(rate_index)
+        self.tracked_index = tuple(self.position_index)
         self.register_buffer("_pos_idx", torch.tensor(self.position_index), persistent=False)
         self.register_buffer("_rate_idx", torch.tensor(self.rate_index), persistent=False)
         self._pos_sl, self._rate_sl = as_slice(self.position_index), as_slice(self.rate_index)

@@ -62,16 +62,17 @@ class PIController(InnerLoopController):
         super().__init__(k_p=k_p, k_i=k_i)
         self.dt = float(check_positive("dt", dt))
         self.feedforward = float(check_positive("feedforward", feedforward, allow_zero=True))
-        self.tracked_index = [int(i) for i in tracked_index]
+        self.tracked_index = tuple(int(i) for i in tracked_index)
         if not self.tracked_index:
             raise ValueError("tracked_index must name at least one inner-state entry")
         self.state_size = len(self.tracked_index)
+        self._tracked = list(self.tracked_index)
 
     def forward(
         self, reference: torch.Tensor, inner_state: torch.Tensor, q_prev: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
         kp, ki = self.column("k_p"), self.column("k_i")
-        error = reference - inner_state[..., self.tracked_index]
+        error = reference - inner_state[..., self._tracked]
         q = q_prev + self.dt * error
         return self.feedforward * reference + kp * error + ki * q, q
 

@@ -12,12 +12,12 @@ from dataclasses import dataclass
 
 import torch
 
-from cascade_rl.envs import OUTER_STATE, CascadePhysics, ClosedLoopEnv, FullEnv, check_gain_shapes
-from cascade_rl.plants import CascadePlant, PlantLabels, PlantParams, PlantTask, SafetyModel, param
+from cascade_rl.envs import CascadePhysics
+from cascade_rl.plants import (Bounds, CascadePlant, EnvConfig, GainAxis, InnerLoopConfig,
+                               PlantLabels, PlantParams, PlantTask, SafetyModel, bounded, param)
 from cascade_rl.plants.pi_loop import pi_error_dynamics, pi_error_state
-from cascade_rl.plants.schema import EnvConfig, GainAxis, InnerLoopConfig, bounded
 from cascade_rl.safety import lipschitz_tv
-from cascade_rl.transforms import InnerLoop, PIController
+from cascade_rl.transforms import PIController
 
 W_GOAL, W_MAX = 10.0, 12.0
 
@@ -69,6 +69,8 @@ PHYSICS = CascadePhysics(outer_dim=1, inner_dim=1, reduced_step=outer_step, full
 class BackEMFPIController(PIController):
     """:class:`~cascade_rl.transforms.PIController` plus ``K_e w`` (``"outer_state"``)."""
 
+    inputs = ("outer_state",)
+
     def __init__(self, k_p, k_i, *, dt, emf_constant):
         super().__init__(k_p, k_i, dt=dt, tracked_index=[0])
         self.emf_constant = float(emf_constant)
@@ -110,6 +112,8 @@ class DCMotorPlant(CascadePlant):
     inner_loop_config = DCMotorInnerLoopConfig
     gains = (GainAxis("k_p", r"$k_p$ (V/A)", 0.0, 1000.0),
              GainAxis("k_i", r"$k_i$ (V/(A s))", 0.0, 10000.0))
+    action = Bounds(("current_max",))  # |i*| <= current_max
+    control = Bounds(("voltage_max",))  # |V| <= voltage_max
     #: no wall and no goal entries: no look-ahead cost, goal pull or in-goal criterion
     task = PlantTask(anchor=(W_GOAL,), final_distance=lambda w: (w[..., 0] - W_GOAL).abs(),
                      obs_loc=(5.0,), obs_scale=(5.0,))
@@ -119,31 +123,11 @@ class DCMotorPlant(CascadePlant):
     safety = SafetyModel(error_dynamics=lambda g, env, il: pi_error_dynamics(
                              g["k_p"], g["k_i"], DT, 1.0 - DT * R / L, DT / L, R),
                          lipschitz=lambda env: lipschitz_tv(env.noise_std, K_T, DT, J),
-                         error_state=lambda td, env, gains: pi_error_state(td, env, gains, R),
-                         control_bounds=lambda il: (-il.voltage_max, il.voltage_max))
+                         error_state=lambda td, env, gains: pi_error_state(td, env, gains, R))
     labels = PlantLabels(tracking_title=r"mean tracking error $|i - i^*|$ (A)", tracking_unit="A",
                          cost_text="1{w > 12 rad/s}",
                          saturated_reason="voltage saturated (linear certificate does not apply)")
 
-    def params(self, env):
-        return MotorParams(noise_std=env.noise_std)
-
-    def action_bounds(self, env):
-        return [-float(env.current_max)], [float(env.current_max)]
-
-    def make_closed_loop_env(self, env, inner_loop, batch_size, gains, *, seed, device="cpu"):
-        p, v = self.params(env), float(inner_loop.voltage_max)
-        base = FullEnv(PHYSICS, torch.tensor([-v]), torch.tensor([v]), params=p,
-                       batch_size=batch_size, device=device, max_steps=env.max_steps, seed=seed)
-        check_gain_shapes(gains, base.batch_size)
-        k_p, k_i = (torch.as_tensor(gains[k], device=base.device) for k in ("k_p", "k_i"))
-        law = BackEMFPIController(k_p, k_i, dt=float(p.dt), emf_constant=float(p.emf_constant))
-        loop = InnerLoop(law, self.reduced_action_spec(env, base.batch_size, base.device),
-                         reference_index=[0], control_index=[0], tracked_index=[0],
-                         controller_keys=[OUTER_STATE])
-        return ClosedLoopEnv(base, loop.to(base.device))
-
-    def settings(self, env, inner_loop):
-        return {"dt": DT, "current_max": float(env.current_max),
-                "voltage_max": float(inner_loop.voltage_max), "cost_margin": 0.0,
-                "resistance": R, "inductance": L}
+    def controller(self, gains, params, inner_loop):
+        return BackEMFPIController(gains["k_p"], gains["k_i"], dt=float(params.dt),
+                                   emf_constant=float(params.emf_constant))

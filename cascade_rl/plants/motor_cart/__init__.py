@@ -4,11 +4,10 @@ from cascade_rl.plants.motor_cart.config import MotorCartEnvConfig, MotorCartInn
 from cascade_rl.plants.motor_cart.envs import (
     FullMotorCartEnv,
     ReducedMotorCartEnv,
-    make_closed_loop_env,
     reduced_action_spec,
 )
 from cascade_rl.plants.motor_cart.physics import MotorCartParams, MotorCartTask
-from cascade_rl.plants.motor_cart.plant import MotorCartPlant
+from cascade_rl.plants.motor_cart.plant import make_closed_loop_env, MotorCartPlant
 
 __all__ = [
     "MotorCartPlant",

@@ -1,4 +1,5 @@
-"""Reduced- and full-order motor-cart envs and the cart's closed loop (``docs/motor_cart.md``).
+"""Reduced- and full-order motor-cart envs (``docs/motor_cart.md``; the closed loop is
+:meth:`MotorCartPlant.closed_loop_env <cascade_rl.plants.CascadePlant.closed_loop_env>`).
 
 A second cascade plant on the generic envs (:mod:`cascade_rl.envs.plant_env`) and the same
 inner-loop transform as the quadrotor: a cart on a rail whose motor force lags its command.
@@ -27,15 +28,12 @@ from collections.abc import Sequence
 import torch
 from torchrl.data import Bounded
 
-from cascade_rl.envs import ClosedLoopEnv, check_gain_shapes
 from cascade_rl.envs.physics import CascadePhysics
 from cascade_rl.envs.plant_env import FullEnv, ReducedEnv
 from cascade_rl.plants.motor_cart import physics as cart
-from cascade_rl.transforms import PIInnerLoop
 from cascade_rl.validation import check_positive
 
-__all__ = ["PHYSICS", "ReducedMotorCartEnv", "FullMotorCartEnv", "make_closed_loop_env",
-           "reduced_action_spec"]
+__all__ = ["PHYSICS", "ReducedMotorCartEnv", "FullMotorCartEnv", "reduced_action_spec"]
 
 
 def _full_step(outer, force, command, params, noise):
@@ -50,8 +48,7 @@ def _reward_cost(outer, task, margin):
 #: ``[f*]``, plant input ``[u]``.
 PHYSICS = CascadePhysics(outer_dim=2, inner_dim=1, reduced_step=cart.outer_step,
                          full_step=_full_step, sample_outer=cart.sample_initial_state,
-                         reward_cost=_reward_cost, params=cart.MotorCartParams,
-                         task=cart.MotorCartTask)
+                         reward_cost=_reward_cost, params=cart.MotorCartParams)
 
 
 def reduced_action_spec(batch_size: Sequence[int], force_max: float = 2.0,
@@ -84,6 +81,7 @@ class ReducedMotorCartEnv(ReducedEnv):
 
     def __init__(self, *, force_max: float = 2.0, max_steps: int = 100, **kwargs):
         spec = reduced_action_spec((), force_max)
+        kwargs.setdefault("task", cart.MotorCartTask())
         super().__init__(PHYSICS, spec.space.low, spec.space.high, max_steps=max_steps,
                          **kwargs)
 
@@ -110,57 +108,7 @@ class FullMotorCartEnv(FullEnv):
 
     def __init__(self, *, command_max: float = 10.0, max_steps: int = 100, **kwargs):
         command_max = float(check_positive("command_max", command_max))
+        kwargs.setdefault("task", cart.MotorCartTask())
         super().__init__(PHYSICS, torch.tensor([-command_max]), torch.tensor([command_max]),
                          max_steps=max_steps, **kwargs)
 
-
-def make_closed_loop_env(
-    batch_size: int | Sequence[int] = 1,
-    k_p: float | torch.Tensor = 1.0,
-    k_i: float | torch.Tensor = 8.0,
-    *,
-    force_max: float = 2.0,
-    feedforward: float = 0.0,
-    params: cart.MotorCartParams | None = None,
-    **kwargs,
-) -> ClosedLoopEnv:
-    """The closed-loop full-order cart, whose action spec is the reduced cart's ``[f*]``.
-
-    :class:`FullMotorCartEnv` behind the PI force loop: on each step the PI law turns the policy's
-    force reference into the motor command (``u = k_p e + k_i q``, ``e = f* - f``,
-    ``q <- q + dt e``) and the plant steps. A policy trained on :class:`ReducedMotorCartEnv` runs
-    on it unchanged. No reference-rate filter: the PI law needs no reference derivative.
-
-    Args:
-        batch_size (int or sequence of int): batch shape ``B``. Defaults to 1.
-        k_p (float or Tensor): proportional gain, scalar or ``[*B]``. Defaults to 1.
-        k_i (float or Tensor): integral gain in 1/s, scalar or ``[*B]``. Defaults to 8.
-
-    Keyword Args:
-        force_max (float): bound of the force reference in N. Defaults to 2.
-        feedforward (float): reference feed-forward of the PI law. Defaults to 0.
-        params (MotorCartParams, optional): physics (a scalar ``dt``: the integrator's step).
-        **kwargs: :class:`FullMotorCartEnv`'s (``device``, ``task``, ``max_steps``,
-            ``command_max``, ``cost_margin``, ``seed``).
-
-    Examples:
-        >>> from torchrl.envs.utils import check_env_specs
-        >>> env = make_closed_loop_env(3, k_p=torch.tensor([0.5, 1, 2]), seed=0)
-        >>> check_env_specs(env)
-        >>> env.action_spec == ReducedMotorCartEnv(batch_size=[3]).action_spec
-        True
-        >>> env.inner_loop.gains["k_p"]
-        tensor([0.5000, 1.0000, 2.0000])
-    """
-    params = params or cart.MotorCartParams()
-    base = FullMotorCartEnv(batch_size=batch_size, params=params, **kwargs)
-    check_gain_shapes({"k_p": k_p, "k_i": k_i}, base.batch_size)
-    spec = reduced_action_spec(base.batch_size, force_max, base.device)
-    dt = params.dt
-    if dt.ndim:
-        raise ValueError("the closed-loop cart needs a scalar dt (the PI law's integrator step)")
-    loop = PIInnerLoop(torch.as_tensor(k_p, device=base.device),
-                       torch.as_tensor(k_i, device=base.device), spec, dt=float(dt),
-                       reference_index=[0], control_index=[0], tracked_index=[0],
-                       feedforward=feedforward).to(base.device)
-    return ClosedLoopEnv(base, loop)

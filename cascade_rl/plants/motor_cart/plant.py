@@ -2,23 +2,28 @@
 
 from __future__ import annotations
 
+import torch
+
+from cascade_rl.envs.closed_loop import ClosedLoopEnv
 from cascade_rl.plants.base import CascadePlant
-from cascade_rl.plants.declarations import PlantLabels, PlantTask, SafetyModel
+from cascade_rl.plants.declarations import Bounds, PlantLabels, PlantTask, SafetyModel
 from cascade_rl.plants.motor_cart import physics as cart
 from cascade_rl.plants.motor_cart.config import MotorCartEnvConfig, MotorCartInnerLoopConfig
-from cascade_rl.plants.motor_cart.envs import PHYSICS, make_closed_loop_env
+from cascade_rl.plants.motor_cart.envs import PHYSICS
 from cascade_rl.plants.pi_loop import pi_error_state
 from cascade_rl.plants.schema import GainAxis
-from cascade_rl.plants.schema import as_decimal as _f32
 from cascade_rl.plants.schema import as_float64 as _f64
 from cascade_rl.safety import lipschitz_tv
+from cascade_rl.transforms import PIController
 
-__all__ = ["MotorCartPlant"]
+__all__ = ["MotorCartPlant", "make_closed_loop_env"]
+
+#: the task's goal and safe set (what reward_cost reads)
+GOAL = cart.MotorCartTask()
 
 
 def _params(env) -> cart.MotorCartParams:
-    return cart.MotorCartParams(noise_std=env.noise_std,
-                                motor_time_constant=env.motor_time_constant)
+    return MotorCartPlant().params(env)
 
 
 def _error_dynamics(gains, env, inner_loop):
@@ -43,37 +48,41 @@ class MotorCartPlant(CascadePlant):
     gains = (GainAxis("k_p", r"$k_p$", 0.0, 1000.0), GainAxis("k_i", r"$k_i$ (1/s)", 0.0, 10000.0))
     #: start at the goal with no speed (the goal ball [0.7, 0.9] m is inside the safe set); the
     #: wall x <= 1 (velocity v); the networks' scaling: centre and spread of the track
-    task = PlantTask(anchor=(0.8, 0.0),
-                     final_distance=lambda s: (s[..., 0] - cart.MotorCartTask().goal_x).abs(),
-                     wall=(0, 1, 1.0), goal_index=(0,), obs_loc=(-0.5, 0.0), obs_scale=(1.0, 1.0))
+    action = Bounds(("force_max",))
+    control = Bounds(("command_max",))
+    task = PlantTask(goal=GOAL, anchor=(GOAL.goal_x, 0.0),
+                     final_distance=lambda s: (s[..., 0] - GOAL.goal_x).abs(),
+                     wall=(0, 1, GOAL.x_max), goal_index=(0,), obs_loc=(-0.5, 0.0),
+                     obs_scale=(1.0, 1.0))
     #: the error state [f_t - f*_t, k_i q_{t-1} - f*_t] (N): "controller_state" holds q_{t-1}
     safety = SafetyModel(error_dynamics=_error_dynamics, error_state=pi_error_state,
-                         lipschitz=_lipschitz,
-                         control_bounds=lambda il: (-il.command_max, il.command_max))
+                         lipschitz=_lipschitz)
     labels = PlantLabels(
         tracking_title=r"mean tracking error $|f - f^*|$ (N)", tracking_unit="N",
-        cost_text="1{x > 1}",
+        cost_text=f"1{{x > {GOAL.x_max:g}}}",
         saturated_reason="motor command saturated (linear certificate does not apply)",
     )
 
-    def params(self, env) -> cart.MotorCartParams:
-        return _params(env)
+    def controller(self, gains, params, inner_loop):
+        # u = k_p e + k_i q, e = f* - f, q <- q + dt e (the nominal dt)
+        return PIController(gains["k_p"], gains["k_i"], dt=float(params.dt), tracked_index=[0])
 
-    def make_closed_loop_env(self, env, inner_loop, batch_size, gains, *, seed, device="cpu"):
-        return make_closed_loop_env(
-            batch_size, gains["k_p"], gains["k_i"], device=device, params=_params(env),
-            max_steps=env.max_steps, force_max=env.force_max,
-            command_max=inner_loop.command_max, cost_margin=0.0, seed=seed,
-        )
 
-    def action_bounds(self, env):
-        return [-float(env.force_max)], [float(env.force_max)]
+def make_closed_loop_env(batch_size=1, k_p=1.0, k_i=8.0, *, seed=None, device="cpu",
+                         deployment=None, **config) -> ClosedLoopEnv:
+    """:meth:`MotorCartPlant.closed_loop_env <cascade_rl.plants.CascadePlant.closed_loop_env>`
+    from keyword values: the gains (scalars or ``[*B]``) and any ``env``/``inner_loop`` config
+    field by name (``force_max``, ``motor_time_constant``, ``max_steps``, ``noise_std``,
+    ``command_max``; the schemas' defaults otherwise).
 
-    def settings(self, env, inner_loop):
-        params = _params(env)
-        return {
-            "dt": _f32(params.dt), "mass": _f32(params.mass),
-            "motor_time_constant": float(env.motor_time_constant),
-            "force_max": float(env.force_max), "cost_margin": 0.0,
-            "command_max": float(inner_loop.command_max),
-        }
+    Examples:
+        >>> from torchrl.envs.utils import check_env_specs
+        >>> from cascade_rl.plants.motor_cart import ReducedMotorCartEnv
+        >>> env = make_closed_loop_env(3, k_p=torch.tensor([0.5, 1, 2]), seed=0)
+        >>> check_env_specs(env)
+        >>> env.action_spec == ReducedMotorCartEnv(batch_size=[3]).action_spec
+        True
+    """
+    return MotorCartPlant().closed_loop_from_values(
+        batch_size, {"k_p": k_p, "k_i": k_i}, seed=seed, device=device,
+        deployment=deployment, **config)

@@ -10,11 +10,10 @@ from cascade_rl.plants.quadrotor.config import QuadrotorEnvConfig, QuadrotorInne
 from cascade_rl.plants.quadrotor.envs import (
     FullQuadrotorEnv,
     ReducedQuadrotorEnv,
-    make_closed_loop_env,
     reduced_action_spec,
 )
 from cascade_rl.plants.quadrotor.physics import QuadrotorParams, QuadrotorTask
-from cascade_rl.plants.quadrotor.plant import QuadrotorPlant
+from cascade_rl.plants.quadrotor.plant import make_closed_loop_env, QuadrotorPlant
 
 __all__ = [
     "QuadrotorPlant",

@@ -1,4 +1,5 @@
-"""Reduced- and full-order planar quadrotor envs and the closed loop (``docs/spec.md`` §1-§3).
+"""Reduced- and full-order planar quadrotor envs (``docs/spec.md`` §1-§3; the closed loop is
+:meth:`QuadrotorPlant.closed_loop_env <cascade_rl.plants.CascadePlant.closed_loop_env>`).
 
 Key layout (batch shape ``B``):
 
@@ -23,15 +24,12 @@ from collections.abc import Sequence
 import torch
 from torchrl.data import Bounded
 
-from cascade_rl.envs import ClosedLoopEnv, check_gain_shapes
 from cascade_rl.envs.physics import CascadePhysics
 from cascade_rl.envs.plant_env import FullEnv, ReducedEnv
 from cascade_rl.plants.quadrotor import physics as quad
-from cascade_rl.transforms import PDInnerLoop, ReferenceRateFilter
 from cascade_rl.validation import check_positive
 
-__all__ = ["PHYSICS", "ReducedQuadrotorEnv", "FullQuadrotorEnv", "make_closed_loop_env",
-           "reduced_action_spec"]
+__all__ = ["PHYSICS", "ReducedQuadrotorEnv", "FullQuadrotorEnv", "reduced_action_spec"]
 
 
 def _reduced_step(outer, action, params, noise):
@@ -53,8 +51,8 @@ def _reward_cost(outer, task, margin):
 #: ``[theta, theta_dot]``; reduced action ``[dF, theta*]``, plant input ``[F, M]``.
 PHYSICS = CascadePhysics(outer_dim=4, inner_dim=2, reduced_step=_reduced_step, reference_index=1,
                          full_step=_full_step, sample_outer=quad.sample_initial_state,
-                         reward_cost=_reward_cost, params=quad.QuadrotorParams,
-                         task=quad.QuadrotorTask, noise_dim=2, control_index=1)
+                         reward_cost=_reward_cost, params=quad.QuadrotorParams, noise_dim=2,
+                         control_index=1, input_offset=lambda p: p.hover_thrust)
 
 
 def reduced_action_spec(batch_size: Sequence[int], dF_max: float = 5.0, theta_max: float = 0.5,
@@ -91,6 +89,7 @@ class ReducedQuadrotorEnv(ReducedEnv):
     def __init__(self, *, dF_max: float = 5.0, theta_max: float = 0.5, max_steps: int = 200,
                  **kwargs):
         spec = reduced_action_spec((), dF_max, theta_max)
+        kwargs.setdefault("task", quad.QuadrotorTask())
         super().__init__(PHYSICS, spec.space.low, spec.space.high, max_steps=max_steps,
                          **kwargs)
 
@@ -135,64 +134,6 @@ class FullQuadrotorEnv(FullEnv):
             hover = float(hover)
             low = torch.tensor([hover - dF_max, -moment_max])
             high = torch.tensor([hover + dF_max, moment_max])
-        super().__init__(PHYSICS, low, high, params=params,
-                         max_steps=max_steps, **kwargs)
+        kwargs.setdefault("task", quad.QuadrotorTask())
+        super().__init__(PHYSICS, low, high, params=params, max_steps=max_steps, **kwargs)
 
-
-def make_closed_loop_env(
-    batch_size: int | Sequence[int] = 1,
-    omega_n: float | torch.Tensor = 6.0,
-    zeta: float | torch.Tensor = 0.7,
-    *,
-    dF_max: float = 5.0,
-    theta_max: float = 0.5,
-    time_constant: float = 0.1,
-    reset_mode: str = "hold",
-    params: quad.QuadrotorParams | None = None,
-    **kwargs,
-) -> ClosedLoopEnv:
-    """The closed-loop full-order quadrotor; its action spec is the reduced env's ``[dF, theta*]``.
-
-    :class:`FullQuadrotorEnv` behind the PD pitch loop and the reference-rate filter: on each
-    step the filter estimates ``theta*``'s rate, the PD loop computes ``M`` and
-    ``F = m g + dF``, and the plant steps. A policy built for :class:`ReducedQuadrotorEnv` runs
-    on it unchanged.
-
-    Args:
-        batch_size (int or sequence of int): batch shape ``B``. Defaults to 1.
-        omega_n (float or Tensor): natural frequency in rad/s, scalar or ``[*B]``. Defaults to 6.
-        zeta (float or Tensor): damping ratio, scalar or ``[*B]``. Defaults to 0.7.
-
-    Keyword Args:
-        dF_max (float): thrust bound around hover in N (the env's and the policy's). Defaults
-            to 5.
-        theta_max (float): bound of the pitch reference in rad. Defaults to 0.5.
-        time_constant (float): reference-rate filter ``T_f`` in s. Defaults to 0.1.
-        reset_mode (str): filter reset convention, ``"hold"`` or ``"zero"``. Defaults to ``"hold"``.
-        params (QuadrotorParams, optional): physics.
-        **kwargs: :class:`FullQuadrotorEnv`'s (``device``, ``task``, ``max_steps``,
-            ``moment_max``, ``cost_margin``, ``seed``).
-
-    Examples:
-        >>> from torchrl.envs.utils import check_env_specs
-        >>> env = make_closed_loop_env(4, omega_n=torch.tensor([2.0, 4, 6, 8]), zeta=0.5, seed=0)
-        >>> check_env_specs(env)
-        >>> env.rollout(5)["next", "tracking_error"].shape
-        torch.Size([4, 5, 1])
-        >>> env.inner_loop.gains["omega_n"]
-        tensor([2., 4., 6., 8.])
-    """
-    params = params or quad.QuadrotorParams()
-    base = FullQuadrotorEnv(batch_size=batch_size, params=params, dF_max=dF_max, **kwargs)
-    check_gain_shapes({"omega_n": omega_n, "zeta": zeta}, base.batch_size)
-    inner = PDInnerLoop(
-        torch.as_tensor(omega_n, device=base.device),
-        torch.as_tensor(zeta, device=base.device),
-        reduced_action_spec(base.batch_size, dF_max, theta_max, base.device),
-        inertia=float(params.inertia),
-        feedthrough_offset=float(params.hover_thrust),  # F = m g + dF
-        reference_index=[1], control_index=[1], tracked_index=[0], rate_index=[1],
-    ).to(base.device)
-    rate = ReferenceRateFilter(inner.reference_index, dt=float(params.dt),
-                               time_constant=time_constant, reset_mode=reset_mode)
-    return ClosedLoopEnv(base, inner, rate)

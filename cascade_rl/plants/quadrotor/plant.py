@@ -4,23 +4,26 @@ from __future__ import annotations
 
 import torch
 
+from cascade_rl.envs.closed_loop import ClosedLoopEnv
 from cascade_rl.plants.base import CascadePlant
-from cascade_rl.plants.declarations import PlantLabels, PlantTask, SafetyModel
+from cascade_rl.plants.declarations import Bounds, PlantLabels, PlantTask, SafetyModel
 from cascade_rl.plants.quadrotor import physics as quad
 from cascade_rl.plants.quadrotor.config import QuadrotorEnvConfig, QuadrotorInnerLoopConfig
-from cascade_rl.plants.quadrotor.envs import PHYSICS, make_closed_loop_env
+from cascade_rl.plants.quadrotor.envs import PHYSICS
 from cascade_rl.plants.quadrotor.error_dynamics import error_dynamics
 from cascade_rl.plants.schema import GainAxis
-from cascade_rl.plants.schema import as_decimal as _f32
 from cascade_rl.plants.schema import as_float64 as _f64
 from cascade_rl.safety import lipschitz_tv
+from cascade_rl.transforms import PDController, ReferenceRateFilter
 
-__all__ = ["QuadrotorPlant"]
+__all__ = ["QuadrotorPlant", "make_closed_loop_env"]
+
+#: the task's goal and safe set (what reward_cost reads): the one place of the wall at 9 m
+GOAL = quad.QuadrotorTask()
 
 
 def _final_distance(outer):
-    task = quad.QuadrotorTask()
-    return torch.hypot(outer[..., 0] - task.goal_x, outer[..., 2] - task.goal_z)
+    return torch.hypot(outer[..., 0] - GOAL.goal_x, outer[..., 2] - GOAL.goal_z)
 
 
 def _error_dynamics(gains, env, inner_loop):
@@ -71,40 +74,51 @@ class QuadrotorPlant(CascadePlant):
     inner_loop_config = QuadrotorInnerLoopConfig
     gains = (GainAxis("omega_n", r"$\omega_n$ (rad/s)", 0.0, 1000.0, low_open=True),
              GainAxis("zeta", r"$\zeta$", 0.0, 100.0))
-    #: the wall p_x <= 9 (velocity v_x), the goal (p_x, p_z); the networks' observation
-    #: scaling: centre of the arena, typical spread
-    task = PlantTask(anchor=(8.925, 0.0, 9.0, 0.0), final_distance=_final_distance,
-                     wall=(0, 1, 9.0), goal_index=(0, 2), obs_loc=(5.0, 0.0, 5.0, 0.0),
-                     obs_scale=(4.0, 1.5, 4.0, 1.5))
+    #: [dF, theta*] within [-dF_max, dF_max] x [-theta_max, theta_max]; |M| <= moment_max
+    action = Bounds(("dF_max", "theta_max"))
+    control = Bounds(("moment_max",))
+    #: the wall p_x <= x_max (velocity v_x), the goal (p_x, p_z); the networks' observation
+    #: scaling: centre of the arena, typical spread; the default actor's gentle brake:
+    #: |dF| <= 5 N, |theta*| <= 0.1 rad
+    task = PlantTask(goal=GOAL, anchor=(8.925, 0.0, 9.0, 0.0), final_distance=_final_distance,
+                     wall=(0, 1, GOAL.x_max), goal_index=(0, 2), obs_loc=(5.0, 0.0, 5.0, 0.0),
+                     obs_scale=(4.0, 1.5, 4.0, 1.5), policy_bound=(5.0, 0.1))
     safety = SafetyModel(error_dynamics=_error_dynamics, error_state=_error_state,
-                         lipschitz=_lipschitz, transition_gap=_transition_gap,
-                         control_bounds=lambda il: (-il.moment_max, il.moment_max))
+                         lipschitz=_lipschitz, transition_gap=_transition_gap)
     labels = PlantLabels(
         tracking_title=r"mean tracking error $|\theta - \theta^*|$ (rad)", tracking_unit="rad",
-        cost_text="1{p_x > 9}",
+        cost_text=f"1{{p_x > {GOAL.x_max:g}}}",
         saturated_reason="pitch moment saturated (linear certificate does not apply)",
     )
 
-    def params(self, env: QuadrotorEnvConfig) -> quad.QuadrotorParams:
-        return quad.QuadrotorParams(noise_std=env.noise_std)
+    def controller(self, gains, params, inner_loop):
+        # M = -K_p (theta - theta*) - K_d (theta_dot - est), K_p = J omega_n^2, K_d = 2 J zeta
+        # omega_n with the nominal J; it reads the filter's reference-rate estimate
+        return PDController(gains["omega_n"], gains["zeta"], inertia=float(params.inertia),
+                            position_index=[0], rate_index=[1])
 
-    def make_closed_loop_env(self, env, inner_loop, batch_size, gains, *, seed, device="cpu"):
-        return make_closed_loop_env(
-            batch_size, gains["omega_n"], gains["zeta"], device=device,
-            params=self.params(env), max_steps=env.max_steps, dF_max=env.dF_max,
-            theta_max=env.theta_max, moment_max=inner_loop.moment_max,
-            time_constant=inner_loop.time_constant, reset_mode=inner_loop.reset_mode,
-            cost_margin=0.0, seed=seed,
-        )
+    def reference_filter(self, params, inner_loop):
+        return ReferenceRateFilter([PHYSICS.reference_index], dt=float(params.dt),
+                                   time_constant=inner_loop.time_constant,
+                                   reset_mode=inner_loop.reset_mode)
 
-    def action_bounds(self, env):
-        return [-env.dF_max, -env.theta_max], [env.dF_max, env.theta_max]
 
-    def settings(self, env, inner_loop):
-        params = quad.QuadrotorParams()
-        return {
-            "dt": _f32(params.dt), "dF_max": float(env.dF_max), "theta_max": float(env.theta_max),
-            "F_max": _f32(params.hover_thrust) + float(env.dF_max), "cost_margin": 0.0,
-            "time_constant": float(inner_loop.time_constant), "reset_mode": inner_loop.reset_mode,
-            "moment_max": float(inner_loop.moment_max),
-        }
+def make_closed_loop_env(batch_size=1, omega_n=6.0, zeta=0.7, *, seed=None, device="cpu",
+                         deployment=None, **config) -> ClosedLoopEnv:
+    """:meth:`QuadrotorPlant.closed_loop_env <cascade_rl.plants.CascadePlant.closed_loop_env>`
+    from keyword values: the gains (scalars or ``[*B]``) and any ``env``/``inner_loop`` config
+    field by name (``dF_max``, ``theta_max``, ``max_steps``, ``noise_std``, ``time_constant``,
+    ``reset_mode``, ``moment_max``; the schemas' defaults otherwise).
+
+    Examples:
+        >>> from torchrl.envs.utils import check_env_specs
+        >>> env = make_closed_loop_env(4, omega_n=torch.tensor([2.0, 4, 6, 8]), zeta=0.5, seed=0)
+        >>> check_env_specs(env)
+        >>> env.rollout(5)["next", "tracking_error"].shape
+        torch.Size([4, 5, 1])
+        >>> env.inner_loop.gains["omega_n"]
+        tensor([2., 4., 6., 8.])
+    """
+    return QuadrotorPlant().closed_loop_from_values(
+        batch_size, {"omega_n": omega_n, "zeta": zeta}, seed=seed, device=device,
+        deployment=deployment, **config)

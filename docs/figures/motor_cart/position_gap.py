@@ -51,7 +51,7 @@ def main() -> None:
     paired = grid_pairs(cfg.grid)
     pairs = list(zip(paired["k_p"], paired["k_i"]))
     gains = {k: torch.tensor(v)[:, None].expand(len(pairs), 100) for k, v in paired.items()}
-    closed = plant.make_closed_loop_env(env, inner, (len(pairs), 100), gains, seed=2024)
+    closed = plant.closed_loop_env(env, inner, (len(pairs), 100), gains, seed=2024)
     ro = rollout_from(closed, policy, ics.expand(len(pairs), 100, 2))
     x = ro["next", "outer_state"][..., 0]
     err = ro["inner_state"][..., 0] - ro["action"][..., 0].clamp(-env.force_max, env.force_max)
