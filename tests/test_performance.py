@@ -104,7 +104,8 @@ def _reference_records(env, policy, s0, plant, steps):
             rec["reference"].append(td.get("action")[..., plant.physics.reference_index])
             for k in keys:
                 v = td.get(("next", k))
-                rec[k].append(v[..., plant.physics.control_index] if k == "plant_action" else v[..., 0])
+                ctrl = plant.physics.control_index
+                rec[k].append(v[..., ctrl] if k == "plant_action" else v[..., 0])
             final = td.get(("next", "outer_state"))
             td = step_mdp(td)
         out = {k: torch.stack(v, -1) for k, v in rec.items()}

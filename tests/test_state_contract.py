@@ -38,7 +38,6 @@ from cascade_rl.transforms import (
     PDController,
     PDInnerLoop,
     PIController,
-    PIInnerLoop,
     ReferenceRateFilter,
 )
 

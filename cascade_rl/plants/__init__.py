@@ -12,6 +12,6 @@ from cascade_rl.plants.params import PlantParams, param
 from cascade_rl.plants.registry import BUILTIN, get_plant, same_plant
 from cascade_rl.plants.schema import EnvConfig, GainAxis, InnerLoopConfig, bounded
 
-__all__ = ["Bounds", "CascadePlant", "Deployment", "EnvConfig", "InnerLoopConfig", "GainAxis", "PlantLabels", "PlantTask",
-           "SafetyModel", "PlantParams", "param", "bounded", "BUILTIN", "get_plant",
-           "same_plant"]
+__all__ = ["Bounds", "CascadePlant", "Deployment", "EnvConfig", "InnerLoopConfig", "GainAxis",
+           "PlantLabels", "PlantTask", "SafetyModel", "PlantParams", "param", "bounded",
+           "BUILTIN", "get_plant", "same_plant"]

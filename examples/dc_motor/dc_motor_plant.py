@@ -13,8 +13,19 @@ from dataclasses import dataclass
 import torch
 
 from cascade_rl.envs import CascadePhysics
-from cascade_rl.plants import (Bounds, CascadePlant, EnvConfig, GainAxis, InnerLoopConfig,
-                               PlantLabels, PlantParams, PlantTask, SafetyModel, bounded, param)
+from cascade_rl.plants import (
+    Bounds,
+    CascadePlant,
+    EnvConfig,
+    GainAxis,
+    InnerLoopConfig,
+    PlantLabels,
+    PlantParams,
+    PlantTask,
+    SafetyModel,
+    bounded,
+    param,
+)
 from cascade_rl.plants.pi_loop import pi_error_dynamics, pi_error_state
 from cascade_rl.safety import lipschitz_tv
 from cascade_rl.transforms import PIController

@@ -7,7 +7,7 @@ from cascade_rl.plants.motor_cart.envs import (
     reduced_action_spec,
 )
 from cascade_rl.plants.motor_cart.physics import MotorCartParams, MotorCartTask
-from cascade_rl.plants.motor_cart.plant import make_closed_loop_env, MotorCartPlant
+from cascade_rl.plants.motor_cart.plant import MotorCartPlant, make_closed_loop_env
 
 __all__ = [
     "MotorCartPlant",

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import torch
-
 from cascade_rl.envs.closed_loop import ClosedLoopEnv
 from cascade_rl.plants.base import CascadePlant
 from cascade_rl.plants.declarations import Bounds, PlantLabels, PlantTask, SafetyModel

@@ -13,7 +13,7 @@ from cascade_rl.plants.quadrotor.envs import (
     reduced_action_spec,
 )
 from cascade_rl.plants.quadrotor.physics import QuadrotorParams, QuadrotorTask
-from cascade_rl.plants.quadrotor.plant import make_closed_loop_env, QuadrotorPlant
+from cascade_rl.plants.quadrotor.plant import QuadrotorPlant, make_closed_loop_env
 
 __all__ = [
     "QuadrotorPlant",
