@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import math
+import numbers
 import os
 
 import torch
 
-__all__ = ["check_positive", "check_finite", "check_broadcasts", "all_finite_sum",
+__all__ = ["check_device", "check_positive", "check_finite", "check_broadcasts", "all_finite_sum",
            "as_float_tensor", "check_memory", "machine_memory", "check_policy_tensors",
            "check_probability", "check_action", "result_number_problem", "PROBABILITY_KEYS",
            "MAX_WEIGHT", "MIN_OBS_SCALE"]
@@ -91,15 +92,59 @@ def check_probability(name: str, value) -> None:
 
 
 def as_float_tensor(value, device=None, name: str = "value") -> torch.Tensor:
-    """``value`` as a float tensor; ``ValueError`` naming ``name`` and the type otherwise."""
-    if isinstance(value, (str, bytes, bool)) or value is None:
-        raise ValueError(f"{name} must be a number or a tensor, got {type(value).__name__} "
-                         f"{value!r}")
+    """``value`` (a real number or a real tensor) as a float tensor; ``ValueError`` naming
+    ``name`` and the type otherwise (a list, a string, a bool, ``None``, a complex number or
+    tensor: its imaginary part would be dropped).
+
+    Examples:
+        >>> as_float_tensor([6.0], name="omega_n")
+        Traceback (most recent call last):
+        ...
+        ValueError: omega_n must be a number or a tensor, got list [6.0]
+    """
+    if isinstance(value, torch.Tensor):
+        if value.is_complex():
+            raise ValueError(f"{name} must be real, got a {value.dtype} tensor")
+    elif isinstance(value, bool) or not isinstance(value, numbers.Real):
+        what = "a complex number" if isinstance(value, complex) else type(value).__name__
+        raise ValueError(f"{name} must be a number or a tensor, got {what} {value!r}")
     try:
         return torch.as_tensor(value, dtype=torch.get_default_dtype(), device=device)
     except (TypeError, ValueError, RuntimeError) as err:
         raise ValueError(f"{name} must be a number or a tensor, got {type(value).__name__} "
                          f"({err})") from None
+
+
+def check_device(device) -> torch.device:
+    """``device`` as a ``torch.device`` this machine can run on, or ``ValueError`` naming it:
+    an unparsable name, ``"meta"`` (no data), a CUDA/MPS device that is absent.
+
+    Examples:
+        >>> check_device("meta")
+        Traceback (most recent call last):
+        ...
+        ValueError: device 'meta' is not usable: a meta tensor holds no data (use 'cpu')
+    """
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError, ValueError) as err:
+        raise ValueError(f"device {device!r} is not a device name ({err})") from None
+    if dev.type == "meta":
+        raise ValueError(f"device {str(device)!r} is not usable: a meta tensor holds no data "
+                         "(use 'cpu')")
+    if dev.type == "cuda":
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if count == 0 or (dev.index is not None and dev.index >= count):
+            raise ValueError(f"device {str(device)!r} is not usable: this machine has {count} "
+                             "CUDA device(s)")
+    if dev.type == "mps" and not torch.backends.mps.is_available():
+        raise ValueError(f"device {str(device)!r} is not usable: MPS is not available here")
+    if dev.type not in ("cpu", "cuda", "mps"):
+        try:
+            torch.empty(1, device=dev)
+        except (RuntimeError, AssertionError) as err:
+            raise ValueError(f"device {str(device)!r} is not usable ({err})") from None
+    return dev
 
 
 def check_positive(name: str, value, *, allow_zero: bool = False) -> torch.Tensor:

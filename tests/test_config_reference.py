@@ -108,6 +108,12 @@ def _baselines(path: Path) -> list[dict]:
                        "inner_loop": asdict(plant.inner_loop_config())})]
     if parents:
         return [_flat(asdict(compose_settings("train", [f"{path.parent.name}={parents[0]}"])))]
+    if path.parent.name.endswith("_plant"):  # `${group}_${env}`: it builds on option `group`
+        group = path.parent.name[:-len("_plant")]
+        for env in BUILTIN:
+            if path.stem.endswith(f"_{env}"):
+                option = path.stem[:-len(env) - 1]
+                return [_flat(asdict(compose_settings("train", [f"{group}={option}"])))]
     return [_flat(asdict(schema())) for name, schema in COMMANDS.items()
             if path.parent.name in _groups(name)]
 

@@ -209,7 +209,8 @@ def to_settings(cfg: DictConfig, schema: type):
             value.check(f.name)
     actor = getattr(obj, "actor", None)
     if actor is not None:
-        plant.policy_bounds(obj.env, actor.output_bound, actor.output_low)
+        plant.policy_bounds(obj.env, actor.output_bound, actor.output_low,
+                            plant_bound=actor.plant_bound)
     obj.check()
     return obj
 

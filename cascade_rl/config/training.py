@@ -19,20 +19,25 @@ __all__ = ["PolicyConfig", "AlgoConfig", "LagrangianConfig", "CurriculumConfig",
 class PolicyConfig:
     """Actor/critic networks. ``output_bound``: the policy's own bound per entry of the reduced
     action (``|a_i| <= output_bound[i]``, tanh-squashed; tighter than the env's, which still
-    clips), or null for the env's bounds. ``output_low``: the bound of the low side instead
-    (``-output_low[i] <= a_i <= output_bound[i]``; null: symmetric), e.g. more pitch to brake
-    away from the wall than to approach it."""
+    clips), or null for the plant's declared one (``plant_bound``, the default) or the env's.
+    ``output_low``: the bound of the low side instead (``-output_low[i] <= a_i <=
+    output_bound[i]``; null: symmetric), e.g. more pitch to brake away from the wall than to
+    approach it."""
 
     hidden: list[int] = setting([64, 64], "hidden layer sizes of actor and critics")
     activation: str = setting("tanh", "`tanh`, `relu` or `elu`",
                               choices=("tanh", "relu", "elu"))
     init_log_std: float = setting(-0.5, "initial exploration log-std (pre-tanh)", low=-5, high=2)
+    plant_bound: bool = setting(
+        True, "with `output_bound` null: the plant's declared policy bound (its task's "
+        "`policy_bound`/`policy_low`: the quadrotor's gentle brake `abs(dF) <= 5`, `-0.3 <= "
+        "theta* <= 0.1`; the env's bounds for a plant that declares none); false: the env's")
     output_bound: list[float] | None = setting(
-        [5.0, 0.1], "the policy's own bound per entry of the reduced action (`abs(a_i) <= "
+        None, "the policy's own bound per entry of the reduced action (`abs(a_i) <= "
         "output_bound[i]`, tanh-squashed, tighter than the env's; one per action entry of the "
-        "plant: quadrotor `[dF, theta*]`, motor_cart `[f*]`); null: the env's bounds")
+        "plant: quadrotor `[dF, theta*]`, motor_cart `[f*]`); null: `plant_bound`")
     output_low: list[float] | None = setting(
-        [5.0, 0.3], "the policy's own bound of the low side per action entry (`-output_low[i] "
+        None, "the policy's own bound of the low side per action entry (`-output_low[i] "
         "<= a_i <= output_bound[i]`); null: symmetric (`output_bound`)")
 
     def check(self, p: str) -> None:

@@ -26,6 +26,7 @@ from cascade_rl.validation import (
     all_finite_sum,
     check_action,
     check_broadcasts,
+    check_device,
     check_finite,
     check_positive,
 )
@@ -109,6 +110,7 @@ class CascadeEnvBase(EnvBase):
                 f"batch_size must be non-empty in every dim, got {tuple(batch_size)} (TorchRL "
                 "cannot build bounded specs for an empty batch)"
             )
+        device = check_device(device)
         if not isinstance(max_steps, int) or max_steps < 1:
             raise ValueError(f"max_steps must be an int >= 1, got {max_steps!r}")
         if OUTER_STATE not in state_dims:
@@ -251,6 +253,9 @@ class CascadeEnvBase(EnvBase):
             for key in state:
                 given = tensordict.get(key, None)
                 if given is not None:
+                    if not isinstance(given, torch.Tensor) or given.is_complex():
+                        what = given.dtype if isinstance(given, torch.Tensor) else type(given)
+                        raise ValueError(f"initial {key!r} must be a real tensor, got {what}")
                     given = given.to(self.device, state[key].dtype)
                     if given.shape != state[key].shape:
                         raise ValueError(
@@ -297,6 +302,9 @@ class CascadeEnvBase(EnvBase):
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = self._checked_action(tensordict.get("action", None))
         state = {k: tensordict.get(k) for k in self.state_dims}
+        for key, value in state.items():  # a dtype test, no sync: a complex state is refused
+            if value.is_complex():
+                raise ValueError(f"state {key!r} must be real, got {value.dtype}")
         next_state, reward, cost = self.step_tensors(state, action)
         if not all_finite_sum(*next_state.values(), reward):  # one test; on failure, name it
             for key, value in next_state.items():

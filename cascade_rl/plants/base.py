@@ -366,18 +366,19 @@ class CascadePlant(ABC):
         gap = self.safety.transition_gap
         return None if gap is None else gap(td, env)
 
-    def policy_bounds(self, env: EnvConfig, output_bound=None,
-                      output_low=None) -> tuple[list[float], list[float]]:
+    def policy_bounds(self, env: EnvConfig, output_bound=None, output_low=None, *,
+                      plant_bound: bool = False) -> tuple[list[float], list[float]]:
         """The policy's own action bounds: :meth:`action_bounds` tightened entry by entry to
         ``[-output_low, output_bound]`` (``actor.output_bound``, ``actor.output_low``; ``None``:
-        the task's ``policy_bound`` if it declares one, else the env's, and symmetric).
+        with ``plant_bound`` the task's ``policy_bound``/``policy_low`` where it declares them,
+        else the env's; ``output_low`` ``None``: symmetric).
 
         Raises:
             ConfigError: ``output_bound`` does not have one entry per action entry.
         """
         low, high = self.action_bounds(env)
-        if output_bound is None:
-            output_bound = self.task.policy_bound
+        if output_bound is None and plant_bound and self.task.policy_bound is not None:
+            output_bound, output_low = self.task.policy_bound, self.task.policy_low
         if output_bound is None:
             return list(low), list(high)
         if len(output_bound) != len(high):

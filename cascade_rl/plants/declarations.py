@@ -73,9 +73,11 @@ class PlantTask:
             fraction (``eval.min_in_goal``); ``None``: neither.
         obs_loc, obs_scale (tuple of float, optional): the networks' fixed observation scaling
             (where the task's states lie); ``None``: none.
-        policy_bound (tuple of float, optional): the default actor's own output bound, one
-            entry per action entry (``actor.output_bound: null`` reads it; the quadrotor's
-            gentle brake ``(5.0, 0.1)``); ``None``: the env's bounds.
+        policy_bound, policy_low (tuple of float, optional): the default actor's own output
+            bounds, one entry per action entry: ``-policy_low <= a <= policy_bound``
+            (``actor.plant_bound`` with ``actor.output_bound`` null reads them; the quadrotor's
+            gentle brake: ``(5.0, 0.1)`` and ``(5.0, 0.3)``); ``None``: the env's bounds
+            (``policy_low`` ``None``: symmetric).
     """
 
     anchor: tuple[float, ...]
@@ -86,6 +88,7 @@ class PlantTask:
     obs_loc: tuple[float, ...] | None = None
     obs_scale: tuple[float, ...] | None = None
     policy_bound: tuple[float, ...] | None = None
+    policy_low: tuple[float, ...] | None = None
 
 
 @dataclass(frozen=True)

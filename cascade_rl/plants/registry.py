@@ -75,6 +75,9 @@ def get_plant(plant: str) -> CascadePlant:
     except (ImportError, AttributeError) as err:
         raise ValueError(f"cannot import plant {plant!r} ({err}): use one of {sorted(BUILTIN)} "
                          "or an importable 'package.module.ClassName'") from None
+    except Exception as err:  # noqa: BLE001 -- a SyntaxError or any error raised at import
+        raise ValueError(f"cannot import plant {plant!r}: its module raises "
+                         f"{type(err).__name__} at import ({err})") from None
     if not (isinstance(cls, type) and issubclass(cls, CascadePlant)):
         raise ValueError(f"plant {plant!r} is {cls!r}, not a CascadePlant subclass")
     errors = declaration_errors(cls)

@@ -59,7 +59,8 @@ def actor_spec(cfg: TrainConfig) -> dict:
         ConfigError: ``actor.output_bound`` does not have one entry per action entry.
     """
     plant = get_plant(cfg.env.plant)
-    low, high = plant.policy_bounds(cfg.env, cfg.actor.output_bound, cfg.actor.output_low)
+    low, high = plant.policy_bounds(cfg.env, cfg.actor.output_bound, cfg.actor.output_low,
+                                    plant_bound=cfg.actor.plant_bound)
     return {"action_low": low, "action_high": high, "hidden": list(cfg.actor.hidden),
             "activation": cfg.actor.activation, "init_log_std": cfg.actor.init_log_std,
             **plant.network_kwargs()}

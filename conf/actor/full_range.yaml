@@ -1,3 +1,2 @@
 # The policy may use the env's whole action range (the quadrotor's +-0.5 rad pitch), as in the paper.
-output_bound: null
-output_low: null
+plant_bound: false

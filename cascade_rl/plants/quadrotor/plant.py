@@ -79,10 +79,11 @@ class QuadrotorPlant(CascadePlant):
     control = Bounds(("moment_max",))
     #: the wall p_x <= x_max (velocity v_x), the goal (p_x, p_z); the networks' observation
     #: scaling: centre of the arena, typical spread; the default actor's gentle brake:
-    #: |dF| <= 5 N, |theta*| <= 0.1 rad
+    #: |dF| <= 5 N, -0.3 <= theta* <= 0.1 rad (docs/transfer.md)
     task = PlantTask(goal=GOAL, anchor=(8.925, 0.0, 9.0, 0.0), final_distance=_final_distance,
                      wall=(0, 1, GOAL.x_max), goal_index=(0, 2), obs_loc=(5.0, 0.0, 5.0, 0.0),
-                     obs_scale=(4.0, 1.5, 4.0, 1.5), policy_bound=(5.0, 0.1))
+                     obs_scale=(4.0, 1.5, 4.0, 1.5), policy_bound=(5.0, 0.1),
+                     policy_low=(5.0, 0.3))
     safety = SafetyModel(error_dynamics=_error_dynamics, error_state=_error_state,
                          lipschitz=_lipschitz, transition_gap=_transition_gap)
     labels = PlantLabels(
