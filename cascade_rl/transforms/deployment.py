@@ -26,7 +26,7 @@ from tensordict.utils import NestedKey, expand_as_right
 from torchrl.data import Composite, Unbounded
 from torchrl.envs.transforms import Transform
 
-from cascade_rl.transforms.inner_loop import _deep_clone
+from cascade_rl.transforms.inner_loop import deep_clone
 from cascade_rl.transforms.tensor_part import TensorPart
 from cascade_rl.validation import as_float_tensor, check_positive
 
@@ -69,7 +69,7 @@ class _StateTransform(Transform):
 
     def clone(self):
         """An independent copy (buffers copied, not shared)."""
-        return _deep_clone(self)
+        return deep_clone(self)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         raise NotImplementedError(f"{type(self).__name__} carries state across steps and only "

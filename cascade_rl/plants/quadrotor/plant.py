@@ -11,6 +11,7 @@ from cascade_rl.plants.quadrotor import physics as quad
 from cascade_rl.plants.quadrotor.config import QuadrotorEnvConfig, QuadrotorInnerLoopConfig
 from cascade_rl.plants.quadrotor.envs import PHYSICS
 from cascade_rl.plants.quadrotor.error_dynamics import error_dynamics
+from cascade_rl.plants.quadrotor.paper_region import paper_region
 from cascade_rl.plants.schema import GainAxis
 from cascade_rl.plants.schema import as_float64 as _f64
 from cascade_rl.safety import lipschitz_tv
@@ -91,6 +92,8 @@ class QuadrotorPlant(CascadePlant):
         cost_text=f"1{{p_x > {GOAL.x_max:g}}}",
         saturated_reason="pitch moment saturated (linear certificate does not apply)",
     )
+    #: the seed table's figures around the paper's region (other plants declare none)
+    paper_region = staticmethod(paper_region)
 
     def controller(self, gains, params, inner_loop):
         # M = -K_p (theta - theta*) - K_d (theta_dot - est), K_p = J omega_n^2, K_d = 2 J zeta
