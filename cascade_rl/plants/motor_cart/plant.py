@@ -75,6 +75,7 @@ def make_closed_loop_env(batch_size=1, k_p=1.0, k_i=8.0, *, seed=None, device="c
 
     Examples:
         >>> from torchrl.envs.utils import check_env_specs
+        >>> import torch
         >>> from cascade_rl.plants.motor_cart import ReducedMotorCartEnv
         >>> env = make_closed_loop_env(3, k_p=torch.tensor([0.5, 1, 2]), seed=0)
         >>> check_env_specs(env)
