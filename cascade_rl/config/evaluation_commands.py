@@ -18,19 +18,9 @@ __all__ = ["ConfidenceConfig", "ShardConfig", "EvaluationCommandConfig", "Transf
 
 @dataclass
 class ConfidenceConfig:
-    """The Monte-Carlo certificate of the gain pairs (``docs/certify.md``, ``docs/spec.md`` §8).
-
-    An exact (Clopper–Pearson) one-sided upper bound on each pair's failure probability from
-    its episodes; a pair is certified when the bound is at most ``target_failure``.
-    ``region``: ``joint`` makes the certified set hold simultaneously over the ``m`` pairs at
-    ``level`` (Bonferroni: each pair at ``1 - (1 - level) / m``; with 0 failures that needs
-    ``N >= ln(m / (1 - level)) / target_failure``, 756 for the paper's 99 pairs), ``per_pair``
-    each pair on its own at ``level`` (``N >= 299``). ``design``: ``fixed`` certifies from the
-    sweep's ``eval.num_initial_states`` episodes; ``adaptive`` samples the pairs in ``rounds``
-    rounds of fresh initial conditions (the first with ``first_round`` episodes per pair),
-    stops a pair once certified or refuted, and spends ``final_share`` of each pair's error at
-    the last look and the rest evenly over the earlier ones
-    (:func:`~cascade_rl.safety.sequential.plan_rounds`)."""
+    """The Monte-Carlo certificate of the gain pairs (``docs/certify.md``, ``docs/spec.md`` §8):
+    an exact (Clopper–Pearson) upper bound on each pair's failure probability from its episodes;
+    the adaptive design's rounds: :func:`~cascade_rl.safety.sequential.plan_rounds`."""
 
     level: float = setting(
         0.95, "Monte-Carlo certificate: the stated confidence (family-wise over the pairs with "
@@ -111,7 +101,7 @@ class EvaluationCommandConfig:
     threads: int = setting(1, "torch threads", low=1, high=1024)
     workers: int = setting(0, "worker processes of the rollouts, one torch thread each (0: one "
                            "per core); the results do not depend on it")
-    block_envs: int = setting(4096, "envs per block of the certificate's episodes (blocks cut "
+    block_envs: int = setting(16384, "envs per block of the certificate's episodes (blocks cut "
                               "across pairs; the counts do not depend on it)")
     resume: bool = setting(False, "continue the certificate after the run dir's last finished "
                            "round (`certificate_state.json`; a changed plan is refused)")
