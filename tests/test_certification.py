@@ -86,7 +86,7 @@ def test_the_loaded_policy_stays_on_the_fast_path(policy_file):
     policy.register_forward_pre_hook(lambda *a: calls.append(1))
     plant = get_plant("quadrotor")
     ics = evaluation_initial_states(plant, 12)
-    env = plant.make_closed_loop_env(QuadrotorEnvConfig(max_steps=30),
+    env = plant.closed_loop_env(QuadrotorEnvConfig(max_steps=30),
                                      QuadrotorInnerLoopConfig(), (12,),
                                      {"omega_n": torch.full((12,), 2.0),
                                       "zeta": torch.full((12,), 0.5)}, seed=0)

@@ -177,7 +177,7 @@ def round_draws(plant, n: int, seed: int, look: int, *, mismatch=None,
     and, with a non-nominal ``mismatch`` (a resolved
     :class:`~cascade_rl.plants.mismatch.MismatchDistribution`), each episode's plant, drawn
     i.i.d. from the stream ``"deployment"`` (independent of the initial states)."""
-    ics = plant.sample_initial_state((int(n),), round_generator(seed, look))
+    ics = plant.physics.sample_outer((int(n),), round_generator(seed, look))
     if mismatch is None or mismatch.nominal:
         return RoundDraws(ics)
     dep = draw_deployment(plant, mismatch, (int(n),),
@@ -241,7 +241,7 @@ def _env(plant, env: EnvConfig, inner_loop: InnerLoopConfig, device, size: int, 
     if key not in _ENVS:
         if len(_ENVS) > 16:
             _ENVS.clear()
-        _ENVS[key] = plant.make_closed_loop_env(env, inner_loop, (size,), gains, seed=0,
+        _ENVS[key] = plant.closed_loop_env(env, inner_loop, (size,), gains, seed=0,
                                                 device=device)
     cl = _ENVS[key]
     cl.set_gains({k: v.to(cl.device) for k, v in gains.items()})

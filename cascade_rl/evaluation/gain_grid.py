@@ -79,13 +79,9 @@ def _grid_chunk(task: tuple) -> list[dict]:
     g = len(next(iter(sub.values())))
     kw = {"env": env, "inner_loop": inner_loop, "delta": delta, "margin": margin,
           "plant": plant}
-    pair_gains = {k: v[:, None].expand(g, n) for k, v in sub.items()}
-    if deployment is None:
-        cl = plant.make_closed_loop_env(env, inner_loop, (g, n), pair_gains, seed=seed,
-                                        device=device)
-    else:  # episode j's plant at every pair, as its initial condition
-        cl = plant.closed_loop_env(env, inner_loop, (g, n), pair_gains, seed=seed,
-                                   device=device, deployment=expand_deployment(deployment, g))
+    cl = plant.closed_loop_env(  # under a mismatch: episode j's plant at every pair
+        env, inner_loop, (g, n), {k: v[:, None].expand(g, n) for k, v in sub.items()},
+        seed=seed, device=device, deployment=expand_deployment(deployment, g))
     monitor = CouplingMonitor(lambda td: plant.transition_gap(td, env),
                               float(env.noise_std)) if float(env.noise_std) > 0 else None
     try:
@@ -212,7 +208,7 @@ def evaluate_gain_grid(
         raise ValueError(f"the gains must have one length each, got {shapes}")
     labels = [dict(zip(names, vals)) for vals in zip(*(as_given[k].tolist() for k in names))]
     values = {k: v.to(torch.get_default_dtype()) for k, v in as_given.items()}
-    d = plant.obs_dim
+    d = plant.physics.outer_dim
     if initial_states.ndim != 2 or initial_states.shape[-1] != d:
         raise ValueError(f"initial_states must be [N, {d}], got {tuple(initial_states.shape)}")
     n = initial_states.shape[0]
