@@ -96,7 +96,7 @@ LAYERS = (
     ("entry points", ("cascade_rl", "cascade_rl.cli", "cascade_rl.config.settings",
                       "cascade_rl.config.reference", "cascade_rl.train", "cascade_rl.transfer",
                       "cascade_rl.sweep", "cascade_rl.certify", "cascade_rl.report",
-                      "cascade_rl.main")),
+                      "cascade_rl.main", "cascade_rl.ladder")),
 )
 #: Imports a layer allows that a module must still not make: the tensor step asks each
 #: transform for its part (``_tensor_step``) and imports none of them.

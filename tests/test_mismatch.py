@@ -47,12 +47,19 @@ def test_flight_is_the_declared_default_mismatch():
     (["mismatch.measurement_noise=-1"], "mismatch.measurement_noise"),
     (["+mismatch.params.wingspan=0.1"], "mismatch.params.wingspan"),  # unknown name
     (["+mismatch.params.gravity=0.1"], "mismatch.params.gravity"),  # declared fixed
-    (["mismatch.params={'*':{low:1,high:2}}"], r"mismatch.params.\*"),
     (["mismatch.params={mass:{low:1}}"], "mismatch.params.mass"),
 ])
 def test_a_bad_distribution_is_one_named_line(overrides, key):
     with pytest.raises(ConfigError, match=rf"^invalid config value {key}="):
         compose_settings("sweep", ["mismatch=flight", *overrides])
+
+
+def test_every_varying_parameter_at_once_is_relative_only():
+    env = compose_settings("sweep").env
+    d = resolve_mismatch(Q, env, MismatchConfig(params={"*": 0.1}))
+    assert [p.name for p in d.params] == ["mass", "inertia"]  # noise_std: nominal 0, left out
+    with pytest.raises(ConfigError, match=r"^invalid config value mismatch.params.\*="):
+        resolve_mismatch(Q, env, MismatchConfig(params={"*": {"low": 1, "high": 2}}))
 
 
 def test_every_command_refuses_a_bad_distribution_before_any_work(tmp_path):
