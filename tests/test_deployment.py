@@ -96,3 +96,25 @@ def test_per_env_masses_reach_the_reduced_env():
     out = env.step(td.set("action", torch.tensor([[1.0, 0.0], [1.0, 0.0]])))
     vz = out["next", "outer_state"][:, 3]
     assert vz[0] == pytest.approx(1.0 * 0.05) and vz[1] == pytest.approx(0.5 * 0.05)
+
+
+def test_a_param_sampler_redraws_the_rows_being_reset():
+    def sampler(shape, gen):  # mass ~ U(0.8, 1.2) per env
+        return QuadrotorParams(mass=0.8 + 0.4 * torch.rand(shape, generator=gen))
+
+    env = ReducedQuadrotorEnv(batch_size=[4], param_sampler=sampler, seed=0)
+    env.reset()
+    first = env.params.mass.clone()
+    assert first.shape == (4,) and bool(((first >= 0.8) & (first <= 1.2)).all())
+    td = env.reset()
+    td["_reset"] = torch.tensor([[True], [False], [True], [False]])
+    second = env.params.mass.clone()
+    env.reset(td)
+    third = env.params.mass
+    assert torch.equal(third[[1, 3]], second[[1, 3]]) and not torch.equal(third[[0, 2]],
+                                                                         second[[0, 2]])
+    again = ReducedQuadrotorEnv(batch_size=[4], param_sampler=sampler, seed=0)
+    again.reset()
+    assert torch.equal(again.params.mass, first)  # from the env's seeded generator
+    with pytest.raises(ValueError, match="param_sampler returned dict"):
+        ReducedQuadrotorEnv(batch_size=[2], param_sampler=lambda s, g: {"mass": 1.0}).reset()
