@@ -160,7 +160,7 @@ def before_failures(policy, cfg, block):
 
     plant = get_plant(cfg.env.plant)
     wn, z, ics, _ = block
-    env = plant.make_closed_loop_env(cfg.env, cfg.inner_loop, (wn.numel(),),
+    env = plant.closed_loop_env(cfg.env, cfg.inner_loop, (wn.numel(),),
                                      {"omega_n": wn.float(), "zeta": z.float()}, seed=0)
     module = TensorDictModule(policy.module, ["observation"], ["action"])
     records = rollout_records(env, module, ics, plant=plant, steps=cfg.env.max_steps)
