@@ -218,3 +218,21 @@ def test_the_ladder_on_a_tiny_grid(tmp_path):
     assert "| 1: lag | mass ~ U[0.7, 1.3] kg (nominal ±30 %), actuator lag 0.04 s |" in table
     level1 = json.loads((tmp_path / "run" / "levels" / "01_lag.json").read_text())
     assert level1["settings"]["mismatch"]["name"] == "lag"
+
+
+def test_the_adaptive_design_under_a_mismatch_is_reproducible(tmp_path):
+    """Rounds of fresh (initial condition, plant) draws, measurement noise included (no tensor
+    step: env.step), the same counts on a rerun."""
+    from cascade_rl.evaluation import jobs
+    from cascade_rl.policy.file import load_eval_policy
+    from tests.policy_helpers import save_test_policy
+
+    path = save_test_policy(tmp_path / "p.pt")
+    policy = load_eval_policy(path, "cpu")
+    s = _sweep_settings(path, ["mismatch=flight", "confidence.design=adaptive",
+                               "confidence.rounds=2", "confidence.first_round=10"])
+    a = jobs.sweep(s, tmp_path / "a", policy)
+    b = jobs.sweep(s, tmp_path / "b", policy)
+    assert a["settings"]["certificate"]["episodes"] > 0
+    assert [r["failure_count"] for r in a["grid"]] == [r["failure_count"] for r in b["grid"]]
+    assert a["settings"]["mismatch"]["name"] == "flight"

@@ -45,8 +45,9 @@ from pathlib import Path
 
 import torch
 
+from cascade_rl.envs.step import tensor_step
 from cascade_rl.evaluation.parallel import WorkerPool
-from cascade_rl.evaluation.rollout import failed_episodes
+from cascade_rl.evaluation.rollout import episode_figures, failed_episodes, rollout_records
 from cascade_rl.io import atomic_write_json
 from cascade_rl.plants import EnvConfig, InnerLoopConfig, get_plant
 from cascade_rl.plants.mismatch import draw_deployment, take_deployment
@@ -287,6 +288,10 @@ def _run(plant, policy, env, inner_loop, gains, pairs, ics, seed, device, compil
     cl = _env(plant, env, inner_loop, device, m, gains, deployment)
     cl.base_env.rng.manual_seed(int(seed))
     try:
+        if deployment is not None and tensor_step(cl) is None:  # measurement noise: env.step
+            records = rollout_records(cl, policy, ics.to(cl.device), plant=plant,
+                                      steps=env.max_steps)
+            return episode_figures(records, plant)["failed"].cpu()
         return failed_episodes(cl, policy, ics.to(cl.device), steps=env.max_steps,
                                compile=compile and not split).cpu()
     except ValueError as err:
