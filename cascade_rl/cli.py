@@ -42,7 +42,7 @@ from cascade_rl.plants import get_plant
 from cascade_rl.training.run_lock import RunLock, check_run_dir_free
 
 __all__ = ["BadInput", "Command", "FailedJobs", "error_boundary", "gains_dirname",
-           "check_writable", "check_policy_input", "os_error_line", "refuse_empty_grids",
+           "check_writable", "check_outputs", "check_policy_input", "os_error_line", "refuse_empty_grids",
            "refuse_pickle_flags", "EXIT_BAD_INPUT", "REPORT_FILES", "TRAIN_FILES",
            "FAILED_JOB_FILE", "PICKLE_FLAGS"]
 
@@ -111,6 +111,45 @@ def refuse_pickle_flags(argv: list[str]) -> None:
                               f"{RECORD_DIR}/overrides.yaml instead")
 
 
+#: Hydra's flags that add a config folder (``--config-dir D``, ``-cd D``, ``--config-dir=D``).
+CONFIG_DIR_FLAGS = ("--config-dir", "-cd")
+
+
+def config_dir_flags(argv: list[str]) -> list[str]:
+    """``argv`` with a config-folder flag (:data:`CONFIG_DIR_FLAGS`) turned into the override
+    ``hydra.searchpath=[file://D]`` that composes the same config, so that the command line is
+    checked before Hydra starts; a folder that is not there is refused.
+
+    Raises:
+        ConfigError: naming the flag and the folder.
+
+    Examples:
+        >>> config_dir_flags(["-m", "--config-dir", "/nope", "seed=1"])
+        Traceback (most recent call last):
+        ...
+        cascade_rl.config.checks.ConfigError: invalid value --config-dir=/nope: allowed an \
+existing folder of config files (/nope is not a folder)
+    """
+    out, i = [], 0
+    while i < len(argv):
+        a = argv[i]
+        flag, eq, value = a.partition("=")
+        if flag in CONFIG_DIR_FLAGS:
+            if not eq:
+                if i + 1 >= len(argv):
+                    raise ConfigError(f"invalid value {flag}: allowed a folder after it")
+                value, i = argv[i + 1], i + 1
+            folder = Path(value)
+            if not folder.is_dir():
+                raise ConfigError(f"invalid value {flag}={value}: allowed an existing folder "
+                                  f"of config files ({value} is not a folder)")
+            out.append(f"hydra.searchpath=[file://{folder.resolve()}]")
+        else:
+            out.append(a)
+        i += 1
+    return out
+
+
 def check_writable(key: str, path: str | os.PathLike, *, is_dir: bool = False) -> None:
     """Refuses an output path that cannot be written, before any work: the nearest existing
     folder above ``path`` (``path`` itself with ``is_dir``) must be a folder in which a file can
@@ -164,8 +203,29 @@ def check_policy_input(settings, run_dir: Path | None = None) -> None:
 GRID_KEYS = ("grid", "gains", "safety.gains")
 
 
-def refuse_empty_grids(argv: list[str]) -> None:
-    """Refuses an override that sets a gain grid (:data:`GRID_KEYS`) to ``{}`` or ``[]``.
+def _schema_nodes(schema: type | None) -> set[str]:
+    """The dotted keys of ``schema``'s nested dataclass nodes (``confidence``, ``eval``,
+    ``limits``, ``safety.gains``' parent ``safety``...) and of the config groups (``conf/*/``)."""
+    from dataclasses import fields, is_dataclass
+
+    out = {p.name for p in CONF_DIR.iterdir() if p.is_dir()}
+    if schema is None:
+        return out
+
+    def walk(obj, prefix: str) -> None:
+        for f in fields(obj):
+            value = getattr(obj, f.name)
+            if is_dataclass(value):
+                out.add(prefix + f.name)
+                walk(value, f"{prefix}{f.name}.")
+    walk(schema(), "")
+    return out
+
+
+def refuse_empty_grids(argv: list[str], schema: type | None = None) -> None:
+    """Refuses an override that sets a gain grid (:data:`GRID_KEYS`) to ``{}`` or ``[]``, and
+    one that deletes (``~confidence``) or empties (``confidence={}``, ``=null``) a config node
+    of ``schema`` or a config group: Hydra would run its defaults without a word.
 
     Raises:
         ConfigError: naming the key.
@@ -177,13 +237,46 @@ def refuse_empty_grids(argv: list[str]) -> None:
         cascade_rl.config.checks.ConfigError: invalid config value grid={}: allowed a mapping \
 gain name -> non-empty list of values, e.g. 'grid.omega_n=[2,6]' (an empty grid would run the \
 default one)
+        >>> from cascade_rl.config.schema import SweepConfig
+        >>> refuse_empty_grids(["~confidence"], SweepConfig)
+        Traceback (most recent call last):
+        ...
+        cascade_rl.config.checks.ConfigError: invalid override ~confidence: deleting the config \
+node confidence would run its defaults; set its keys instead (e.g. confidence.level=0.99)
     """
+    nodes = _schema_nodes(schema)
     for a in argv:
         key, sep, value = a.lstrip("+~").partition("=")
-        if sep and key in GRID_KEYS and "".join(value.split()) in ("{}", "[]"):
+        empty = "".join(value.split()) in ("{}", "[]")
+        if sep and key in GRID_KEYS and empty:
             raise ConfigError(f"invalid config value {key}={value}: allowed a mapping gain name "
                               f"-> non-empty list of values, e.g. '{key}.omega_n=[2,6]' (an "
                               "empty grid would run the default one)")
+        if key not in nodes or key in GRID_KEYS:
+            continue
+        example = _node_example(schema, key)
+        if a.startswith("~"):
+            raise ConfigError(f"invalid override {a}: deleting the config node {key} would run "
+                              f"its defaults; set its keys instead{example}")
+        if sep and (empty or value.strip() in ("null", "~", "")):
+            raise ConfigError(f"invalid config value {key}={value}: an emptied config node "
+                              f"would run its defaults; set its keys instead{example}")
+
+
+def _node_example(schema, key: str) -> str:
+    """`` (e.g. confidence.level=0.99)``: one key of the node ``key`` of ``schema``."""
+    from dataclasses import fields, is_dataclass
+
+    node = schema() if schema is not None else None
+    for part in key.split("."):
+        node = getattr(node, part, None)
+    if not is_dataclass(node):
+        return f" (or pick an option of the group: {key}=<name>, conf/{key}/)"
+    f = fields(node)[0]
+    value = getattr(node, f.name)
+    if isinstance(value, float) and 0 < value < 1:
+        value = 0.99
+    return f" (e.g. {key}.{f.name}={value})"
 
 
 #: The files a report writes in its output folder (``report``, ``sweep report=true``).
@@ -193,13 +286,18 @@ REPORT_FILES = ("table.csv", "table.json", "failure_heatmap.png", "tracking_erro
 TRAIN_FILES = ("checkpoint.pt", "metrics.json")
 
 
-def _check_outputs(settings, run_dir: Path) -> None:
+def check_outputs(settings, run_dir: Path) -> None:
     """:func:`check_writable` on the run dir and each output file of ``settings``: ``output``,
     ``table``, training's :data:`TRAIN_FILES`, a sweep report's :data:`REPORT_FILES`."""
     check_writable("run dir", run_dir, is_dir=True)
     for key in ("output", "table"):
         value = getattr(settings, key, None)
         if isinstance(value, str):
+            if not value or value.endswith(("/", os.sep)) or Path(value).name in ("", ".", ".."):
+                name = type(settings)().__dict__.get(key) or "result.json"
+                folder = value.rstrip("/" + os.sep)
+                fail(key, value, "a file name (relative to the run dir) or a file path, not a "
+                                 f"folder (e.g. {folder + '/' if folder else ''}{name})")
             if (run_dir / value).resolve() == run_dir.resolve():
                 fail(key, value, "a file name (relative to the run dir) or a file path, not the "
                                  "run dir itself")
@@ -307,7 +405,7 @@ class Command:
         try:
             with error_boundary():
                 settings = to_settings(cfg, self.schema)
-                _check_outputs(settings, run_dir)
+                check_outputs(settings, run_dir)
                 check_run_dir_free(run_dir)
                 self.check(settings, run_dir)
                 lock = RunLock(run_dir)
@@ -338,10 +436,11 @@ class Command:
         """
         with error_boundary():
             refuse_pickle_flags(argv)
+            argv = config_dir_flags(argv)
         if any(a.startswith("-") and a not in ("-m", "--multirun") for a in argv):
             return
         with error_boundary():
-            refuse_empty_grids(argv)
+            refuse_empty_grids(argv, self.schema)
             jobs = jobs_to_check(argv)
             multirun = bool({"-m", "--multirun"} & set(argv))
             key = "hydra.sweep.dir" if multirun else "hydra.run.dir"
@@ -352,7 +451,7 @@ class Command:
             for settings in every:
                 self.check(settings, None if multirun else run_dir)
             if not multirun:
-                _check_outputs(settings, run_dir)
+                check_outputs(settings, run_dir)
                 check_run_dir_free(run_dir)
 
     def main(self) -> None:

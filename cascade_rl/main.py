@@ -23,7 +23,7 @@ from pathlib import Path
 from cascade_rl import cli
 from cascade_rl import sweep as sweep_cmd
 from cascade_rl.config.checks import ConfigError
-from cascade_rl.config.settings import compose_settings
+from cascade_rl.config.settings import COMMANDS, compose_settings
 from cascade_rl.io import atomic_write
 from cascade_rl.policy.file import load_eval_policy
 from cascade_rl.reporting import dashboard
@@ -44,7 +44,8 @@ def main(argv: list[str] | None = None) -> dict:
     results = Path(args.results)
     try:
         with cli.error_boundary():  # every input before any work
-            cli.refuse_empty_grids(args.sweep)
+            cli.refuse_empty_grids(args.overrides, COMMANDS["train"])
+            cli.refuse_empty_grids(args.sweep, COMMANDS["sweep"])
             train_cfg = compose_settings("train", args.overrides)  # progress: lines off a tty
             sweep_cfg = compose_settings("sweep", [f"policy={results / 'policy.pt'}",
                                                    *args.sweep])
@@ -54,7 +55,7 @@ def main(argv: list[str] | None = None) -> dict:
                     f"runs the trained policy, so it needs the training's plant "
                     f"{train_cfg.env.plant!r} (e.g. --sweep env={train_cfg.env.plant})")
             cli.check_writable("--results", results, is_dir=True)
-            cli.check_writable("output", results / "train" / train_cfg.output)
+            check_main_outputs(results, train_cfg, sweep_cfg)  # before the training
             trainer = start(train_cfg, results / "train")
     except cli.BadInput:
         sys.exit(cli.EXIT_BAD_INPUT)
@@ -63,6 +64,21 @@ def main(argv: list[str] | None = None) -> dict:
             return _main_job(args, results, train_cfg, sweep_cfg, trainer)
     except cli.BadInput:
         sys.exit(cli.EXIT_BAD_INPUT)
+
+
+def check_main_outputs(results: Path, train_cfg, sweep_cfg) -> None:
+    """Every file the main job writes can be written (none is a folder, a file on the way or
+    in a read-only folder): the training's in ``results/train``, ``results/policy.pt``, the
+    sweep's ``output`` and the report's files beside it. Nothing is created.
+
+    Raises:
+        ConfigError: naming the key (``--results`` for the main job's own files) and the path.
+    """
+    cli.check_outputs(train_cfg, results / "train")
+    cli.check_writable("--results", results / "policy.pt")
+    cli.check_outputs(sweep_cfg, results)
+    for name in cli.REPORT_FILES:
+        cli.check_writable("--results", (results / sweep_cfg.output).parent / name)
 
 
 def _main_job(args, results: Path, train_cfg, sweep_cfg, trainer) -> dict:

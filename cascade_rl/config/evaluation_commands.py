@@ -10,6 +10,7 @@ from typing import Any
 from cascade_rl.config.checks import ConfigError, check_choice, check_range
 from cascade_rl.config.checks import fail as _fail
 from cascade_rl.config.common import EvalConfig, LoggerConfig, check_device
+from cascade_rl.config.limits import LimitsConfig
 from cascade_rl.config.memory import check_grid_memory
 
 __all__ = ["ConfidenceConfig", "EvaluationCommandConfig", "TransferConfig", "SweepConfig",
@@ -76,6 +77,8 @@ class EvaluationCommandConfig:
     delta: float = 0.025
     lyapunov_margin: float = 0.2
     confidence: ConfidenceConfig = field(default_factory=ConfidenceConfig)
+    #: what one run may cost (episodes, env-steps), checked before any work
+    limits: LimitsConfig = field(default_factory=LimitsConfig)
     output: str = "result.json"
     device: str = "cpu"
     threads: int = 1
@@ -84,6 +87,8 @@ class EvaluationCommandConfig:
     compile: bool = False
 
     def check(self, p: str = "") -> None:
+        if not isinstance(self.policy, str) or not self.policy.strip():
+            _fail("policy", self.policy, "a policy file, e.g. policy=results/policy.pt")
         _range("delta", self.delta, 0, 1, lo_open=True, hi_open=True)
         _range("lyapunov_margin", self.lyapunov_margin, 0, 1, lo_open=True)
         _range("threads", self.threads, 1, 1024)

@@ -140,6 +140,9 @@ DESCRIPTIONS: dict[str, str] = {
     "confidence.rounds": "adaptive design: planned rounds R (looks per pair)",
     "confidence.first_round": "adaptive design: episodes per pair in the first round (the rounds grow geometrically to the N that certifies with 0 failures at the last look)",
     "confidence.final_share": "adaptive design: share of each pair's error spent at the last look (the rest split evenly over the earlier looks)",
+    # what one run may cost (cascade_rl/config/limits.py), checked from the config before any work
+    "limits.max_episodes": "the most episodes one run may make (every pair, adaptive round and the reduced model; training: its episodes and evaluations); a run whose config needs more is refused at start-up with the figure, e.g. `confidence.target_failure=1e-12` adaptive (7.6e14); raise it on purpose",
+    "limits.max_env_steps": "the most env-steps one run may make (episodes x env.max_steps; training: algo.iterations x env.num_envs x env.max_steps and the evaluations); 1e10 is about 3.5 h of the sweep on the 2-core machine of docs/performance.md",
     "report": "also write the report (tables and heatmaps) beside the sweep",
     "target_delta": "target full-order failure probability the certified delta_R is computed for",
     "table": "CSV table written in the run dir (`certify.csv`)",
@@ -274,7 +277,12 @@ def render() -> str:
              "Defaults are the schemas'; the YAML files under `conf/` choose the group values",
              "(see each file). Invalid values and unknown keys (with or without Hydra's",
              "`+`, the nearest valid key suggested) stop every entry point at start-up with the key,",
-             "the value and what is allowed.", ""]
+             "the value and what is allowed.",
+             "Every run's cost (episodes, env-steps) is computed from its config before any work",
+             "and a run above `limits.max_episodes` or `limits.max_env_steps` is refused with the",
+             "keys and the figure (`cascade_rl/config/limits.py`), as is a certificate statement",
+             "float64 cannot hold (a per-pair error below 1e-15); raise a limit on purpose with",
+             "`limits.max_episodes=...`.", ""]
     for name, schema in SCHEMAS.items():
         lines += [f"## `{name}` (`conf/{name}.yaml`)", "", "| key | default | meaning |",
                   "| --- | --- | --- |"]

@@ -21,6 +21,7 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from cascade_rl.config.checks import ConfigError, check_list, fail
+from cascade_rl.config.limits import check_cost
 from cascade_rl.config.schema import CertifyConfig, SweepConfig, TrainConfig, TransferConfig
 from cascade_rl.plants import BUILTIN, CascadePlant, EnvConfig, get_plant
 
@@ -199,10 +200,16 @@ def to_settings(cfg: DictConfig, schema: type):
         value = getattr(obj, f.name)
         if is_dataclass(value) and f.name != "inner_loop":
             value.check(f.name)
+    anchor = getattr(getattr(obj, "curriculum", None), "anchor", None)
+    if anchor is not None and len(anchor) != plant.obs_dim:  # before the training env is built
+        fail("curriculum.anchor", list(anchor), f"{plant.obs_dim} finite numbers (the outer "
+                                                f"state of {plant.name}) or null")
     actor = getattr(obj, "actor", None)
     if actor is not None:
         plant.policy_bounds(obj.env, actor.output_bound, actor.output_low)
     obj.check()
+    if getattr(obj, "limits", None) is not None:
+        check_cost(obj)  # what the run will cost, from the config alone (config/limits.py)
     return obj
 
 

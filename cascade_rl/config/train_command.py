@@ -10,6 +10,7 @@ from typing import Any
 from cascade_rl.config.checks import ConfigError, check_range
 from cascade_rl.config.checks import fail as _fail
 from cascade_rl.config.common import MAX_SEED, EvalConfig, LoggerConfig, check_device
+from cascade_rl.config.limits import LimitsConfig
 from cascade_rl.config.constraint import NO_NOISE_CERTIFICATE, ConstraintConfig, SafetyConfig
 from cascade_rl.config.training import (
     AlgoConfig,
@@ -57,6 +58,8 @@ class TrainConfig:
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     inner_loop: Any = None
     grid: Any = None
+    #: what one run may cost (episodes, env-steps), checked before any work
+    limits: LimitsConfig = field(default_factory=LimitsConfig)
 
     def check(self, p: str = "") -> None:
         _range("seed", self.seed, 0, MAX_SEED)

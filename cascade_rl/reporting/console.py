@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 
+from cascade_rl.config.limits import MIN_PAIR_ERROR, zero_failure_episodes
 from cascade_rl.evaluation.certify_csv import format_certify_csv
 from cascade_rl.reporting.table import Table, _axes, _gains_of, _row_key, _sorted
 
@@ -191,7 +192,8 @@ def region_summary(settings: dict, rows: list[dict]) -> str:
     if n and design == "fixed":
         floor = 1.0 - (1.0 - pair_lvl) ** (1.0 / n)  # the bound with 0 failures
         if floor > target:
-            need = math.ceil(math.log(1.0 - pair_lvl) / math.log(1.0 - target))
+            need = zero_failure_episodes(max(1.0 - pair_lvl, MIN_PAIR_ERROR), target)
+            need = f"{math.ceil(need)}" if need < 1e15 else f"{need:.3g}"
             lines.append(f"  with {n} episodes per pair even 0 failures only bound the failure "
                          f"by {floor:.3g}: eval.num_initial_states >= {need} can certify "
                          f"{target:g}")

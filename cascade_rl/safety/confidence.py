@@ -122,7 +122,11 @@ def zero_failure_n(level: float, target: float) -> int:
         >>> zero_failure_n(0.95, 0.01), zero_failure_n(pair_level(0.95, 99), 0.01)
         (299, 756)
     """
-    n = math.ceil(math.log(1.0 - float(level)) / math.log1p(-float(target)))
+    x = math.log(1.0 - float(level)) / math.log1p(-float(target))
+    if not math.isfinite(x) or x > 2.0**62:
+        raise ValueError(f"certifying target {target:g} at level {level!r} needs about {x:.3g} "
+                         "episodes: more than any run can make (docs/configuration.md, limits)")
+    n = max(1, math.ceil(x))
     return n + 1 if 1.0 - (1.0 - level) ** (1.0 / n) > target else n
 
 
