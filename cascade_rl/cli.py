@@ -37,12 +37,13 @@ from omegaconf import DictConfig, OmegaConf
 
 from cascade_rl.config.checks import ConfigError, fail
 from cascade_rl.config.settings import COMMANDS, CONF_DIR, compose, register_configs, to_settings
-from cascade_rl.io import atomic_write_json, atomic_write_text
+from cascade_rl.io import atomic_write_json, atomic_write_text, links_below
 from cascade_rl.plants import get_plant
 from cascade_rl.training.run_lock import RunLock, check_run_dir_free
 
 __all__ = ["BadInput", "Command", "FailedJobs", "error_boundary", "gains_dirname",
-           "check_writable", "check_outputs", "check_policy_input", "os_error_line", "refuse_empty_grids",
+           "check_writable", "check_outputs", "check_no_links", "check_policy_input",
+           "os_error_line", "refuse_empty_grids", "config_dir_flags", "watch_multirun",
            "refuse_pickle_flags", "EXIT_BAD_INPUT", "REPORT_FILES", "TRAIN_FILES",
            "FAILED_JOB_FILE", "PICKLE_FLAGS"]
 
@@ -286,10 +287,40 @@ REPORT_FILES = ("table.csv", "table.json", "failure_heatmap.png", "tracking_erro
 TRAIN_FILES = ("checkpoint.pt", "metrics.json")
 
 
+def run_subdirs(settings) -> list[str]:
+    """The folders a command writes inside its run dir: the ``.hydra`` record and, for training,
+    its logger's (``csv``, ``tensorboard``, ``wandb``)."""
+    out = [RECORD_DIR]
+    backend = getattr(getattr(settings, "logger", None), "backend", "none")
+    if hasattr(settings, "resume") and backend != "none":
+        out.append(backend)
+    return out
+
+
+def check_no_links(run_dir: Path, paths: list[Path], key: str = "run dir") -> None:
+    """Refuses a symlink planted on the way to an output inside ``run_dir`` (a folder such as
+    ``.hydra`` or an output's folder: what is written there would land at its target; an
+    output file that is a link is replaced when written, its target untouched).
+
+    Raises:
+        ConfigError: naming the link and its target.
+    """
+    for path in paths:
+        for link in links_below(run_dir, path):
+            if link == path and not path.is_dir():
+                continue  # a file link: replaced by the atomic write
+            why = (f"{link} is a symlink to {os.readlink(link)}: a command writes only inside "
+                   "its run dir, never through a link out of it; remove the link")
+            if key in ("run dir", "--results"):
+                raise ConfigError(f"{key} {run_dir}: {why}")
+            fail(key, str(path), f"a path inside the run dir without a symlink on the way ({why})")
+
+
 def check_outputs(settings, run_dir: Path) -> None:
     """:func:`check_writable` on the run dir and each output file of ``settings``: ``output``,
     ``table``, training's :data:`TRAIN_FILES`, a sweep report's :data:`REPORT_FILES`."""
     check_writable("run dir", run_dir, is_dir=True)
+    check_no_links(run_dir, [run_dir / d for d in run_subdirs(settings)])
     for key in ("output", "table"):
         value = getattr(settings, key, None)
         if isinstance(value, str):
@@ -302,6 +333,7 @@ def check_outputs(settings, run_dir: Path) -> None:
                 fail(key, value, "a file name (relative to the run dir) or a file path, not the "
                                  "run dir itself")
             check_writable(key, run_dir / value)
+            check_no_links(run_dir, [run_dir / value], key)
     names = TRAIN_FILES if hasattr(settings, "resume") else ()
     if getattr(settings, "report", False):
         names = REPORT_FILES
@@ -341,6 +373,53 @@ def jobs_to_check(argv: list[str]) -> list[list[str]]:
     for i, opts in enumerate(options):
         jobs += [first[:i] + [v] + first[i + 1:] for v in opts[1:]]
     return jobs
+
+
+#: The environment variable that tells a launcher's worker process the multirun's pid.
+PARENT_ENV = "CASCADE_RL_MULTIRUN_PID"
+#: Exit code of a worker that stops because its multirun went away.
+EXIT_ORPHANED = 143
+_watchdog: list = []
+
+
+def watch_multirun(poll_s: float = 0.2) -> None:
+    """In a launcher's worker process (joblib's loky workers, submitit's local jobs): a daemon
+    thread that ends this process within ``poll_s`` of the multirun's own process going away
+    (SIGKILL, SIGTERM, a crash: the worker is re-parented, or the pid of :data:`PARENT_ENV` is
+    gone), so a killed multirun leaves no worker training on. The job dir is left as it was:
+    outputs are written atomically (whole or absent), and the run's ``.lock`` names the dead
+    pid (a rerun takes it over and redoes the job). Nothing happens in the multirun's own
+    process (the basic launcher) or outside a multirun."""
+    import threading
+    import time
+
+    pid = int(os.environ.get(PARENT_ENV, "0") or 0)
+    if not pid or pid == os.getpid() or _watchdog:
+        return
+    ppid = os.getppid()
+
+    def gone() -> bool:
+        if os.getppid() != ppid:
+            return True
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return True
+        except PermissionError:
+            return False
+        return False
+
+    def watch() -> None:
+        while True:
+            time.sleep(poll_s)
+            if gone():
+                print(f"error: multirun process {pid} is gone: worker {os.getpid()} stops",
+                      file=sys.stderr, flush=True)
+                os._exit(EXIT_ORPHANED)
+
+    thread = threading.Thread(target=watch, name="cascade_rl-watch-multirun", daemon=True)
+    thread.start()
+    _watchdog.append(thread)
 
 
 class FailedJobs(Callback):
@@ -477,16 +556,18 @@ class Command:
             hc = HydraConfig.get()
             hydra_node = OmegaConf.create({"hydra": OmegaConf.to_container(hc)})
             hydra_node.hydra.output_subdir = RECORD_DIR
-            folder = Path(run_dir) / RECORD_DIR
-            atomic_write_text(OmegaConf.to_yaml(cfg), folder / "config.yaml")
-            atomic_write_text(OmegaConf.to_yaml(hydra_node), folder / "hydra.yaml")
-            atomic_write_text(OmegaConf.to_yaml(hc.overrides.task), folder / "overrides.yaml")
+            folder = Path(run_dir) / RECORD_DIR  # a real folder: a planted link is replaced
+            for name, node in (("config.yaml", cfg), ("hydra.yaml", hydra_node),
+                               ("overrides.yaml", hc.overrides.task)):
+                atomic_write_text(OmegaConf.to_yaml(node), folder / name, root=run_dir)
 
         def task(cfg: DictConfig) -> None:
             # the job's config passed on, not kept in a closure cell: a launcher that pickles
             # this function (joblib, submitit) runs it in another process
             hc = HydraConfig.get()
             multirun = hc.mode == RunMode.MULTIRUN
+            if multirun:
+                watch_multirun()  # a worker process ends with its multirun
             self._record = (None if user_subdir or multirun
                             else functools.partial(record, cfg=cfg))
             if multirun and not user_subdir:
@@ -501,5 +582,6 @@ class Command:
                 sys.exit(code)
 
         task.__name__ = task.__qualname__ = f"{self.name}_main"
+        os.environ[PARENT_ENV] = str(os.getpid())  # inherited by a launcher's workers
         _register()
         hydra.main(config_path=str(CONF_DIR), config_name=self.name, version_base=None)(task)()

@@ -26,7 +26,7 @@ from typing import IO, Any
 import torch
 
 __all__ = ["atomic_write", "atomic_save", "atomic_write_text", "atomic_write_json",
-           "read_json_file", "MAX_JSON_BYTES", "MAX_JSON_DEPTH"]
+           "read_json_file", "links_below", "real_dir", "MAX_JSON_BYTES", "MAX_JSON_DEPTH"]
 
 #: The largest JSON file :func:`read_json_file` reads (a 99-pair ``sweep.json`` is ~170 kB).
 MAX_JSON_BYTES = 64 * 2**20
@@ -40,8 +40,12 @@ def _umask() -> int:
     return mask
 
 
-def atomic_write(path: str | os.PathLike, write: Callable[[IO[bytes]], Any]) -> Path:
-    """Calls ``write(f)`` on a temporary binary file beside ``path``, then renames it to ``path``.
+def atomic_write(path: str | os.PathLike, write: Callable[[IO[bytes]], Any], *,
+                 root: str | os.PathLike | None = None) -> Path:
+    """Calls ``write(f)`` on a temporary binary file beside ``path``, then renames it to ``path``
+    (a symlink at ``path`` is replaced, its target untouched). With ``root`` (a run dir), the
+    folders from ``root`` down to ``path``'s are real ones (:func:`real_dir`: a planted symlink
+    on the way is replaced, not followed).
 
     Returns:
         The path written.
@@ -51,6 +55,8 @@ def atomic_write(path: str | os.PathLike, write: Callable[[IO[bytes]], Any]) -> 
     try:
         if path.is_dir() and not path.is_symlink():
             raise IsADirectoryError(21, "Is a directory (an output file is needed)", str(path))
+        if root is not None:
+            real_dir(root, path.parent)
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
         with os.fdopen(fd, "wb") as f:
@@ -72,6 +78,56 @@ def atomic_write(path: str | os.PathLike, write: Callable[[IO[bytes]], Any]) -> 
     return path
 
 
+def links_below(root: str | os.PathLike, path: str | os.PathLike) -> list[Path]:
+    """The symlinks among the folders from ``root`` (excluded) down to ``path`` (included), for
+    a ``path`` inside ``root``; ``[]`` for a path outside it (an absolute output elsewhere is
+    the user's).
+
+    Examples:
+        >>> import tempfile
+        >>> d = Path(tempfile.mkdtemp())
+        >>> (d / ".hydra").symlink_to(tempfile.gettempdir())
+        >>> [p.name for p in links_below(d, d / ".hydra" / "config.yaml")]
+        ['.hydra']
+    """
+    root, path = Path(os.path.abspath(root)), Path(os.path.abspath(path))
+    try:
+        parts = path.relative_to(root).parts
+    except ValueError:
+        return []
+    out, here = [], root
+    for part in parts:
+        here = here / part
+        if here.is_symlink():
+            out.append(here)
+    return out
+
+
+def real_dir(root: str | os.PathLike, folder: str | os.PathLike) -> Path:
+    """Creates ``folder`` (inside ``root``) and the folders above it down from ``root``, each a
+    real folder: a symlink on the way is removed and replaced by an empty folder (its target
+    untouched), so nothing written there follows a link out of ``root``.
+
+    Returns:
+        ``folder``.
+    """
+    root, folder = Path(os.path.abspath(root)), Path(os.path.abspath(folder))
+    root.mkdir(parents=True, exist_ok=True)
+    try:
+        parts = folder.relative_to(root).parts
+    except ValueError:
+        folder.mkdir(parents=True, exist_ok=True)
+        return folder
+    here = root
+    for part in parts:
+        here = here / part
+        if here.is_symlink():
+            here.unlink()
+        if not here.is_dir():
+            here.mkdir()
+    return folder
+
+
 def atomic_save(obj: Any, path: str | os.PathLike) -> Path:
     """``torch.save`` atomically (serialised in memory first, so a failed write is an
     ``OSError`` naming ``path``, not torch's ``RuntimeError``)."""
@@ -80,14 +136,16 @@ def atomic_save(obj: Any, path: str | os.PathLike) -> Path:
     return atomic_write(path, lambda f: f.write(buf.getbuffer()))
 
 
-def atomic_write_text(text: str, path: str | os.PathLike) -> Path:
-    """Writes ``text`` (UTF-8) atomically."""
-    return atomic_write(path, lambda f: f.write(text.encode()))
+def atomic_write_text(text: str, path: str | os.PathLike, *,
+                      root: str | os.PathLike | None = None) -> Path:
+    """Writes ``text`` (UTF-8) atomically (``root``: see :func:`atomic_write`)."""
+    return atomic_write(path, lambda f: f.write(text.encode()), root=root)
 
 
-def atomic_write_json(obj: Any, path: str | os.PathLike) -> Path:
-    """Writes ``obj`` as indented JSON atomically."""
-    return atomic_write_text(json.dumps(obj, indent=2, sort_keys=False) + "\n", path)
+def atomic_write_json(obj: Any, path: str | os.PathLike, *,
+                      root: str | os.PathLike | None = None) -> Path:
+    """Writes ``obj`` as indented JSON atomically (``root``: see :func:`atomic_write`)."""
+    return atomic_write_text(json.dumps(obj, indent=2, sort_keys=False) + "\n", path, root=root)
 
 
 def _depth(text: str) -> int:

@@ -74,6 +74,7 @@ def check_main_outputs(results: Path, train_cfg, sweep_cfg) -> None:
     Raises:
         ConfigError: naming the key (``--results`` for the main job's own files) and the path.
     """
+    cli.check_no_links(results, [results / "train", results / "dashboard"], "--results")
     cli.check_outputs(train_cfg, results / "train")
     cli.check_writable("--results", results / "policy.pt")
     cli.check_outputs(sweep_cfg, results)

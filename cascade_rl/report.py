@@ -61,6 +61,7 @@ def main(argv: list[str] | None = None) -> int:
             out = Path(args.output) if args.output else (src if src.is_dir() else src.parent)
             cli.check_writable("--output", out, is_dir=True)
             if seeds.is_training_multirun(args.source):
+                seeds.check_n(args.n)
                 if args.logger != "none":
                     raise ConfigError(f"invalid value --logger={args.logger}: a training "
                                       "multirun's per-seed table is written to files only "

@@ -62,7 +62,8 @@ def test_a_grid_too_large_is_refused_before_the_rollouts(monkeypatch):
 
 @pytest.mark.parametrize("overrides, key", [
     (["actor.hidden=[100000,100000]"], "actor.hidden=[100000, 100000]"),
-    (["env.num_envs=1000000", "env.max_steps=100000"], "env.num_envs=1000000"),
+    (["env.num_envs=1000000", "env.max_steps=100000", "limits.max_env_steps=1e12"],
+     "env.num_envs=1000000"),
 ])
 def test_training_beyond_the_machines_memory_is_refused_naming_the_key(tmp_path, capsys,
                                                                        overrides, key):

@@ -81,12 +81,10 @@ def test_train_one_iteration_on_the_cart(tmp_path):
 
 
 def test_curriculum_anchor_of_the_wrong_plant_is_a_config_error(tmp_path):
-    cfg = compose_settings("train", ["env=motor_cart", "logger=none",
-                                     "curriculum.anchor=[8.925,0.0,9.0,0.0]"])
-    from cascade_rl.training.trainer import PPOLagrangianTrainer
-
+    # refused when the config is read (before any env is built, issue 25 §5)
     with pytest.raises(ConfigError, match=r"curriculum\.anchor=.*2 finite numbers"):
-        PPOLagrangianTrainer(cfg, tmp_path)
+        compose_settings("train", ["env=motor_cart", "logger=none",
+                                   "curriculum.anchor=[8.925,0.0,9.0,0.0]"])
 
 
 @pytest.mark.slow

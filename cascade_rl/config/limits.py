@@ -19,12 +19,13 @@ evaluations (``eval.num_initial_states`` episodes every ``eval.every`` iteration
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from cascade_rl.config.checks import ConfigError, check_range
 
 __all__ = ["LimitsConfig", "MAX_EPISODES", "MAX_ENV_STEPS", "MIN_PAIR_ERROR",
-           "zero_failure_episodes", "look_errors", "run_cost", "check_cost", "check_confidence_statement"]
+           "zero_failure_episodes", "look_errors", "run_cost", "check_cost",
+           "check_confidence_statement"]
 
 #: Default ``limits.max_episodes``: episodes one command may run (all pairs, rounds, models).
 MAX_EPISODES = 10**8
@@ -43,8 +44,12 @@ class LimitsConfig:
     ``max_env_steps``: env-steps in all (episodes x ``env.max_steps``; training's frames and
     evaluations). Raise them on purpose (``limits.max_env_steps=1e11``)."""
 
-    max_episodes: float = MAX_EPISODES
-    max_env_steps: float = MAX_ENV_STEPS
+    max_episodes: float = field(default=MAX_EPISODES, metadata={"help": (
+        "the most episodes one run may make (every pair, adaptive round and the reduced model; "
+        "training: its episodes and evaluations)")})
+    max_env_steps: float = field(default=MAX_ENV_STEPS, metadata={"help": (
+        "the most env-steps one run may make (episodes x env.max_steps; training: "
+        "algo.iterations x env.num_envs x env.max_steps and the evaluations)")})
 
     def check(self, p: str) -> None:
         check_range(f"{p}.max_episodes", self.max_episodes, 1, None)
@@ -181,8 +186,8 @@ def check_cost(settings) -> dict:
         ...                            "confidence.target_failure=1e-12"])  # doctest: +ELLIPSIS
         Traceback (most recent call last):
         ...
-        cascade_rl.config.checks.ConfigError: invalid config value confidence.target_failure=1e-12: \
-the run needs about 7.62e+14 episodes ...
+        cascade_rl.config.checks.ConfigError: invalid config value \
+confidence.target_failure=1e-12: the run needs about 7.62e+14 episodes ...
     """
     conf = getattr(settings, "confidence", None)
     if conf is not None:

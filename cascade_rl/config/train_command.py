@@ -10,8 +10,8 @@ from typing import Any
 from cascade_rl.config.checks import ConfigError, check_range
 from cascade_rl.config.checks import fail as _fail
 from cascade_rl.config.common import MAX_SEED, EvalConfig, LoggerConfig, check_device
-from cascade_rl.config.limits import LimitsConfig
 from cascade_rl.config.constraint import NO_NOISE_CERTIFICATE, ConstraintConfig, SafetyConfig
+from cascade_rl.config.limits import LimitsConfig
 from cascade_rl.config.training import (
     AlgoConfig,
     CurriculumConfig,
