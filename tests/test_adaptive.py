@@ -191,7 +191,7 @@ def test_a_multirun_of_adaptive_jobs_keeps_the_per_pair_statement():
     """Each job of a multirun is a family of one; a fixed job's bound is recomputed at the
     joint level over the pairs found, an adaptive job's (its episodes depend on its data)
     cannot be, so the statement stays per pair."""
-    from cascade_rl.reporting.table import _joint
+    from cascade_rl.safety.certificate_rows import joint_rows as _joint
 
     row = {"omega_n": 2.0, "zeta": 0.5, "failure_count": 0, "certificate_episodes": 300,
            "failure_upper": 0.00994, "certified": True, "refuted": False}

@@ -84,7 +84,7 @@ def look_errors(conf, num_pairs: int) -> dict[str, float]:
     err = _pair_error(conf, num_pairs)
     if conf.design != "adaptive" or conf.rounds == 1:
         return {"each pair's error": err}
-    return {"the last look's error": err * conf.final_share,
+    return {"each pair's error": err, "the last look's error": err * conf.final_share,
             "each earlier look's error": err * (1.0 - conf.final_share) / (conf.rounds - 1)}
 
 
@@ -123,8 +123,13 @@ def _num_pairs(settings) -> int:
     return math.prod(len(v) for v in grid.values())
 
 
-def run_cost(settings) -> dict:
+def run_cost(settings, exact=None) -> dict:
     """What ``settings`` (a validated command config) will run, from the config alone.
+
+    ``exact``: the evaluation commands' own count of their plan
+    (:func:`~cascade_rl.evaluation.certification.certification_cost`, passed in by
+    :func:`~cascade_rl.config.settings.to_settings`: the config sits below the evaluation),
+    used once the float estimate here is finite.
 
     Returns:
         ``{"episodes", "env_steps", "what", "keys"}``: floats (never an overflow), a phrase
@@ -168,11 +173,16 @@ def run_cost(settings) -> dict:
         keys = ("confidence.target_failure, confidence.level, confidence.region, "
                 "confidence.final_share, " + keys)
         out["pair_episodes"] = n_last
+    if exact is not None and math.isfinite(episodes) and episodes <= 2.0**53:
+        exact = exact(settings)  # the plan's own counts
+        episodes = exact["episodes"]
+        if exact["pairs"] != m:
+            what = what.replace(f"({m} pairs", f"({exact['pairs']} pairs of this shard")
     return {"episodes": float(episodes), "env_steps": float(episodes) * steps, "what": what,
             "keys": keys, **out}
 
 
-def check_cost(settings) -> dict:
+def check_cost(settings, exact=None) -> dict:
     """Refuses ``settings`` whose :func:`run_cost` exceeds its ``limits`` (and, for the
     evaluation commands, a certificate statement float64 cannot hold,
     :func:`check_confidence_statement`); returns the cost.
@@ -192,7 +202,7 @@ confidence.target_failure=1e-12: the run needs about 7.62e+14 episodes ...
     conf = getattr(settings, "confidence", None)
     if conf is not None:
         check_confidence_statement(conf, _num_pairs(settings))
-    cost = run_cost(settings)
+    cost = run_cost(settings, exact)
     lim = settings.limits
     adaptive = conf is not None and conf.design == "adaptive"
     first = ("confidence.target_failure", conf.target_failure) if adaptive else None

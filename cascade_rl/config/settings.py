@@ -208,8 +208,10 @@ def to_settings(cfg: DictConfig, schema: type):
     if actor is not None:
         plant.policy_bounds(obj.env, actor.output_bound, actor.output_low)
     obj.check()
-    if getattr(obj, "limits", None) is not None:
-        check_cost(obj)  # what the run will cost, from the config alone (config/limits.py)
+    if getattr(obj, "limits", None) is not None:  # what the run will cost (config/limits.py)
+        from cascade_rl.evaluation.certification import certification_cost
+
+        check_cost(obj, None if hasattr(obj, "algo") else certification_cost)
     return obj
 
 

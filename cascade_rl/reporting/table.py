@@ -18,13 +18,13 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import torch
 from omegaconf import OmegaConf
 
 from cascade_rl.evaluation.gain_grid import FIGURE_KEYS, REDUCED_KEYS
 from cascade_rl.evaluation.jobs import reduced_block
 from cascade_rl.io import atomic_write_json, atomic_write_text, read_json_file
-from cascade_rl.safety.confidence import clopper_pearson_lower, clopper_pearson_upper, pair_level
+from cascade_rl.safety.certificate_rows import certificate_problem, plan_problem
+from cascade_rl.safety.certificate_rows import joint_rows as _joint
 from cascade_rl.validation import result_number_problem
 
 __all__ = ["ReportError", "Table", "collect", "write_table"]
@@ -185,10 +185,21 @@ def _from_sweep(doc: dict, path: Path | str = "sweep.json") -> Table:
         raise ReportError(f"{path}: settings.gain_names={names!r}: two gain names are needed")
     if not names:
         table.settings = {**table.settings, "gain_names": list(_gains_of(rows))}
+    problem = plan_problem(table.settings)
+    if problem:
+        raise ReportError(f"{path}: {problem}")
+    cache: dict = {}
     for i, row in enumerate(grid):
-        problem = _row_problem(row, table.gains)
+        problem = _row_problem(row, table.gains) or certificate_problem(row, table.settings,
+                                                                        cache=cache)
         if problem:
             raise ReportError(f"{path}: grid row {i} is malformed ({problem})")
+    cert = table.settings.get("certificate")
+    if table.settings.get("design") == "adaptive" and cert.get("episodes") is not None:
+        spent = sum(int(r.get("certificate_episodes") or 0) for r in rows)
+        if spent != cert["episodes"] and not table.settings.get("shard"):
+            raise ReportError(f"{path}: settings.certificate.episodes={cert['episodes']}: not "
+                              f"the rows' certificate_episodes, {spent} in all")
     table.rows = _sorted([{k: r.get(k) for k in table.keys} for r in rows], table.gains)
     return table
 
@@ -214,7 +225,7 @@ def _from_multirun(root: Path, files: list[Path]) -> Table:
             warnings.append(f"result of another plant (gains other than {list(g)}) skipped: "
                             f"{path}")
             continue
-        problem = _row_problem(res, g)
+        problem = _row_problem(res, g) or plan_problem(job) or certificate_problem(res, job)
         if problem:
             warnings.append(f"malformed transfer result skipped ({problem}): {path}")
             continue
@@ -246,30 +257,6 @@ def _from_multirun(root: Path, files: list[Path]) -> Table:
     rows = _joint(list(found.values()), settings)
     return Table(_sorted(rows, g), missing, settings,
                  reduced_block(reduced, settings.get("delta", math.nan)), "multirun", warnings)
-
-
-def _joint(rows: list[dict], settings: dict) -> list[dict]:
-    """A multirun's pairs under the joint statement its jobs asked for: each job bounded its
-    own pair (a family of one), so the bounds are recomputed at the Bonferroni level over the
-    ``m`` pairs found (``settings`` updated), as the sweep computes them. Adaptive jobs'
-    episode counts depend on their data, so their bounds cannot be recomputed at another
-    level: their statement stays per pair (``settings["region"]``)."""
-    if settings.get("design") == "adaptive" and settings.get("region") == "joint":
-        settings.update(region="per_pair", correction=None)
-        return rows
-    if settings.get("region") != "joint" or not rows or any(
-            r.get("failure_count") is None or not r.get("certificate_episodes") for r in rows):
-        return rows
-    m = len(rows)
-    level, target = settings["confidence_level"], settings["target_failure"]
-    pair = pair_level(level, m, "joint")
-    k = torch.tensor([int(r["failure_count"]) for r in rows])
-    n = torch.tensor([int(r["certificate_episodes"]) for r in rows])
-    upper = clopper_pearson_upper(k, n, pair).tolist()
-    lower = clopper_pearson_lower(k, n, pair).tolist()
-    settings.update(family_size=m, pair_confidence_level=pair)
-    return [{**r, "failure_upper": u, "certified": u <= target, "refuted": lo > target}
-            for r, u, lo in zip(rows, upper, lower)]
 
 
 def _expected_pairs(root: Path, found: dict, warnings: list[str],
