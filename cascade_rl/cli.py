@@ -316,7 +316,7 @@ def check_no_links(run_dir: Path, paths: list[Path], key: str = "run dir") -> No
             fail(key, str(path), f"a path inside the run dir without a symlink on the way ({why})")
 
 
-def check_outputs(settings, run_dir: Path) -> None:
+def check_outputs(settings, run_dir: Path, prefix: str = "") -> None:
     """:func:`check_writable` on the run dir and each output file of ``settings``: ``output``,
     ``table``, training's :data:`TRAIN_FILES`, a sweep report's :data:`REPORT_FILES`."""
     check_writable("run dir", run_dir, is_dir=True)
@@ -327,13 +327,13 @@ def check_outputs(settings, run_dir: Path) -> None:
             if not value or value.endswith(("/", os.sep)) or Path(value).name in ("", ".", ".."):
                 name = type(settings)().__dict__.get(key) or "result.json"
                 folder = value.rstrip("/" + os.sep)
-                fail(key, value, "a file name (relative to the run dir) or a file path, not a "
-                                 f"folder (e.g. {folder + '/' if folder else ''}{name})")
+                fail(prefix + key, value, "a file name (relative to the run dir) or a file path, "
+                     f"not a folder (e.g. {folder + '/' if folder else ''}{name})")
             if (run_dir / value).resolve() == run_dir.resolve():
-                fail(key, value, "a file name (relative to the run dir) or a file path, not the "
-                                 "run dir itself")
-            check_writable(key, run_dir / value)
-            check_no_links(run_dir, [run_dir / value], key)
+                fail(prefix + key, value, "a file name (relative to the run dir) or a file path, "
+                     "not the run dir itself")
+            check_writable(prefix + key, run_dir / value)
+            check_no_links(run_dir, [run_dir / value], prefix + key)
     names = TRAIN_FILES if hasattr(settings, "resume") else ()
     if getattr(settings, "report", False):
         names = REPORT_FILES

@@ -77,7 +77,7 @@ def check_main_outputs(results: Path, train_cfg, sweep_cfg) -> None:
     cli.check_no_links(results, [results / "train", results / "dashboard"], "--results")
     cli.check_outputs(train_cfg, results / "train")
     cli.check_writable("--results", results / "policy.pt")
-    cli.check_outputs(sweep_cfg, results)
+    cli.check_outputs(sweep_cfg, results, "--sweep ")
     for name in cli.REPORT_FILES:
         cli.check_writable("--results", (results / sweep_cfg.output).parent / name)
 

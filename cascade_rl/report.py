@@ -23,6 +23,7 @@ from pathlib import Path
 
 from cascade_rl import cli
 from cascade_rl.config.checks import ConfigError
+from cascade_rl.config.common import MAX_SEED
 from cascade_rl.config.schema import LoggerConfig
 from cascade_rl.config.settings import compose_settings
 from cascade_rl.evaluation.shards import find_shards, merge_sweeps
@@ -65,6 +66,9 @@ def main(argv: list[str] | None = None) -> int:
             cli.check_writable("--output", out, is_dir=True)
             if seeds.is_training_multirun(args.source):
                 seeds.check_n(args.n)
+                if not 0 <= args.eval_seed <= MAX_SEED:  # numpy's "expected non-negative ..."
+                    raise ConfigError(f"invalid value --eval-seed={args.eval_seed}: allowed an "
+                                      f"integer in [0, {MAX_SEED}]")
                 if args.logger != "none":
                     raise ConfigError(f"invalid value --logger={args.logger}: a training "
                                       "multirun's per-seed table is written to files only "

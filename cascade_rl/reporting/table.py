@@ -186,6 +186,9 @@ def _from_sweep(doc: dict, path: Path | str = "sweep.json") -> Table:
     if not names:
         table.settings = {**table.settings, "gain_names": list(_gains_of(rows))}
     problem = plan_problem(table.settings)
+    labels = table.settings.get("labels")
+    if labels is not None and not isinstance(labels, dict):
+        problem = f"settings.labels={labels!r}: a mapping of axis labels is needed"
     if problem:
         raise ReportError(f"{path}: {problem}")
     cache: dict = {}

@@ -49,7 +49,7 @@ def _prob(value) -> bool:
 def plan_problem(settings: dict) -> str | None:
     """What is wrong with a result's certificate statement and, for the adaptive design, its
     plan (``settings["certificate"]``: ``sizes`` positive and strictly increasing integers,
-    one ``alphas`` entry in (0, 1) each, ``rounds`` at most the looks, ``episodes`` a count);
+    one ``alphas`` entry in (0, 1) each, ``rounds`` a record per look made, ``episodes`` a count);
     ``None`` when nothing is."""
     for key in ("confidence_level", "target_failure", "pair_confidence_level"):
         v = settings.get(key)
@@ -71,10 +71,12 @@ def plan_problem(settings: dict) -> str | None:
             _prob(a) and 0.0 < a < 1.0 for a in alphas):
         return (f"settings.certificate.alphas={alphas!r}: one error in (0, 1) per look is "
                 "needed")
-    rounds = _count(cert.get("rounds"), 0)
-    if cert.get("rounds") is not None and (rounds is None or rounds > len(sizes)):
-        return (f"settings.certificate.rounds={cert.get('rounds')!r}: an integer in [0, "
-                f"{len(sizes)}] is needed")
+    rounds = cert.get("rounds")
+    if rounds is not None and (not isinstance(rounds, list) or len(rounds) > len(sizes) or any(
+            not isinstance(r, dict) or any(_count(r.get(k), 0) is None for k in (
+                "round", "pairs", "episodes_per_pair", "episodes") if k in r) for r in rounds)):
+        return (f"settings.certificate.rounds={rounds!r}: at most one round record per look "
+                f"({len(sizes)}), each with counts, is needed")
     if cert.get("episodes") is not None and _count(cert.get("episodes"), 0) is None:
         return f"settings.certificate.episodes={cert.get('episodes')!r}: a count is needed"
     return None
