@@ -19,9 +19,9 @@ evaluations (``eval.num_initial_states`` episodes every ``eval.every`` iteration
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
-from cascade_rl.config.checks import ConfigError, check_range
+from cascade_rl.config.checks import ConfigError, check_fields, setting
 
 __all__ = ["LimitsConfig", "MAX_EPISODES", "MAX_ENV_STEPS", "MIN_PAIR_ERROR",
            "zero_failure_episodes", "look_errors", "run_cost", "check_cost",
@@ -44,16 +44,18 @@ class LimitsConfig:
     ``max_env_steps``: env-steps in all (episodes x ``env.max_steps``; training's frames and
     evaluations). Raise them on purpose (``limits.max_env_steps=1e11``)."""
 
-    max_episodes: float = field(default=MAX_EPISODES, metadata={"help": (
-        "the most episodes one run may make (every pair, adaptive round and the reduced model; "
-        "training: its episodes and evaluations)")})
-    max_env_steps: float = field(default=MAX_ENV_STEPS, metadata={"help": (
-        "the most env-steps one run may make (episodes x env.max_steps; training: "
-        "algo.iterations x env.num_envs x env.max_steps and the evaluations)")})
+    max_episodes: float = setting(
+        MAX_EPISODES, "the most episodes one run may make (every pair, adaptive round and the "
+        "reduced model; training: its episodes and evaluations); a run whose config needs more "
+        "is refused at start-up with the figure, e.g. `confidence.target_failure=1e-12` "
+        "adaptive (7.6e14); raise it on purpose", low=1)
+    max_env_steps: float = setting(
+        MAX_ENV_STEPS, "the most env-steps one run may make (episodes x env.max_steps; "
+        "training: algo.iterations x env.num_envs x env.max_steps and the evaluations); 1e10 "
+        "is about 3.5 h of the sweep on the 2-core machine of docs/performance.md", low=1)
 
     def check(self, p: str) -> None:
-        check_range(f"{p}.max_episodes", self.max_episodes, 1, None)
-        check_range(f"{p}.max_env_steps", self.max_env_steps, 1, None)
+        check_fields(self, p)
 
 
 def zero_failure_episodes(alpha: float, target: float) -> float:

@@ -51,7 +51,7 @@ def _spearman(x: list[float], y: list[float]) -> float | None:
 
 def judge(policy_path: str | Path, sweep, *, n: int, eval_seed: int, goal_radius: float) -> dict:
     """The reduced-model and gain-grid figures of one trained policy (the module doc), on the
-    composed sweep settings ``sweep`` (a :class:`~cascade_rl.config.schema.SweepConfig`)."""
+    composed sweep settings ``sweep`` (a :class:`~cascade_rl.config.SweepConfig`)."""
     from cascade_rl.evaluation.gain_grid import evaluate_gain_grid
     from cascade_rl.evaluation.jobs import certificate_kwargs, grid_pairs
     from cascade_rl.evaluation.rollout import (
@@ -97,31 +97,10 @@ def judge(policy_path: str | Path, sweep, *, n: int, eval_seed: int, goal_radius
                                                 [r["tracking_error"] for r in rows]),
         "grid": [{k: r[k] for k in (*names, P, "tracking_error", "D")} for r in rows],
     })
-    out.update(_paper_region(rows) if names == ["omega_n", "zeta"] else {
+    region = getattr(plant, "paper_region", None)  # the plant's own claim, if it makes one
+    out.update(region(rows) if region is not None else {
         "pairs_failing_outside": None, "pairs_failing_inside": None, "transfer_holds": None})
     out["task_done"] = out["reduced_failure"] <= 0.025 and out["in_ball"] >= 0.9
-    return out
-
-
-def _paper_region(rows: list[dict]) -> dict:
-    """The quadrotor grid's figures around the paper's region and the transfer target."""
-    def inside(r):
-        return r["omega_n"] <= 5 and r["zeta"] <= 0.6 + 1e-9
-
-    ins, outs = [r for r in rows if inside(r)], [r for r in rows if not inside(r)]
-    worst = max(outs, key=lambda r: r[P]) if outs else None
-    high = [r[P] for r in rows if r["omega_n"] >= 6]
-    out = {
-        "pairs_failing_outside": sum(r[P] > 0 for r in outs),
-        "pairs_failing_inside": sum(r[P] > 0 for r in ins),
-        "worst_outside": {"omega_n": worst["omega_n"], "zeta": worst["zeta"], P: worst[P]}
-        if worst else None,
-        "max_failure_omega_ge_6": max(high) if high else None,
-        "max_failure_other_outside": max([r[P] for r in outs if r["omega_n"] < 6] or [0.0]),
-        "mean_failure_inside": sum(r[P] for r in ins) / len(ins) if ins else None,
-    }
-    out["transfer_holds"] = ((out["max_failure_omega_ge_6"] or 0.0) == 0.0
-                             and out["max_failure_other_outside"] <= 0.005)
     return out
 
 

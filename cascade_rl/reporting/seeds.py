@@ -13,12 +13,10 @@ initial conditions drawn from the plant's distribution with a seed no training u
   variation ``D``;
 - on the sweep config's gain grid (no noise, the same ``n`` initial conditions at every pair):
   failing pairs, certified pairs (the sweep config's ``confidence``: jointly over the grid at
-  95 %, failure <= 0.01, by default) and their region, the worst pair and,
-  for the quadrotor's ``(omega_n, zeta)`` grid, the paper's region (``omega_n <= 5`` and
-  ``zeta <= 0.6``: failing pairs inside and outside it, the worst pair outside it) and whether
-  the transfer target of docs/transfer.md holds (0 failures at every pair with ``omega_n >= 6``,
-  <= 0.005 at the other pairs outside the region), and the Spearman rank correlation of failure
-  with tracking error.
+  95 %, failure <= 0.01, by default) and their region, the worst pair, the plant's own
+  figures around the paper's region where it declares them (``paper_region``: the quadrotor's,
+  :func:`~cascade_rl.plants.quadrotor.paper_region.paper_region`), and the Spearman rank
+  correlation of failure with tracking error.
 
 Every file read from a job is validated first (:func:`read_job`: YAML and JSON that parse, the
 fields used, in range and finite, the policy path inside the job dir); a damaged job is one

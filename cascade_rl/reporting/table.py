@@ -20,7 +20,7 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
-from cascade_rl.evaluation.gain_grid import FIGURE_KEYS, REDUCED_KEYS
+from cascade_rl.evaluation.grid_rows import FIGURE_KEYS, REDUCED_KEYS
 from cascade_rl.evaluation.jobs import reduced_block
 from cascade_rl.io import atomic_write_json, atomic_write_text, read_json_file
 from cascade_rl.safety.certificate_rows import certificate_problem, plan_problem
