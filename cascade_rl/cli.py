@@ -238,7 +238,7 @@ def refuse_empty_grids(argv: list[str], schema: type | None = None) -> None:
         cascade_rl.config.checks.ConfigError: invalid config value grid={}: allowed a mapping \
 gain name -> non-empty list of values, e.g. 'grid.omega_n=[2,6]' (an empty grid would run the \
 default one)
-        >>> from cascade_rl.config.schema import SweepConfig
+        >>> from cascade_rl.config import SweepConfig
         >>> refuse_empty_grids(["~confidence"], SweepConfig)
         Traceback (most recent call last):
         ...

@@ -17,9 +17,8 @@ from policy_helpers import SMALL, SMALL_TRAIN, save_test_policy
 
 from cascade_rl import certify, report, sweep, transfer
 from cascade_rl.cli import BadInput
-from cascade_rl.config import ConfigError
+from cascade_rl.config import ConfidenceConfig, ConfigError
 from cascade_rl.config.limits import check_cost, run_cost
-from cascade_rl.config.schema import ConfidenceConfig
 from cascade_rl.config.settings import compose_settings
 from cascade_rl.evaluation.certification import certification_cost, make_plan
 from cascade_rl.evaluation.jobs import certificate_settings

@@ -96,8 +96,9 @@ def _number(path, key: str, value, lo: float, hi: float, *, integer: bool = Fals
           and (not integer or float(value).is_integer()))
     if not ok:
         what = "an integer" if integer else "a finite number"
+        span = f"{int(lo)}, {int(hi)}" if integer else f"{lo:g}, {hi:g}"
         raise BadJob(f"{path}: {key}={value!r}: allowed {what} in {'(' if lo_open else '['}"
-                     f"{lo:g}, {hi:g}]{' or null' if optional else ''}")
+                     f"{span}]{' or null' if optional else ''}")
     return int(value) if integer else float(value)
 
 
