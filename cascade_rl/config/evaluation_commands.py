@@ -114,7 +114,7 @@ class EvaluationCommandConfig:
     threads: int = setting(1, "torch threads", low=1, high=1024)
     workers: int = setting(0, "worker processes of the rollouts, one torch thread each (0: one "
                            "per core); the results do not depend on it")
-    block_envs: int = setting(4096, "envs per block of the certificate's episodes (blocks cut "
+    block_envs: int = setting(16384, "envs per block of the certificate's episodes (blocks cut "
                               "across pairs; the counts do not depend on it)")
     resume: bool = setting(False, "continue the certificate after the run dir's last finished "
                            "round (`certificate_state.json`; a changed plan is refused)")
