@@ -214,7 +214,8 @@ def to_settings(cfg: DictConfig, schema: type):
                                                 f"state of {plant.name}) or null")
     actor = getattr(obj, "actor", None)
     if actor is not None:
-        plant.policy_bounds(obj.env, actor.output_bound, actor.output_low)
+        plant.policy_bounds(obj.env, actor.output_bound, actor.output_low,
+                            plant_bound=actor.plant_bound)
     obj.check()
     if getattr(obj, "limits", None) is not None:  # what the run will cost (config/limits.py)
         from cascade_rl.evaluation.certification import certification_cost

@@ -169,7 +169,7 @@ class RoundDraws:
 def round_draws(plant, n: int, seed: int, look: int) -> RoundDraws:
     """Round ``look``'s ``n`` fresh episodes (:func:`round_generator`)."""
     gen = round_generator(seed, look)
-    return RoundDraws(plant.sample_initial_state((int(n),), gen))
+    return RoundDraws(plant.physics.sample_outer((int(n),), gen))
 
 
 # ---------------------------------------------------------------------------------- blocks
@@ -224,7 +224,7 @@ def _env(plant, env: EnvConfig, inner_loop: InnerLoopConfig, device, size: int, 
     if key not in _ENVS:
         if len(_ENVS) > 16:
             _ENVS.clear()
-        _ENVS[key] = plant.make_closed_loop_env(env, inner_loop, (size,), gains, seed=0,
+        _ENVS[key] = plant.closed_loop_env(env, inner_loop, (size,), gains, seed=0,
                                                 device=device)
     cl = _ENVS[key]
     cl.set_gains({k: v.to(cl.device) for k, v in gains.items()})

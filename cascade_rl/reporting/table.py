@@ -27,7 +27,8 @@ from cascade_rl.safety.certificate_rows import certificate_problem, plan_problem
 from cascade_rl.safety.certificate_rows import joint_rows as _joint
 from cascade_rl.validation import result_number_problem
 
-__all__ = ["ReportError", "Table", "collect", "write_table"]
+__all__ = ["ReportError", "Table", "collect", "write_table", "format_cell", "table_axes",
+           "gains_of", "row_key", "sorted_rows"]
 
 #: Settings that legitimately differ between the jobs of one multirun (besides the gains).
 _PER_JOB = ("wall_time_s",)
@@ -63,7 +64,7 @@ class Table:
     def gains(self) -> tuple[str, str]:
         """The two gain names (x axis, y axis)."""
         names = self.settings.get("gain_names")
-        return tuple(names) if names else _gains_of(self.rows, self.missing)
+        return tuple(names) if names else gains_of(self.rows, self.missing)
 
     @property
     def labels(self) -> dict:
@@ -88,11 +89,11 @@ def _key(g1, g2) -> tuple[float, float]:
     return (round(float(g1), 9), round(float(g2), 9))
 
 
-def _row_key(row: dict, gains: tuple[str, str]) -> tuple[float, float]:
+def row_key(row: dict, gains: tuple[str, str]) -> tuple[float, float]:
     return _key(row[gains[0]], row[gains[1]])
 
 
-def _gains_of(rows, missing=()) -> tuple[str, str]:
+def gains_of(rows, missing=()) -> tuple[str, str]:
     """The gain names of rows (their first two keys, as every grid row starts with them)."""
     for r in (*rows, *missing):
         if isinstance(r, dict) and len(r) >= 2:
@@ -118,8 +119,8 @@ def _row_problem(row, gains) -> str | None:
     return result_number_problem(row)
 
 
-def _sorted(rows: list[dict], gains: tuple[str, str]) -> list[dict]:
-    return sorted(rows, key=lambda r: _row_key(r, gains))
+def sorted_rows(rows: list[dict], gains: tuple[str, str]) -> list[dict]:
+    return sorted(rows, key=lambda r: row_key(r, gains))
 
 
 # ----------------------------------------------------------------------------- aggregation
@@ -184,7 +185,7 @@ def _from_sweep(doc: dict, path: Path | str = "sweep.json") -> Table:
                   or not all(isinstance(n, str) for n in names)):
         raise ReportError(f"{path}: settings.gain_names={names!r}: two gain names are needed")
     if not names:
-        table.settings = {**table.settings, "gain_names": list(_gains_of(rows))}
+        table.settings = {**table.settings, "gain_names": list(gains_of(rows))}
     problem = plan_problem(table.settings)
     labels = table.settings.get("labels")
     if labels is not None and not isinstance(labels, dict):
@@ -203,7 +204,7 @@ def _from_sweep(doc: dict, path: Path | str = "sweep.json") -> Table:
         if spent != cert["episodes"] and not table.settings.get("shard"):
             raise ReportError(f"{path}: settings.certificate.episodes={cert['episodes']}: not "
                               f"the rows' certificate_episodes, {spent} in all")
-    table.rows = _sorted([{k: r.get(k) for k in table.keys} for r in rows], table.gains)
+    table.rows = sorted_rows([{k: r.get(k) for k in table.keys} for r in rows], table.gains)
     return table
 
 
@@ -223,7 +224,7 @@ def _from_multirun(root: Path, files: list[Path]) -> Table:
         names = job.get("gain_names")
         if g is None and isinstance(names, list) and len(names) == 2:
             g = tuple(str(n) for n in names)
-        g = g or _gains_of([res])
+        g = g or gains_of([res])
         if any(k not in res for k in g):
             warnings.append(f"result of another plant (gains other than {list(g)}) skipped: "
                             f"{path}")
@@ -232,7 +233,7 @@ def _from_multirun(root: Path, files: list[Path]) -> Table:
         if problem:
             warnings.append(f"malformed transfer result skipped ({problem}): {path}")
             continue
-        key = _row_key(res, g)
+        key = row_key(res, g)
         if key in found:
             warnings.append(f"duplicate result for {g[0]}={res[g[0]]:g} "
                             f"{g[1]}={res[g[1]]:g} skipped: {path}")
@@ -258,7 +259,7 @@ def _from_multirun(root: Path, files: list[Path]) -> Table:
     missing = [{g[0]: w, g[1]: z} for (w, z) in sorted(expected - set(found))]
     settings = {**(settings or {}), "gain_names": list(g)}
     rows = _joint(list(found.values()), settings)
-    return Table(_sorted(rows, g), missing, settings,
+    return Table(sorted_rows(rows, g), missing, settings,
                  reduced_block(reduced, settings.get("delta", math.nan)), "multirun", warnings)
 
 
@@ -278,7 +279,7 @@ def _expected_pairs(root: Path, found: dict, warnings: list[str],
     for cfg_path in root.rglob(".hydra/config.yaml"):
         try:
             il = OmegaConf.load(cfg_path).get("inner_loop", {})
-            expected.add(_row_key(il, gains))
+            expected.add(row_key(il, gains))
         except Exception:  # not a transfer job's config
             continue
     return expected | set(found)
@@ -304,7 +305,7 @@ def _grid_of_multirun(path: Path, warnings: list[str], gains: tuple[str, str]) -
 
 
 # ---------------------------------------------------------------------------------- output
-def _cell(value) -> str:
+def format_cell(value) -> str:
     if value is None:
         return ""
     if isinstance(value, bool):
@@ -319,14 +320,14 @@ def write_table(table: Table, out_dir: str | Path) -> tuple[Path, Path]:
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(table.keys)
     for row in table.rows:
-        writer.writerow([_cell(row.get(k)) for k in table.keys])
+        writer.writerow([format_cell(row.get(k)) for k in table.keys])
     atomic_write_text(buf.getvalue(), out_dir / "table.csv")
     atomic_write_json(table.to_json(), out_dir / "table.json")
     return out_dir / "table.csv", out_dir / "table.json"
 
 
-def _axes(table: Table, gains=None) -> tuple[list[float], list[float]]:
+def table_axes(table: Table, gains=None) -> tuple[list[float], list[float]]:
     gains = gains or table.gains
-    keys = [_row_key(r, gains) for r in table.rows]
-    keys += [_row_key(m, gains) for m in table.missing]
+    keys = [row_key(r, gains) for r in table.rows]
+    keys += [row_key(m, gains) for m in table.missing]
     return sorted({k[0] for k in keys}), sorted({k[1] for k in keys})
