@@ -209,9 +209,9 @@ def to_settings(cfg: DictConfig, schema: type):
         if is_dataclass(value) and f.name != "inner_loop":
             value.check(f.name)
     anchor = getattr(getattr(obj, "curriculum", None), "anchor", None)
-    if anchor is not None and len(anchor) != plant.obs_dim:  # before the training env is built
-        fail("curriculum.anchor", list(anchor), f"{plant.obs_dim} finite numbers (the outer "
-                                                f"state of {plant.name}) or null")
+    if anchor is not None and len(anchor) != plant.physics.outer_dim:  # before the env is built
+        fail("curriculum.anchor", list(anchor), f"{plant.physics.outer_dim} finite numbers "
+                                                f"(the outer state of {plant.name}) or null")
     actor = getattr(obj, "actor", None)
     if actor is not None:
         plant.policy_bounds(obj.env, actor.output_bound, actor.output_low,
