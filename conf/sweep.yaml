@@ -10,6 +10,7 @@ defaults:
   - sweep_schema
   - env: quadrotor_paper
   - logger: none
+  - mismatch: none
   - _self_
 
 # Every value is the schema's (cascade_rl/config/evaluation_commands.py, docs/configuration.md).

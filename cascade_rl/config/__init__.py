@@ -17,6 +17,7 @@ from cascade_rl.config.evaluation_commands import (
     CertifyConfig,
     ConfidenceConfig,
     EvaluationCommandConfig,
+    LadderConfig,
     ShardConfig,
     SweepConfig,
     TransferConfig,
@@ -35,6 +36,7 @@ __all__ = [
     "ConfigError", "PolicyConfig", "AlgoConfig", "LagrangianConfig", "CurriculumConfig",
     "ShapingConfig", "ExplorationConfig", "LoggerConfig", "EvalConfig", "TrainConfig",
     "TransferConfig", "SweepConfig", "ConstraintConfig", "SafetyConfig", "CertifyConfig",
-    "EvaluationCommandConfig", "ConfidenceConfig", "ShardConfig", "CONSTRAINT_KINDS",
+    "EvaluationCommandConfig", "ConfidenceConfig", "ShardConfig", "LadderConfig",
+    "CONSTRAINT_KINDS",
     "NO_NOISE_CERTIFICATE",
 ]

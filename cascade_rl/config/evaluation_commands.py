@@ -12,9 +12,10 @@ from cascade_rl.config.checks import fail as _fail
 from cascade_rl.config.common import COMPILE_HELP, EvalConfig, LoggerConfig, check_device
 from cascade_rl.config.limits import LimitsConfig
 from cascade_rl.config.memory import check_grid_memory
+from cascade_rl.config.mismatch import DEFAULT_LADDER, MismatchConfig
 
 __all__ = ["ConfidenceConfig", "ShardConfig", "EvaluationCommandConfig", "TransferConfig",
-           "SweepConfig", "CertifyConfig"]
+           "SweepConfig", "CertifyConfig", "LadderConfig"]
 
 
 @dataclass
@@ -99,6 +100,10 @@ class EvaluationCommandConfig:
     confidence: ConfidenceConfig = field(default_factory=ConfidenceConfig)
     #: what one run may cost (episodes, env-steps), checked before any work
     limits: LimitsConfig = field(default_factory=LimitsConfig)
+    mismatch: MismatchConfig = setting(
+        MismatchConfig(), "the deployed plant's distribution (`conf/mismatch/`; default: the "
+        "nominal plant): each episode runs on its own plant drawn with its initial condition "
+        "(docs/mismatch.md)")
     output: str = setting("result.json", "file written in the run dir")
     device: str = setting("cpu", "`cpu`, `cuda`, `cuda:N` or `mps`")
     threads: int = setting(1, "torch threads", low=1, high=1024)
@@ -173,3 +178,23 @@ def _one_shard(cfg) -> None:
     if cfg.shard.count != 1:
         _fail("shard.count", cfg.shard.count, "1 for this command (the sweep shards its grid: "
               "python -m cascade_rl.sweep shard.count=...)")
+
+
+@dataclass
+class LadderConfig(SweepConfig):
+    """``python -m cascade_rl.ladder``: the sweep's certificate at each of ``levels``."""
+
+    levels: list[MismatchConfig] = setting(
+        list(DEFAULT_LADDER), "the mismatch levels, in order (each as `mismatch=`; their names "
+        "label the picture); the default: cascade_rl.config.mismatch.DEFAULT_LADDER")
+    output: str = setting("ladder.json", "file written in the run dir (besides ladder.md, "
+                          "ladder.png and levels/)")
+
+    def check(self, p: str = "") -> None:
+        super().check(p)
+        _one_shard(self)
+        if not self.levels:
+            _fail("levels", self.levels, "a non-empty list of mismatch distributions")
+        names = [m.name for m in self.levels]
+        if len(set(names)) != len(names):
+            _fail("levels", names, "levels with distinct names")

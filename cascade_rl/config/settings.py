@@ -20,7 +20,13 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from cascade_rl.config import CertifyConfig, SweepConfig, TrainConfig, TransferConfig
+from cascade_rl.config import (
+    CertifyConfig,
+    LadderConfig,
+    SweepConfig,
+    TrainConfig,
+    TransferConfig,
+)
 from cascade_rl.config.checks import ConfigError, check_list, fail
 from cascade_rl.config.limits import check_cost
 from cascade_rl.plants import BUILTIN, CascadePlant, EnvConfig, get_plant
@@ -30,7 +36,8 @@ __all__ = ["to_settings", "register_configs", "plant_of", "gain_grid", "typed_no
 
 #: name of each command's schema in the ConfigStore (the ``defaults`` of ``conf/<command>.yaml``)
 SCHEMAS = {"train_schema": TrainConfig, "transfer_schema": TransferConfig,
-           "sweep_schema": SweepConfig, "certify_schema": CertifyConfig}
+           "sweep_schema": SweepConfig, "certify_schema": CertifyConfig,
+           "ladder_schema": LadderConfig}
 
 
 def register_configs() -> None:
@@ -217,11 +224,39 @@ def to_settings(cfg: DictConfig, schema: type):
         plant.policy_bounds(obj.env, actor.output_bound, actor.output_low,
                             plant_bound=actor.plant_bound)
     obj.check()
+    _check_mismatch(plant, obj)
     if getattr(obj, "limits", None) is not None:  # what the run will cost (config/limits.py)
         from cascade_rl.evaluation.certification import certification_cost
 
         check_cost(obj, None if hasattr(obj, "algo") else certification_cost)
     return obj
+
+
+def _check_mismatch(plant: CascadePlant, obj) -> None:
+    """The mismatch distributions of ``obj`` (``mismatch``, ``domain_randomisation``, a
+    ladder's ``levels``) against the plant's declared parameters and bounds
+    (:func:`~cascade_rl.plants.mismatch.resolve_mismatch`); domain randomisation draws the
+    reduced model's parameters only."""
+    from cascade_rl.plants.mismatch import resolve_mismatch
+
+    if getattr(obj, "mismatch", None) is not None:
+        dist = resolve_mismatch(plant, obj.env, obj.mismatch, "mismatch")
+        if isinstance(obj, CertifyConfig) and not dist.nominal:
+            fail("mismatch", obj.mismatch.name,
+                 "none for certify: its Theorem-1 terms and delta_R assume the nominal plant "
+                 "and inner loop (the Monte-Carlo certificate under a mismatch: "
+                 f"python -m cascade_rl.sweep mismatch={obj.mismatch.name})")
+    for i, level in enumerate(getattr(obj, "levels", None) or ()):
+        resolve_mismatch(plant, obj.env, level, f"levels[{i}]")
+    dr = getattr(obj, "domain_randomisation", None)
+    if dr is not None:
+        resolve_mismatch(plant, obj.env, dr, "domain_randomisation")
+        for key, zero in (("actuator_lag", 0.0), ("measurement_delay", 0),
+                          ("measurement_noise", 0.0)):
+            if getattr(dr, key) not in (zero, [zero, zero]):
+                fail(f"domain_randomisation.{key}", getattr(dr, key),
+                     f"{zero} (the reduced model the policy trains on has no inner loop; "
+                     "domain randomisation draws its params only)")
 
 
 def _conf_dir() -> Path:
@@ -237,7 +272,7 @@ def _conf_dir() -> Path:
 CONF_DIR = _conf_dir()
 #: Each command's config (``conf/<name>.yaml``) -> its schema.
 COMMANDS = {"train": TrainConfig, "transfer": TransferConfig, "sweep": SweepConfig,
-            "certify": CertifyConfig}
+            "certify": CertifyConfig, "ladder": LadderConfig}
 
 
 def compose(name: str, overrides: Sequence[str] = (), *, hydra_config: bool = False) -> DictConfig:

@@ -18,6 +18,7 @@ from cascade_rl.config.common import (
 )
 from cascade_rl.config.constraint import NO_NOISE_CERTIFICATE, ConstraintConfig, SafetyConfig
 from cascade_rl.config.limits import LimitsConfig
+from cascade_rl.config.mismatch import MismatchConfig
 from cascade_rl.config.training import (
     AlgoConfig,
     CurriculumConfig,
@@ -66,6 +67,11 @@ class TrainConfig:
     grid: Any = None
     #: what one run may cost (episodes, env-steps), checked before any work
     limits: LimitsConfig = field(default_factory=LimitsConfig)
+    domain_randomisation: MismatchConfig = setting(
+        MismatchConfig(), "domain randomisation: the reduced model's parameters drawn per "
+        "episode at reset from this distribution (the language of `mismatch=`, "
+        "`conf/mismatch/`; its params only: the reduced model has no inner loop to lag, delay "
+        "or measure; docs/mismatch.md)")
 
     def check(self, p: str = "") -> None:
         check_fields(self, "")

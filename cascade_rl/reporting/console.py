@@ -9,7 +9,7 @@ from cascade_rl.config.limits import MIN_PAIR_ERROR, zero_failure_episodes
 from cascade_rl.reporting.table import Table, gains_of, row_key, sorted_rows, table_axes
 
 __all__ = ["format_pair", "format_certify_table", "cost_margin_note", "format_grid",
-           "bound_summary", "region_summary", "BOUND_ROUTES", "SCOPE"]
+           "bound_summary", "region_summary", "scope_line", "BOUND_ROUTES", "SCOPE"]
 
 #: What the Monte-Carlo certificate is about (printed with it).
 SCOPE = ("scope: the simulated full-order closed loop from initial conditions drawn from the "
@@ -199,8 +199,30 @@ def region_summary(settings: dict, rows: list[dict]) -> str:
             lines.append(f"  with {n} episodes per pair even 0 failures only bound the failure "
                          f"by {floor:.3g}: eval.num_initial_states >= {need} can certify "
                          f"{target:g}")
-    lines.append("  " + SCOPE)
+    lines.append("  " + scope_line(settings))
     return "\n".join(lines)
+
+
+def scope_line(settings: dict) -> str:
+    """:data:`SCOPE`, or under a declared mismatch (``settings["mismatch"]``, not nominal) the
+    scope over the joint distribution of initial condition and plant (``docs/certify.md``,
+    "Under a declared mismatch").
+
+    Examples:
+        >>> print(scope_line({"mismatch": {"nominal": False, "description":
+        ...       "mismatch=x: mass ~ U[0.8, 1.2] kg"}}))  # doctest: +NORMALIZE_WHITESPACE
+        scope: the simulated full-order closed loop, each episode's plant drawn from
+        mismatch=x: mass ~ U[0.8, 1.2] kg, its initial condition from the evaluation
+        distribution (docs/spec.md §6); the controller designed from the nominal model;
+        nothing more
+    """
+    m = settings.get("mismatch") or {}
+    if not m or m.get("nominal", True):
+        return SCOPE
+    return ("scope: the simulated full-order closed loop, each episode's plant drawn from "
+            f"{m['description'].split('; each episode')[0]}, its initial condition from the "
+            "evaluation distribution (docs/spec.md §6); the controller designed from the "
+            "nominal model; nothing more")
 
 
 def _pct(level: float) -> str:
