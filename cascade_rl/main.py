@@ -29,7 +29,7 @@ from pathlib import Path
 from cascade_rl import cli
 from cascade_rl import sweep as sweep_cmd
 from cascade_rl.config.checks import ConfigError
-from cascade_rl.config.settings import compose_settings
+from cascade_rl.config.settings import COMMANDS, compose_settings
 from cascade_rl.evaluation import jobs
 from cascade_rl.io import atomic_write
 from cascade_rl.policy.file import load_eval_policy
@@ -54,7 +54,8 @@ def main(argv: list[str] | None = None) -> dict:
     results = Path(args.results)
     try:
         with cli.error_boundary():  # every input before any work
-            cli.refuse_empty_grids(args.sweep)
+            cli.refuse_empty_grids(args.overrides, COMMANDS["train"])
+            cli.refuse_empty_grids(args.sweep, COMMANDS["sweep"])
             train_cfg = compose_settings("train", args.overrides)  # progress: lines off a tty
             sweep_cfg = compose_settings("sweep", [f"policy={results / 'policy.pt'}",
                                                    *args.sweep])
@@ -69,7 +70,7 @@ def main(argv: list[str] | None = None) -> dict:
                     f"runs the trained policy, so it needs the training's plant "
                     f"{train_cfg.env.plant!r} (e.g. --sweep env={train_cfg.env.plant})")
             cli.check_writable("--results", results, is_dir=True)
-            cli.check_writable("output", results / "train" / train_cfg.output)
+            check_main_outputs(results, train_cfg, sweep_cfg, mismatch_cfg)  # before training
             trainer = start(train_cfg, results / "train")
     except cli.BadInput:
         sys.exit(cli.EXIT_BAD_INPUT)
@@ -82,6 +83,24 @@ def main(argv: list[str] | None = None) -> dict:
 
 #: Where the region under the declared mismatch goes (below ``--results``).
 MISMATCH_DIR = "mismatch"
+
+
+def check_main_outputs(results: Path, train_cfg, sweep_cfg, mismatch_cfg=None) -> None:
+    """Every file the main job writes can be written (none is a folder, a file on the way or
+    in a read-only folder): the training's in ``results/train``, ``results/policy.pt``, the
+    sweep's ``output`` and the report's files beside it. Nothing is created.
+
+    Raises:
+        ConfigError: naming the key (``--results`` for the main job's own files) and the path.
+    """
+    cli.check_no_links(results, [results / "train", results / "dashboard"], "--results")
+    cli.check_outputs(train_cfg, results / "train")
+    cli.check_writable("--results", results / "policy.pt")
+    for cfg in (sweep_cfg, mismatch_cfg):  # the nominal region's and the mismatch's
+        if cfg is not None:
+            cli.check_outputs(cfg, results, "--sweep ")
+            for name in cli.REPORT_FILES:
+                cli.check_writable("--results", (results / cfg.output).parent / name)
 
 
 def _main_job(args, results: Path, train_cfg, sweep_cfg, trainer, mismatch_cfg=None) -> dict:

@@ -10,6 +10,7 @@ from typing import Any
 from cascade_rl.config.checks import ConfigError, check_fields, check_range, setting
 from cascade_rl.config.checks import fail as _fail
 from cascade_rl.config.common import COMPILE_HELP, EvalConfig, LoggerConfig, check_device
+from cascade_rl.config.limits import LimitsConfig
 from cascade_rl.config.memory import check_grid_memory
 from cascade_rl.config.mismatch import DEFAULT_LADDER, MismatchConfig
 
@@ -97,6 +98,8 @@ class EvaluationCommandConfig:
                                      "`safety.lyapunov_certificate`)", low=0, high=1,
                                      lo_open=True)
     confidence: ConfidenceConfig = field(default_factory=ConfidenceConfig)
+    #: what one run may cost (episodes, env-steps), checked before any work
+    limits: LimitsConfig = field(default_factory=LimitsConfig)
     mismatch: MismatchConfig = setting(
         MismatchConfig(), "the deployed plant's distribution (`conf/mismatch/`; default: the "
         "nominal plant): each episode runs on its own plant drawn with its initial condition "
@@ -114,6 +117,8 @@ class EvaluationCommandConfig:
     compile: bool = setting(False, COMPILE_HELP)
 
     def check(self, p: str = "") -> None:
+        if not isinstance(self.policy, str) or not self.policy.strip():
+            _fail("policy", self.policy, "a policy file, e.g. policy=results/policy.pt")
         check_fields(self, "")
         _int_range("workers", self.workers, 0, 1024)
         _int_range("block_envs", self.block_envs, 1, 2**24)

@@ -104,6 +104,11 @@ def render() -> str:
              "groups, each option setting only what it changes (see each file). Invalid values",
              "and unknown keys (with or without Hydra's `+`, the nearest valid key suggested)",
              "stop every entry point at start-up with the key, the value and what is allowed.",
+             "Every run's cost (episodes, env-steps) is computed from its config before any work",
+             "and a run above `limits.max_episodes` or `limits.max_env_steps` is refused with the",
+             "keys and the figure (`cascade_rl/config/limits.py`), as is a certificate statement",
+             "float64 cannot hold (a per-look error below 1e-15); raise a limit on purpose, e.g.",
+             "`limits.max_episodes=1e9`.",
              ""]
     for name, settings in composed.items():
         lines += [f"## `{name}` (`python -m cascade_rl.{name}`, `conf/{name}.yaml`)", "",

@@ -28,6 +28,7 @@ from cascade_rl.config import (
     TransferConfig,
 )
 from cascade_rl.config.checks import ConfigError, check_list, fail
+from cascade_rl.config.limits import check_cost
 from cascade_rl.plants import BUILTIN, CascadePlant, EnvConfig, get_plant
 
 __all__ = ["to_settings", "register_configs", "plant_of", "gain_grid", "typed_node", "compose",
@@ -214,12 +215,20 @@ def to_settings(cfg: DictConfig, schema: type):
         value = getattr(obj, f.name)
         if is_dataclass(value) and f.name != "inner_loop":
             value.check(f.name)
+    anchor = getattr(getattr(obj, "curriculum", None), "anchor", None)
+    if anchor is not None and len(anchor) != plant.physics.outer_dim:  # before the env is built
+        fail("curriculum.anchor", list(anchor), f"{plant.physics.outer_dim} finite numbers "
+                                                f"(the outer state of {plant.name}) or null")
     actor = getattr(obj, "actor", None)
     if actor is not None:
         plant.policy_bounds(obj.env, actor.output_bound, actor.output_low,
                             plant_bound=actor.plant_bound)
     obj.check()
     _check_mismatch(plant, obj)
+    if getattr(obj, "limits", None) is not None:  # what the run will cost (config/limits.py)
+        from cascade_rl.evaluation.certification import certification_cost
+
+        check_cost(obj, None if hasattr(obj, "algo") else certification_cost)
     return obj
 
 

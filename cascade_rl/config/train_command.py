@@ -17,6 +17,7 @@ from cascade_rl.config.common import (
     check_device,
 )
 from cascade_rl.config.constraint import NO_NOISE_CERTIFICATE, ConstraintConfig, SafetyConfig
+from cascade_rl.config.limits import LimitsConfig
 from cascade_rl.config.mismatch import MismatchConfig
 from cascade_rl.config.training import (
     AlgoConfig,
@@ -64,6 +65,8 @@ class TrainConfig:
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     inner_loop: Any = None
     grid: Any = None
+    #: what one run may cost (episodes, env-steps), checked before any work
+    limits: LimitsConfig = field(default_factory=LimitsConfig)
     domain_randomisation: MismatchConfig = setting(
         MismatchConfig(), "domain randomisation: the reduced model's parameters drawn per "
         "episode at reset from this distribution (the language of `mismatch=`, "
