@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from policy_helpers import SMALL, SMALL_TRAIN, save_test_policy
 
@@ -118,11 +118,14 @@ targets = st.one_of(st.floats(0, 1, exclude_min=True, exclude_max=True),
                     st.sampled_from([5e-324, 1e-300, 1e-12, 1e-3, 0.5, 0.9999999999999999]))
 
 
-@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow],
+          derandomize=True)  # the same examples on every run: CI repeats itself
 @given(level=levels, target=targets, region=st.sampled_from(["joint", "per_pair"]),
        design=st.sampled_from(["fixed", "adaptive"]), rounds=st.integers(1, 100),
        first=st.integers(1, 10**7), share=st.floats(0, 1, exclude_min=True),
        pairs=st.integers(1, 400), n=st.integers(1, 10**6))
+@example(level=1e-16, target=5e-324, region="per_pair", design="adaptive", rounds=1, first=1,
+         share=1.0, pairs=8, n=1)  # once an OverflowError (an int episode count no float holds)
 def test_every_allowed_statement_is_refused_or_planned_and_summarised(
         level, target, region, design, rounds, first, share, pairs, n):
     conf = ConfidenceConfig(level=level, target_failure=target, region=region, design=design,

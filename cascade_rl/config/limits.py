@@ -169,7 +169,8 @@ def run_cost(settings, exact=None) -> dict:
         last = err * (conf.final_share if conf.rounds > 1 else 1.0)
         n_last = zero_failure_episodes(last, conf.target_failure)
         n_last = max(n_last, float(min(conf.first_round, n_last)))
-        episodes += m * math.ceil(n_last) if math.isfinite(n_last) else math.inf
+        # in floats: ceil of a float near 1e308 times the pairs is an int no float holds
+        episodes += m * float(math.ceil(n_last)) if math.isfinite(n_last) else math.inf
         what += (f" + up to {n_last:.3g} adaptive episodes per pair (its last look) x {m} "
                  "pairs")
         keys = ("confidence.target_failure, confidence.level, confidence.region, "
