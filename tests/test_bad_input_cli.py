@@ -320,7 +320,7 @@ CASES = {
     "train_hidden": (["cascade_rl.train", "actor.hidden=[100000,100000]",
                       "hydra.run.dir={out}"], ["actor.hidden=[100000, 100000]", "GiB"]),
     "train_envs": (["cascade_rl.train", "env.num_envs=1000000", "env.max_steps=100000",
-                    "hydra.run.dir={out}"], ["env.num_envs=1000000", "GiB"]),
+                    "hydra.run.dir={out}"], ["limits.max_episodes", "env.num_envs", "4e+08 episodes"]),
     "transfer": (["cascade_rl.transfer", "policy=/no/such/policy.pt", "inner_loop.omega_n=-1",
                   "hydra.run.dir={out}"], ["inner_loop.omega_n=-1"]),
     "transfer_missing_policy": (["cascade_rl.transfer", "policy=/no/such/policy.pt",

@@ -62,7 +62,8 @@ def test_the_report_of_a_seed_multirun_judges_every_seed(multirun, tmp_path):
         assert r["pairs_failing_outside"] + r["pairs_failing_inside"] == r["pairs_failing"]
         assert r["task_done"] is False  # an untrained policy ends far from the goal
         assert r["certificate"] == {"region": "joint", "level": 0.95, "target_failure": 0.01,
-                                    "pairs": 4}  # the sweep config's statement: joint
+                                    "pairs": 4, "mismatch": "mismatch=none: the nominal plant "
+                                    "(no mismatch)"}  # the sweep config's statement: joint
     assert doc["rows"][0]["grid"] != doc["rows"][1]["grid"]  # two seeds, two policies
     d = [r["D"] for r in doc["rows"]]
     assert doc["stats"]["D"]["mean"] == pytest.approx(sum(d) / 2)
@@ -103,7 +104,7 @@ def test_a_seed_without_a_result_is_listed_missing(multirun, tmp_path):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("args, needles", [
-    (["--n", "0"], ["--n=0", ">= 1"]),
+    (["--n", "0"], ["--n=0", "[1, 1000000]"]),
     (["--sweep", "env=motor_cart"], ["env.plant='motor_cart'", "'quadrotor'"]),
     (["--sweep", "grid.omega_n=[0]"], ["grid.omega_n"]),
     (["--logger", "wandb"], ["--logger=wandb", "allowed: none"]),
