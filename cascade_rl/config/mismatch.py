@@ -1,4 +1,4 @@
-"""The schema of a declared model mismatch (``mismatch=``, ``domain_randomisation``; issue 27).
+"""The schema of a declared model mismatch (``mismatch=``, ``domain_randomisation``).
 
 A :class:`MismatchConfig` describes the *distribution* of the plant the policy runs on, as
 opposed to the nominal model its controller is designed from (``docs/mismatch.md``). Every

@@ -3,7 +3,7 @@ reduced-model figures and the gain grid's (failing and certified pairs, the pape
 transfer target, the rank correlation of failure with tracking error), and the judgement kept
 in the job dir (``judgement.json``) while its key is unchanged.
 
-The computation lives here; the report only reads, validates and draws (issue 26).
+The computation lives here; the report only reads, validates and draws.
 """
 
 from __future__ import annotations

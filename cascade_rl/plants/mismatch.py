@@ -1,4 +1,4 @@
-"""Who draws the deployed plant: a declared mismatch distribution, drawn per episode (issue 27).
+"""Who draws the deployed plant: a declared mismatch distribution, drawn per episode.
 
 :func:`resolve_mismatch` turns a :class:`~cascade_rl.config.mismatch.MismatchConfig` into a
 :class:`MismatchDistribution` for one plant: every range absolute (a relative half-width ``r``
@@ -301,19 +301,25 @@ def _take(value, index):
     return value
 
 
-def take_deployment(deployment, index: torch.Tensor):
-    """The plants ``index`` of a drawn ``deployment`` (every tensor with a leading episode
-    dimension indexed on it; scalars kept): a block's rows of a round's draw."""
+def _map_deployment(deployment, fn):
+    """``deployment`` with ``fn`` applied to each of its values (the params' fields, lag, delay,
+    noise); ``None`` stays ``None``."""
     if deployment is None:
         return None
     params = deployment.params
     if params is not None:
-        params = dataclasses.replace(params, **{f.name: _take(getattr(params, f.name), index)
+        params = dataclasses.replace(params, **{f.name: fn(getattr(params, f.name))
                                                 for f in fields(params)})
     return dataclasses.replace(
-        deployment, params=params, actuator_lag=_take(deployment.actuator_lag, index),
-        measurement_delay=_take(deployment.measurement_delay, index),
-        measurement_noise=_take(deployment.measurement_noise, index))
+        deployment, params=params, actuator_lag=fn(deployment.actuator_lag),
+        measurement_delay=fn(deployment.measurement_delay),
+        measurement_noise=fn(deployment.measurement_noise))
+
+
+def take_deployment(deployment, index: torch.Tensor):
+    """The plants ``index`` of a drawn ``deployment`` (every tensor with a leading episode
+    dimension indexed on it; scalars kept): a block's rows of a round's draw."""
+    return _map_deployment(deployment, lambda v: _take(v, index))
 
 
 def _expand(value, g: int):
@@ -325,16 +331,7 @@ def _expand(value, g: int):
 def expand_deployment(deployment, g: int):
     """A drawn ``deployment`` of ``N`` episodes (leading dimension ``[N]``) for a ``[g, N]``
     batch: every pair runs episode ``j`` on plant ``j`` (scalars kept)."""
-    if deployment is None:
-        return None
-    params = deployment.params
-    if params is not None:
-        params = dataclasses.replace(params, **{f.name: _expand(getattr(params, f.name), g)
-                                                for f in fields(params)})
-    return dataclasses.replace(
-        deployment, params=params, actuator_lag=_expand(deployment.actuator_lag, g),
-        measurement_delay=_expand(deployment.measurement_delay, g),
-        measurement_noise=_expand(deployment.measurement_noise, g))
+    return _map_deployment(deployment, lambda v: _expand(v, g))
 
 
 def mismatch_bound_reason(dist: MismatchDistribution) -> str:
