@@ -85,3 +85,13 @@ def test_decision_thresholds_match_the_bisected_bounds():
         assert ((lo > target) == (k >= k_ref)).all(), (n, k_ref)
     torch.testing.assert_close(binomial_cdf_all(40, 0.2),
                                binomial_cdf(torch.arange(41), 40, 0.2))
+
+
+def test_bounds_at_a_huge_n_sum_only_the_counted_terms():
+    # P(Bin(n, p) <= k) sums the terms i <= min(k, n): at n = 1e9 with 3 failures that is four
+    # terms (the whole pmf would be 8 GB); Poisson(1)'s cdf at 3 is 8/3 e^-1 (to lgamma's
+    # rounding at 1e9)
+    assert abs(float(binomial_cdf(3, 10**9, 1e-9)) - 8 / 3 * math.exp(-1)) < 1e-6
+    u = float(clopper_pearson_upper(0, 10**8, 0.95))
+    assert abs(u - (1 - 0.05 ** 1e-8)) < 1e-15
+    assert float(clopper_pearson_lower(2, 10**8, 0.95)) > 0

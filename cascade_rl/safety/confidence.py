@@ -27,7 +27,9 @@ def binomial_cdf(k: torch.Tensor, n: torch.Tensor, p: torch.Tensor) -> torch.Ten
     """
     k, n, p = (torch.as_tensor(x, dtype=torch.float64) for x in (k, n, p))
     k, n, p = torch.broadcast_tensors(k, n, p)
-    i_max = int(n.max().item()) if n.numel() else 0
+    # only the terms i <= min(k, n) count: the sum runs to the largest of them, not to n (a
+    # bound at n = 77 000 with a few failures sums a few terms, not 77 000)
+    i_max = max(0, int(torch.minimum(k, n).max().item())) if n.numel() else 0
     i = torch.arange(i_max + 1, dtype=torch.float64).reshape(*([1] * k.ndim), -1)
     kk, nn, pp = k[..., None], n[..., None], p[..., None]
     logc = torch.lgamma(nn + 1) - torch.lgamma(i + 1) - torch.lgamma(nn - i + 1)
