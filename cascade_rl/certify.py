@@ -28,7 +28,8 @@ from cascade_rl.tracking import finish, log_metrics, make_logger
 
 def _certify(settings: CertifyConfig, run_dir: Path) -> None:
     with cli.error_boundary():
-        policy = load_eval_policy(settings.policy, settings.device, env=settings.env)
+        policy = load_eval_policy(settings.policy, settings.device, env=settings.env,
+                                  tanh=settings.tanh)
         jobs.preflight(settings, run_dir)
     doc = jobs.certify(settings, run_dir, policy)
     logger = make_logger(settings.logger, run_dir, "certify",

@@ -209,7 +209,8 @@ def plot_ladder(doc: dict, path: str | Path) -> Path:
 
 def _ladder(settings: LadderConfig, run_dir: Path) -> None:
     with cli.error_boundary():
-        policy = load_eval_policy(settings.policy, settings.device, env=settings.env)
+        policy = load_eval_policy(settings.policy, settings.device, env=settings.env,
+                                  tanh=settings.tanh)
     command = "python -m cascade_rl.ladder " + " ".join(
         a for a in sys.argv[1:] if not a.startswith(("hydra.", "++hydra.")))
     run(settings, run_dir, policy, command=command.strip())

@@ -113,7 +113,7 @@ def _main_job(args, results: Path, train_cfg, sweep_cfg, trainer, mismatch_cfg=N
     atomic_write(results / "policy.pt", lambda f: f.write(policy_bytes))
     t_train = time.perf_counter() - t0
 
-    policy = load_eval_policy(results / "policy.pt", sweep_cfg.device)
+    policy = load_eval_policy(results / "policy.pt", sweep_cfg.device, tanh=sweep_cfg.tanh)
     doc = sweep_cmd.run(sweep_cfg, results, policy, echo_region=False)
     report = build_report(results / sweep_cfg.output, results, echo=False)
     mismatched = None

@@ -38,7 +38,8 @@ from cascade_rl.reporting.report import build_report
 
 def _sweep(settings: SweepConfig, run_dir: Path) -> None:
     with cli.error_boundary():
-        policy = load_eval_policy(settings.policy, settings.device, env=settings.env)
+        policy = load_eval_policy(settings.policy, settings.device, env=settings.env,
+                                  tanh=settings.tanh)
         jobs.preflight(settings, run_dir)
     run(settings, run_dir, policy)
 

@@ -27,7 +27,8 @@ from cascade_rl.tracking import finish, log_metrics, log_summary, make_logger
 
 def _transfer(settings: TransferConfig, run_dir: Path) -> None:
     with cli.error_boundary():
-        policy = load_eval_policy(settings.policy, settings.device, env=settings.env)
+        policy = load_eval_policy(settings.policy, settings.device, env=settings.env,
+                                  tanh=settings.tanh)
     plant = get_plant(settings.env.plant)
     note = cost_margin_note(settings.env, plant.labels.cost_text, "transfer")
     if note:

@@ -29,7 +29,6 @@ from cascade_rl.evaluation.certification import (
     make_plan,
 )
 from cascade_rl.evaluation.rollout import (
-    deterministic_action,
     episode_figures,
     evaluation_initial_states,
     failed_episodes,
@@ -38,6 +37,7 @@ from cascade_rl.evaluation.rollout import (
 from cascade_rl.evaluation.shards import merge_sweeps
 from cascade_rl.plants import get_plant
 from cascade_rl.plants.quadrotor import QuadrotorEnvConfig, QuadrotorInnerLoopConfig
+from cascade_rl.policy.deterministic import deterministic_action
 from cascade_rl.policy.file import load_eval_policy
 from cascade_rl.sweep import run_from_config as sweep_main
 
@@ -77,10 +77,12 @@ def _same(a: dict, b: dict) -> None:
     assert strip(a) == strip(b)
 
 
-def test_the_loaded_policy_stays_on_the_fast_path(policy_file):
+@pytest.mark.parametrize("tanh", ["torch", "sigmoid"])
+def test_the_loaded_policy_stays_on_the_fast_path(policy_file, tanh):
     """``load_eval_policy`` switches the log-prob off; the rollouts still run the policy on
-    tensors (its module is never called), with the module's actions bit for bit."""
-    policy = load_eval_policy(policy_file)
+    tensors (its module is never called), with the module's actions bit for bit (under
+    either tanh kernel)."""
+    policy = load_eval_policy(policy_file, tanh=tanh)
     assert deterministic_action(policy) is not None
     calls = []
     policy.register_forward_pre_hook(lambda *a: calls.append(1))

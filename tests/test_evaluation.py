@@ -218,7 +218,7 @@ def test_rollout_policy_on_tensors_equals_the_module(name):
     tensors: the same records as the module path (an opaque wrapper), bit for bit."""
     from tensordict.nn import TensorDictSequential
 
-    from cascade_rl.evaluation.rollout import _deterministic_action
+    from cascade_rl.policy.deterministic import deterministic_action as _deterministic_action
 
     plant = get_plant(name)
     torch.manual_seed(1)

@@ -188,7 +188,9 @@ def test_sweep_cli_writes_documented_schema(tmp_path, policy, capsys):
     joint = 1.0 - 0.05 / 4  # the default region: jointly over the 4 pairs (Bonferroni)
     assert (s["region"], s["correction"], s["design"]) == ("joint", "Bonferroni", "fixed")
     assert s["pair_confidence_level"] == pytest.approx(joint) and s["family_size"] == 4
-    lib = evaluate_gain_grid(policy, gains(WN, ZETA), evaluation_initial_states(16), env=ENV,
+    assert s["tanh"] == "sigmoid"  # the CLI's default kernel: the library call runs it too
+    lib = evaluate_gain_grid(load_eval_policy(path, tanh="sigmoid"), gains(WN, ZETA),
+                             evaluation_initial_states(16), env=ENV,
                              inner_loop=QuadrotorInnerLoopConfig(), certify_confidence=joint)
     for row, ref in zip(doc["grid"], lib):
         _same(row, {k: ref[k] for k in GRID_KEYS})

@@ -115,6 +115,11 @@ class EvaluationCommandConfig:
                            "round (`certificate_state.json`; a changed plan is refused)")
     shard: ShardConfig = field(default_factory=ShardConfig)
     compile: bool = setting(False, COMPILE_HELP)
+    tanh: str = setting("sigmoid", "the policy's hidden tanh in the rollouts: `sigmoid` "
+                        "(2 sigmoid(2x) - 1 folded into the weights, ~1.5x faster on an AVX2 "
+                        "CPU, actions within 1e-5 of `torch`'s) or `torch` (torch.tanh, the "
+                        "module's values bit for bit); docs/performance.md",
+                        choices=("sigmoid", "torch"))
 
     def check(self, p: str = "") -> None:
         if not isinstance(self.policy, str) or not self.policy.strip():

@@ -107,6 +107,7 @@ def _evaluate(cfg, policy, gains: dict[str, list[float]],
         settings.update(certificate_settings(conf, max(num_pairs, 1)))
         settings["mismatch"] = mismatch.as_dict()
         settings["workers"] = pool.workers
+        settings["tanh"] = getattr(policy, "tanh", "torch")  # the kernel the rollouts ran
         if cfg.shard.count > 1:
             settings["shard"] = {"index": cfg.shard.index, "count": cfg.shard.count,
                                  "pairs": list(mine)}
@@ -122,7 +123,7 @@ def plan_key(cfg, gains: dict[str, list[float]]) -> dict:
     """What a certification's finished rounds depend on, and a resume must match: the
     statement (target, level, region), the plan (design, rounds, sizes, error spending), the
     grid, the seed, the policy file's SHA-256, the plant's env and inner-loop configs (its
-    own gains aside: the grid's are used), the compiled step and the shard."""
+    own gains aside: the grid's are used), the compiled step, the tanh kernel and the shard."""
     from dataclasses import asdict
 
     conf = cfg.confidence
@@ -137,8 +138,8 @@ def plan_key(cfg, gains: dict[str, list[float]]) -> dict:
             "policy": _policy_sha256(cfg.policy),
             "env": asdict(cfg.env),
             "inner_loop": {k: v for k, v in asdict(cfg.inner_loop).items() if k not in names},
-            "compile": bool(cfg.compile), "shard": [cfg.shard.index, cfg.shard.count],
-            "mismatch": asdict(cfg.mismatch)}
+            "compile": bool(cfg.compile), "tanh": cfg.tanh,
+            "shard": [cfg.shard.index, cfg.shard.count], "mismatch": asdict(cfg.mismatch)}
 
 
 def _policy_sha256(path) -> str:

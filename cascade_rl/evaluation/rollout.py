@@ -18,11 +18,10 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from cascade_rl.envs.base import OUTER_STATE
 from cascade_rl.envs.step import TensorStep, tensor_step
 from cascade_rl.plants import CascadePlant
-from cascade_rl.policy.file import DeterministicPolicy
-from cascade_rl.policy.network import TensorActor, actor_parts
+from cascade_rl.policy.deterministic import deterministic_action
 
 __all__ = ["evaluation_initial_states", "rollout_records", "failed_episodes",
-           "deterministic_action", "episode_figures", "is_trained"]
+           "episode_figures", "is_trained"]
 
 
 def evaluation_initial_states(plant: CascadePlant, n: int = 100, seed: int = 2024) -> torch.Tensor:
@@ -121,7 +120,8 @@ def failed_episodes(env: EnvBase, policy, initial_states: torch.Tensor, *,
     input and nothing else — no per-step record, one running cost sum.
 
     The same episodes as :func:`rollout_records` (the env's :class:`~cascade_rl.envs.TensorStep`,
-    the policy's deterministic action on tensors, :func:`deterministic_action`) and the same
+    the policy's deterministic action on tensors,
+    :func:`~cascade_rl.policy.deterministic.deterministic_action`) and the same
     flags as ``episode_figures(rollout_records(...))["failed"]`` bit for bit in eager mode (the
     cost is an indicator, so the running sum is exact). The finite checks are deferred as in
     :func:`rollout_records`: a non-finite step reruns the rollout checked and raises its
@@ -190,82 +190,6 @@ def _record(record: dict, shape, t: int, values) -> None:
         record[k][t].copy_(v)
 
 
-def deterministic_action(policy):
-    """``obs -> action`` of a :func:`~cascade_rl.policy.network.make_actor` policy (or a policy
-    file's :class:`~cascade_rl.policy.file.DeterministicPolicy` of one, or one loaded by
-    :func:`~cascade_rl.policy.file.load_eval_policy` without its log-prob) under
-    ``ExplorationType.DETERMINISTIC`` on tensors — its network, then its distribution's
-    deterministic sample, the value the module writes to ``"action"`` bit for bit, without the
-    TensorDict plumbing and the log-prob it also computes — or ``None`` for another policy
-    (which then runs as a module: :func:`rollout_records` falls back to it, while
-    :func:`failed_episodes` refuses it)."""
-    if isinstance(policy, DeterministicPolicy):  # a policy file's module: the actor it wraps
-        policy = policy.actor
-    if actor_parts(policy) is None:
-        return None
-    actor = TensorActor(policy)
-    net = actor.net
-    lean = _lean_network(net)
-    if lean is None:
-        return lambda obs: actor(obs)[2].deterministic_sample
-    state = {}
-
-    def act(obs: torch.Tensor) -> torch.Tensor:
-        if "dist" not in state:  # the distribution (its box) once, from the module's own call
-            state["dist"] = actor(obs)[2]
-        return state["dist"]._squash(lean(obs))
-
-    return act
-
-
-def _lean_network(net):
-    """``obs -> loc`` of a :func:`~cascade_rl.policy.network.make_actor` network
-    (``Sequential(ObservationScaler, MLP of Linear/Tanh, GaussianHead)``) with the hidden
-    activations in place and without the head's scale (a deterministic action does not read
-    it): the module's values bit for bit (the same kernels on the same inputs), or ``None``
-    for another layout."""
-    from torch import nn
-
-    from cascade_rl.policy.network import GaussianHead, ObservationScaler
-
-    if not isinstance(net, nn.Sequential) or len(net) != 3:
-        return None
-    scaler, mlp, head = net
-    if not isinstance(scaler, ObservationScaler) or not isinstance(head, GaussianHead):
-        return None
-    layers = list(mlp)
-    if not layers or any(not isinstance(m, nn.Linear) for m in layers[0::2]) or \
-            any(not isinstance(m, nn.Tanh) for m in layers[1::2]) or len(layers) % 2 != 1:
-        return None
-    weights = [(m.weight, m.bias) for m in layers[0::2]]
-    if any(b is None for _, b in weights) or torch.is_grad_enabled() and \
-            any(w.requires_grad for w, _ in weights):
-        return None  # (make_actor's layers have biases; under autograd: the module)
-    loc, scale = scaler.loc, scaler.scale
-    buffers: dict = {}
-
-    def forward(obs: torch.Tensor) -> torch.Tensor:
-        # ``addmm`` into buffers kept per batch shape: ``F.linear``'s kernel and values
-        # without a fresh activation buffer per layer and step (the first touch of fresh pages
-        # costs more than the layer on a VM); the output is read before the next call
-        key = (tuple(obs.shape), obs.dtype, obs.device)
-        if key not in buffers:
-            rows = obs.reshape(-1, obs.shape[-1]).shape[0]
-            buffers[key] = [torch.empty(rows, w.shape[0], dtype=obs.dtype, device=obs.device)
-                            for w, _ in weights]
-        x = ((obs - loc) / scale).reshape(-1, obs.shape[-1])
-        for (w, b), out in zip(weights[:-1], buffers[key]):
-            x = torch.addmm(b, x, w.t(), out=out).tanh_()
-        w, b = weights[-1]
-        y = torch.addmm(b, x, w.t(), out=buffers[key][-1])
-        return y.reshape(*obs.shape[:-1], w.shape[0])
-
-    return forward
-
-
-_deterministic_action = deterministic_action
-
-
 def _fast_records(stepper: TensorStep, env: EnvBase, policy, td, steps: int,
                   plant: CascadePlant, gains, keys: list[str]):
     """:func:`rollout_records`' loop on the env's :class:`TensorStep`: no TensorDict per step
@@ -278,7 +202,7 @@ def _fast_records(stepper: TensorStep, env: EnvBase, policy, td, steps: int,
     only_obs = in_keys == ["observation"]
     rng = stepper.base.rng.get_state()
     carry0, obs0 = stepper.carry(td), td.get("observation")
-    act = _deterministic_action(policy) if only_obs else None
+    act = deterministic_action(policy) if only_obs else None
 
     def run(checked: bool):
         record = {k: None for k in ["reference", *keys]}

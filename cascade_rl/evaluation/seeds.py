@@ -66,7 +66,7 @@ def judge(policy_path: str | Path, sweep, *, n: int, eval_seed: int, goal_radius
 
     env = sweep.env
     plant = get_plant(env.plant)
-    policy = load_eval_policy(policy_path, env=env)
+    policy = load_eval_policy(policy_path, env=env, tanh=sweep.tanh)
     ics = evaluation_initial_states(plant, n, eval_seed)
     red = plant.make_reduced_env(env, n, cost_margin=0.0, seed=eval_seed)
     fig = episode_figures(rollout_records(red, policy, ics, plant=plant), plant)

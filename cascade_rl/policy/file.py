@@ -17,6 +17,7 @@ import torch
 from tensordict.nn import TensorDictModule
 
 from cascade_rl.io import atomic_save
+from cascade_rl.policy.deterministic import TANH_KERNELS, deterministic_action
 from cascade_rl.policy.network import make_actor
 from cascade_rl.validation import check_policy_tensors
 
@@ -135,9 +136,12 @@ def check_policy_fits(policy, path, env) -> None:
                          f"action entries; {plant.name} needs {want_obs} -> {want_action}")
 
 
-def load_eval_policy(path: str | Path, device: str | torch.device = "cpu", env=None):
+def load_eval_policy(path: str | Path, device: str | torch.device = "cpu", env=None,
+                     tanh: str = "torch"):
     """:func:`load_policy`, with every failure naming the file; with ``env`` (the plant's env
-    config) also :func:`check_policy_fits`.
+    config) also :func:`check_policy_fits`; ``tanh`` is the hidden layers' kernel of its
+    deterministic action (:data:`~cascade_rl.policy.deterministic.TANH_KERNELS`; the evaluation
+    commands' ``tanh`` setting).
 
     The returned policy writes only the deterministic ``"action"``, so the actor's log-prob
     (``return_log_prob``), which it would compute and drop at every step, is switched off: the
@@ -145,8 +149,10 @@ def load_eval_policy(path: str | Path, device: str | torch.device = "cpu", env=N
 
     Raises:
         FileNotFoundError: no such file.
-        ValueError: the file is not a readable cascade_rl policy.
+        ValueError: the file is not a readable cascade_rl policy, or an unknown ``tanh``.
     """
+    if tanh not in TANH_KERNELS:
+        raise ValueError(f"tanh must be one of {list(TANH_KERNELS)}, got {tanh!r}")
     try:
         policy = load_policy(path, device)
     except (FileNotFoundError, ValueError):
@@ -158,30 +164,60 @@ def load_eval_policy(path: str | Path, device: str | torch.device = "cpu", env=N
     for module in policy.modules():
         if hasattr(module, "return_log_prob"):
             module.return_log_prob = False
+    policy.tanh = tanh
     return policy
 
 
 class DeterministicPolicy(TensorDictModule):
-    """Wraps a probabilistic actor: writes its deterministic action and nothing else."""
+    """Wraps a probabilistic actor: writes its deterministic action and nothing else.
 
-    def __init__(self, actor):
+    ``tanh`` (attribute, default ``"torch"``): the hidden layers' kernel
+    (:mod:`cascade_rl.policy.deterministic`); with ``"sigmoid"`` the module computes, outside
+    autograd, the very action :func:`~cascade_rl.policy.deterministic.deterministic_action` does
+    on tensors, so the TensorDict path and the tensor path agree bit for bit either way."""
+
+    def __init__(self, actor, tanh: str = "torch"):
         super().__init__(_ActorMean(actor), in_keys=["observation"], out_keys=["action"])
+        self.tanh = tanh
 
     @property
     def actor(self):
         """The probabilistic actor it wraps."""
         return self.module.actor
 
+    @property
+    def tanh(self) -> str:
+        return self.module.tanh
+
+    @tanh.setter
+    def tanh(self, kernel: str) -> None:
+        if kernel not in TANH_KERNELS:
+            raise ValueError(f"tanh must be one of {list(TANH_KERNELS)}, got {kernel!r}")
+        self.module.tanh = kernel
+
 
 class _ActorMean(torch.nn.Module):
     def __init__(self, actor):
         super().__init__()
         self.actor = actor
+        self.tanh = "torch"
+        self._folded = (None, None)  # (key, act): the folded action of these weights
+
+    def __getstate__(self) -> dict:  # pickled to a worker: without the cached closure
+        return {**self.__dict__, "_folded": (None, None)}
 
     def forward(self, observation: torch.Tensor) -> torch.Tensor:
         from tensordict import TensorDict
         from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+        if self.tanh != "torch" and not torch.is_grad_enabled():
+            # the weights' storage and version: a load_state_dict or a move folds again
+            key = (self.tanh, tuple((p.data_ptr(), p._version, p.device)
+                                    for p in self.actor.parameters()))
+            if self._folded[0] != key:
+                self._folded = (key, deterministic_action(self.actor, self.tanh))
+            if self._folded[1] is not None:
+                return self._folded[1](observation)
         td = TensorDict({"observation": observation}, batch_size=observation.shape[:-1])
         with set_exploration_type(ExplorationType.DETERMINISTIC):
             return self.actor(td).get("action")
