@@ -47,9 +47,10 @@ from cascade_rl.policy.file import load_eval_policy
 F = torch.nn.functional
 
 
-def plain_weights(policy) -> dict:
+def plain_weights(policy, tanh: str = "torch") -> dict:
     """The MLP's tensors from the policy's state dict and its action box (data, not code):
-    the observation scaling, the linear layers in order."""
+    the observation scaling, the linear layers in order; with ``tanh="sigmoid"`` the layers
+    rewritten for ``tanh z = 2 sigmoid(2z) - 1`` (a hidden unit is then ``sigmoid``)."""
     sd = {k: v.detach().clone() for k, v in policy.state_dict().items()}
     loc = next(v for k, v in sd.items() if k.endswith("loc") and v.ndim == 1 and v.numel() == 4)
     scale = next(v for k, v in sd.items() if k.endswith("scale") and v.ndim == 1
@@ -57,9 +58,19 @@ def plain_weights(policy) -> dict:
     ws = sorted((k for k in sd if k.endswith(".weight") and sd[k].ndim == 2),
                 key=lambda k: [int(p) if p.isdigit() else p for p in k.split(".")])
     layers = [(sd[k], sd[k[: -len("weight")] + "bias"]) for k in ws]
+    if tanh == "sigmoid":  # s = sigmoid(2z) feeds the next layer as 2 s - 1
+        folded = []
+        for i, (wt, b) in enumerate(layers):
+            wt, b = wt.double(), b.double()
+            if i > 0:
+                wt, b = 2 * wt, b - wt.sum(1)
+            if i < len(layers) - 1:
+                wt, b = 2 * wt, 2 * b
+            folded.append((wt.float(), b.float()))
+        layers = folded
     box = next(m.distribution_kwargs for m in policy.modules()
                if hasattr(m, "distribution_kwargs"))  # the action box the file declares
-    return {"loc": loc, "scale": scale, "layers": layers,
+    return {"loc": loc, "scale": scale, "layers": layers, "tanh": tanh,
             "low": torch.as_tensor(box["low"]).float(),
             "high": torch.as_tensor(box["high"]).float()}
 
@@ -90,7 +101,8 @@ def plain_failures(w: dict, c: dict, omega_n, zeta, outer, steps: int) -> torch.
     for t in range(steps):
         x = (outer - w["loc"]) / w["scale"]
         for wt, b in layers[:-1]:
-            x = F.linear(x, wt, b).tanh_()
+            x = F.linear(x, wt, b)
+            x = x.sigmoid_() if w["tanh"] == "sigmoid" else x.tanh_()
         a = mid + half * F.linear(x, *layers[-1]).tanh().clamp(-lim, lim)
         df = a[:, 0:1].clamp(-c["df_max"], c["df_max"])
         ref = a[:, 1:2].clamp(-c["theta_max"], c["theta_max"])
@@ -223,6 +235,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--steps", type=int, default=200)
     ap.add_argument("--workers", type=int, default=0, help="0: one per core")
     ap.add_argument("--no-wall", action="store_true", help="only the per-CPU-second table")
+    ap.add_argument("--tanh", choices=["sigmoid", "torch"], default="sigmoid",
+                    help="the hidden tanh kernel of both (the library's `tanh` setting)")
     ap.add_argument("--before", action="store_true",
                     help="also time the path this issue started from (per CPU-second)")
     args = ap.parse_args(argv)
@@ -230,12 +244,12 @@ def main(argv: list[str] | None = None) -> None:
         ap.error(f"--policy {args.policy}: no such file")
     torch.set_num_threads(1)
     cfg = compose_settings("sweep", [f"policy={args.policy}", f"env.max_steps={args.steps}"])
-    policy = load_eval_policy(args.policy, "cpu", env=cfg.env)
-    w, c = plain_weights(policy), plain_constants(cfg.env, cfg.inner_loop)
+    policy = load_eval_policy(args.policy, "cpu", env=cfg.env, tanh=args.tanh)
+    w, c = plain_weights(policy, args.tanh), plain_constants(cfg.env, cfg.inner_loop)
     workers = args.workers or default_workers()
     print(f"# {platform.processor() or platform.machine()}, torch {torch.__version__}, "
           f"{default_workers()} cores, one torch thread per process; {args.blocks} blocks "
-          f"x {args.steps} steps per size")
+          f"x {args.steps} steps per size; hidden tanh kernel {args.tanh}")
     print("\n| envs per block | library env-steps / CPU-s | plain env-steps / CPU-s | "
           "library / plain | flags agree |" + (" before env-steps / CPU-s | before / plain |"
                                                if args.before else ""))

@@ -243,9 +243,11 @@ def test_two_joblib_jobs_give_the_one_process_sweep(tmp_path, policy_file):
     _same(json.loads((root / "sweep.json").read_text()), one)
 
 
-def test_the_benchmarks_plain_rollout_is_the_certification_path(policy_file):
+@pytest.mark.parametrize("tanh", ["torch", "sigmoid"])
+def test_the_benchmarks_plain_rollout_is_the_certification_path(policy_file, tanh):
     """benchmarks/certification_throughput.py's plain closed loop and MLP fail the same
-    episodes as the library's block (so its ratio compares the same work)."""
+    episodes as the library's block (so its ratio compares the same work), under each tanh
+    kernel; the plain MLP gives the library's actions."""
     import importlib.util
 
     spec = importlib.util.spec_from_file_location(
@@ -254,8 +256,8 @@ def test_the_benchmarks_plain_rollout_is_the_certification_path(policy_file):
     spec.loader.exec_module(bench)
     cfg = to_settings(compose_eval("sweep", [f"policy={policy_file}", "env.max_steps=60"]),
                       SweepConfig)
-    policy = load_eval_policy(policy_file)
-    w, c = bench.plain_weights(policy), bench.plain_constants(cfg.env, cfg.inner_loop)
+    policy = load_eval_policy(policy_file, tanh=tanh)
+    w, c = bench.plain_weights(policy, tanh), bench.plain_constants(cfg.env, cfg.inner_loop)
     block = bench.make_blocks(256, 1)[0]
     lib = bench.run_block(bench.library_task(policy, cfg, block))
     plain = bench.plain_failures(w, c, *block[:3], 60)
