@@ -40,6 +40,18 @@ def test_two_iterations_finite_losses_and_checkpoint(tmp_path, capsys):
             assert math.isfinite(h[k])
 
 
+def test_two_identical_runs_write_the_same_policy_bytes(tmp_path):
+    """The policy file holds no wall-clock figure (the last evaluation's ``time/*`` are left
+    out), so a rerun of the same config and seed writes the same bytes: one policy_sha256."""
+    cfg = small_cfg(**{"eval.every": 1})
+    run(cfg, tmp_path / "a")
+    run(cfg, tmp_path / "b")
+    a, b = ((tmp_path / d / "policy.pt").read_bytes() for d in "ab")
+    meta = torch.load(tmp_path / "a" / "policy.pt", weights_only=True)["meta"]
+    assert meta["last_eval"] and not any(k.startswith("time/") for k in meta["last_eval"])
+    assert a == b
+
+
 def test_a_run_that_ends_trained_before_the_curriculum_releases_says_when(tmp_path):
     """A criterion any policy meets (failure <= 0.999, any final distance) with the curriculum
     still pulling at the end (60 iterations of decay, 2 run): the last evaluation says trained,

@@ -201,10 +201,16 @@ class PPOLagrangianTrainer(ReferenceConstraint):
                              "match") from err
 
     def save_policy(self, path: Path) -> None:
+        """The policy file, a function of the run's config and seed alone: the last
+        evaluation's metrics without its wall-clock ones (``time/*``), so two identical runs
+        write the same bytes (the same ``policy_sha256`` in every sweep of it)."""
+        last = next((h for h in reversed(self.history) if "eval/p_fail" in h), None)
+        if last is not None:
+            last = {k: v for k, v in last.items() if not k.startswith("time/")}
         save_policy(self.actor, path, spec=self.actor_spec, meta={
             "iteration": self.iteration, "frames": self.frames, "trained_at": self.trained_at,
             "lambda": self.multiplier.lambda_.tolist(), "config": asdict(self.cfg),
-            "last_eval": next((h for h in reversed(self.history) if "eval/p_fail" in h), None),
+            "last_eval": last,
         })
 
     # ------------------------------------------------------------------------- loop
