@@ -19,7 +19,7 @@ from cascade_rl.evaluation.grid_rows import DIVERGED_REASON, grid_keys, pair_key
 from cascade_rl.evaluation.rollout import evaluation_initial_states
 from cascade_rl.plants import get_plant
 from cascade_rl.plants.motor_cart import MotorCartEnvConfig, MotorCartInnerLoopConfig
-from cascade_rl.policy.file import DeterministicPolicy, load_policy, save_policy
+from cascade_rl.policy.file import DeterministicPolicy, load_eval_policy, load_policy, save_policy
 from cascade_rl.policy.network import make_actor
 from cascade_rl.reporting import report
 from cascade_rl.safety import lipschitz_tv
@@ -118,11 +118,13 @@ def test_sweep_and_report_with_the_cart_gain_names(tmp_path, policy_file, capsys
     ics = evaluation_initial_states(CART, 16)
     joint = 1.0 - 0.05 / 4  # the sweep's default region: jointly over its 4 pairs (Bonferroni)
     assert doc["settings"]["pair_confidence_level"] == pytest.approx(joint)
-    lib = evaluate_gain_grid(load_policy(policy_file), cart_gains([0.0, 2.0], [8.0, 1.0]), ics,
+    # the policy as the sweep ran it (its tanh kernel, settings.tanh: sigmoid by default)
+    policy = load_eval_policy(policy_file, tanh=doc["settings"]["tanh"])
+    lib = evaluate_gain_grid(policy, cart_gains([0.0, 2.0], [8.0, 1.0]), ics,
                              env=ENV, inner_loop=MotorCartInnerLoopConfig(),
                              certify_confidence=joint)
     for row, (kp, ki) in zip(lib, [(0.0, 8.0), (2.0, 1.0)]):
-        (single,) = evaluate_gain_grid(load_policy(policy_file), cart_gains([kp], [ki]), ics,
+        (single,) = evaluate_gain_grid(policy, cart_gains([kp], [ki]), ics,
                                        env=ENV, inner_loop=MotorCartInnerLoopConfig(),
                                        certify_confidence=joint)
         assert row == single

@@ -24,7 +24,7 @@ from policy_helpers import SMALL, SMALL_TRAIN
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPTS = ["cascade-train", "cascade-transfer", "cascade-sweep", "cascade-certify",
-           "cascade-report", "cascade-run", "cascade-config-reference"]
+           "cascade-ladder", "cascade-report", "cascade-run", "cascade-config-reference"]
 GRID = ["grid.omega_n=[2,6]", "grid.zeta=[0.5]"]
 pytestmark = pytest.mark.slow  # a wheel build, a venv and a subprocess per command
 
@@ -111,12 +111,16 @@ def test_an_installed_wheel_runs_every_command_from_an_empty_folder(wheel, tmp_p
                         "hydra.run.dir=certify"),
             pool.submit(script, "cascade-run", "--results", "results", *SMALL_TRAIN,
                         *(f"--sweep={o}" for o in [*SMALL, *GRID])),
+            pool.submit(script, "cascade-ladder", f"policy={policy}", *SMALL, *GRID,
+                        "levels=[{name:none},{name:lag,actuator_lag:0.04}]",
+                        "hydra.run.dir=ladder"),
             pool.submit(script, "cascade-config-reference"),
         ]
         reference = [j.result() for j in jobs][-1].stdout
     assert (work / "sweep" / "sweep.json").is_file()
     assert (work / "transfer" / "transfer.json").is_file()
     assert (work / "certify" / "certify.json").is_file()
+    assert (work / "ladder" / "ladder.json").is_file()
     assert (work / "results" / "table.json").is_file()
     assert "`train`" in reference and "quadrotor" in reference
     script("cascade-report", "sweep")
