@@ -255,7 +255,24 @@ def test_delay_and_noise_make_the_loop_read_the_measurement():
     cl = QUAD.closed_loop_env(ENV, LOOP, (4,), _gains(QUAD, (4,)), seed=2, deployment=dep)
     assert cl.inner_loop.inner_state_key == "measured_inner_state"
     check_env_specs(cl)
-    assert tensor_step(cl) is None  # measurement noise: env.step only
+    assert tensor_step(cl, compile=True) is None  # its generator cannot be traced
+    # the eager tensor step draws the same noise from the same generator: env.step bit for bit
+    # (two fresh envs: check_env_specs drew from cl's generator)
+    cl, twin = (QUAD.closed_loop_env(ENV, LOOP, (4,), _gains(QUAD, (4,)), seed=2,
+                                     deployment=dep) for _ in range(2))
+    stepper = tensor_step(twin)
+    assert stepper is not None
+    td, td_twin = cl.reset(), twin.reset()
+    carry = stepper.carry(td_twin)
+    assert torch.equal(carry["measured_inner_state"], td["measured_inner_state"])
+    for a in _actions(QUAD, ENV, (4,), 10):
+        td = cl.step(td.set("action", a))
+        carry, out, _ = stepper(carry, a)
+        for k in ("outer_state", "inner_state", "measured_inner_state", "measurement_buffer"):
+            assert torch.equal(carry[k], td["next", k]), k
+        assert torch.equal(out["reward"], td["next", "reward"])
+        td = td["next"]
+    assert not torch.equal(carry["measured_inner_state"], carry["inner_state"])
     assert set(dep.loop_changes()) == {"measurement_delay", "measurement_noise"}
     delayed = QUAD.closed_loop_env(ENV, LOOP, (4,), _gains(QUAD, (4,)), seed=2,
                                    deployment=Deployment(measurement_delay=1))

@@ -237,8 +237,10 @@ class TensorStep:
 
 def tensor_step(env: EnvBase, *, compile: bool = False) -> TensorStep | None:
     """A :class:`TensorStep` of ``env`` (cached on the env, one per ``compile`` value), or
-    ``None`` when the env has parts it does not support (then use ``env.step``)."""
-    if _parts(env) is None:
+    ``None`` when the env has parts it does not support, or with ``compile`` a part that
+    cannot be traced (measurement noise's generator): then use ``env.step``."""
+    found = _parts(env)
+    if found is None or compile and not all(p.traceable for p in found[1]):
         return None
     cache = env.__dict__.setdefault("_tensor_steps", {})
     if compile not in cache:

@@ -288,7 +288,7 @@ def _run(plant, policy, env, inner_loop, gains, pairs, ics, seed, device, compil
     cl = _env(plant, env, inner_loop, device, m, gains, deployment)
     cl.base_env.rng.manual_seed(int(seed))
     try:
-        if deployment is not None and tensor_step(cl) is None:  # measurement noise: env.step
+        if tensor_step(cl, compile=compile and not split) is None:  # compiled + noise: env.step
             records = rollout_records(cl, policy, ics.to(cl.device), plant=plant,
                                       steps=env.max_steps)
             return episode_figures(records, plant)["failed"].cpu()

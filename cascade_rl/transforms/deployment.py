@@ -258,8 +258,8 @@ class MeasurementNoise(_StateTransform):
     from the transform's own generator (``seed``), drawn for every env each time (so the draws of
     one env do not depend on which others are reset). With ``in_key = out_key`` (after a
     :class:`MeasurementDelay`) it adds to the delayed measurement in place; the physical state
-    is never touched. The tensor step does not serve it (its generator cannot be traced): a
-    closed loop with measurement noise runs through ``env.step``.
+    is never touched. The eager tensor step serves it (the same draws from the same generator,
+    bit for bit); the compiled one does not (a generator cannot be traced): ``env.step`` then.
 
     Args:
         std (float or Tensor): >= 0, in the inner state's units: a scalar or a tensor that
@@ -316,6 +316,15 @@ class MeasurementNoise(_StateTransform):
         if mask is not None and old is not None:
             measured = torch.where(expand_as_right(mask, measured), measured, old)
         return tensordict_reset.set(self.out_key, measured)
+
+    def _tensor_step(self, env) -> TensorPart | None:
+        def forward(carry, values, new):  # after a delay (in = out): the delayed measurement
+            x = new[self.out_key] if self.in_key == self.out_key else values[self.in_key]
+            new[self.out_key] = self._noisy(x)
+
+        reads = () if self.in_key == self.out_key else (self.in_key,)
+        return TensorPart(carry_keys=(self.out_key,), reads=reads, forward=forward,
+                          traceable=False)
 
     def __deepcopy__(self, memo):  # a torch.Generator does not deepcopy: copy its state
         cls = type(self)

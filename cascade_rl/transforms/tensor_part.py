@@ -45,6 +45,9 @@ class TensorPart:
         reads (tuple of str): the ``values`` entries its ``forward`` reads or rewrites.
         inverse (callable, optional): its inverse-path arithmetic (see :data:`Inverse`).
         forward (callable, optional): its forward-path arithmetic (see :data:`Forward`).
+        traceable (bool): whether ``torch.compile`` can trace it (``False`` for a part that
+            draws from a ``torch.Generator``: the compiled step then is not served and the
+            callers take ``env.step``). Defaults to ``True``.
     """
 
     carry_keys: tuple[str, ...] = ()
@@ -55,3 +58,4 @@ class TensorPart:
     reads: tuple[str, ...] = ()
     inverse: Inverse | None = None
     forward: Forward | None = None
+    traceable: bool = True
