@@ -125,11 +125,11 @@ def _fold_sigmoid(weights: list) -> list:
     ``A_L = 2 W_L, c_L = b_L - W_L 1`` (row sums in float64, one rounding)."""
     out = []
     last = len(weights) - 1
-    for i, (w, b) in enumerate(weights):
-        w64, b64 = w.detach().double(), b.detach().double()
+    for i, (w, b) in enumerate(weights):  # in float64 on the CPU (MPS has no float64)
+        w64, b64 = w.detach().cpu().double(), b.detach().cpu().double()
         if i > 0:  # the previous layer's 2 s - 1
-            w64, b64 = 2.0 * w64, b64 - w.detach().double().sum(1)
+            w64, b64 = 2.0 * w64, b64 - w64.sum(1)
         if i < last:  # this layer's sigmoid(2 z)
             w64, b64 = 2.0 * w64, 2.0 * b64
-        out.append((w64.to(w.dtype).contiguous(), b64.to(b.dtype).contiguous()))
+        out.append((w64.to(w.device, w.dtype).contiguous(), b64.to(b.device, b.dtype).contiguous()))
     return out
