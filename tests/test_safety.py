@@ -287,10 +287,10 @@ def test_fit_infeasible_and_edge_cases():
 
 
 def test_lipschitz_tv():
-    assert lipschitz_tv(0.0).item() == math.inf
-    val = lipschitz_tv(0.2)
+    assert lipschitz_tv(0.0, 14.81, 0.05, 1.0).item() == math.inf
+    val = lipschitz_tv(0.2, 14.81, 0.05, 1.0)
     assert val.item() == pytest.approx(14.81 * 0.05 / (0.2 * math.sqrt(2 * math.pi)))
-    v = lipschitz_tv(torch.tensor([0.0, 0.1, 0.2]), F_max=9.81 + 5.0, m=2.0)
+    v = lipschitz_tv(torch.tensor([0.0, 0.1, 0.2]), F_max=9.81 + 5.0, dt=0.05, m=2.0)
     assert torch.isinf(v[0]) and v[1].item() == pytest.approx(2 * v[2].item())
     assert v[1].item() == pytest.approx(14.81 * 0.05 / (2.0 * 0.1 * math.sqrt(2 * math.pi)))
 
@@ -388,7 +388,7 @@ def test_end_to_end_simulated_rollouts():
     terms = rollout_terms(xs[..., 0], refs)
     alpha, beta = fit_alpha_beta(terms.e, terms.d)
     assert _holds(terms.e, terms.d, alpha, beta)
-    L = lipschitz_tv(0.5)
+    L = lipschitz_tv(0.5, 9.81 + 5.0, 0.05, 1.0)
     emp = transfer_bound(0.01, L, alpha, beta, terms.e0, terms.D)
     assert emp.value.shape == ()
     # Analytic route in the P-norm.

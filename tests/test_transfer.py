@@ -58,7 +58,8 @@ def test_noise_std_makes_L_finite(tmp_path, policy_file):
     code, doc = _transfer(tmp_path, [f"policy={policy_file}", "env.noise_std=0.05"])
     assert code == 0
     result = doc["result"]
-    assert result["L"] == pytest.approx(float(lipschitz_tv(0.05, 9.81 + 5.0)), rel=1e-6)
+    assert result["L"] == pytest.approx(float(lipschitz_tv(0.05, 9.81 + 5.0, 0.05, 1.0)),
+                                        rel=1e-6)
     assert result["L_P"] == pytest.approx(result["L"] * result["c_e"])
     assert result["bound_reason"] != "no transition noise (L = inf)"
     assert doc["settings"]["noise_std"] == 0.05

@@ -92,9 +92,9 @@ class CertifiedDelta(NamedTuple):
 
 def lipschitz_tv(
     noise_std: Tensor | float,
-    F_max: Tensor | float = 14.81,
-    dt: Tensor | float = 0.05,
-    m: Tensor | float = 1.0,
+    F_max: Tensor | float,
+    dt: Tensor | float,
+    m: Tensor | float,
 ) -> Tensor:
     """Total-variation Lipschitz constant of the reduced-order kernel w.r.t. the inner state.
 
@@ -108,8 +108,8 @@ def lipschitz_tv(
 
     Args:
         noise_std: Velocity noise standard deviation ``sigma`` (per step).
-        F_max: Gain of the inner state in the velocity update; default the quadrotor's
-            maximal thrust ``9.81 + 5`` N.
+        F_max: Gain of the inner state in the velocity update (the quadrotor's maximal
+            thrust ``m g + dF_max``, N; a plant's ``safety.lipschitz`` passes its own).
         dt: Control period (s).
         m: Mass (kg).
 
@@ -117,9 +117,9 @@ def lipschitz_tv(
         ``L`` (per unit of inner state), broadcast shape, float64.
 
     Examples:
-        >>> round(float(lipschitz_tv(0.1)), 4)
+        >>> round(float(lipschitz_tv(0.1, 9.81 + 5.0, 0.05, 1.0)), 4)
         2.9542
-        >>> lipschitz_tv(torch.tensor([0.0, 1.0])).isinf().tolist()
+        >>> lipschitz_tv(torch.tensor([0.0, 1.0]), 14.81, 0.05, 1.0).isinf().tolist()
         [True, False]
     """
     s = _t(noise_std)

@@ -27,6 +27,7 @@ from torchrl.data import Bounded
 from cascade_rl.envs.physics import CascadePhysics
 from cascade_rl.envs.plant_env import FullEnv, ReducedEnv
 from cascade_rl.plants.quadrotor import physics as quad
+from cascade_rl.plants.quadrotor.config import QuadrotorEnvConfig, QuadrotorInnerLoopConfig
 from cascade_rl.validation import check_positive
 
 __all__ = ["PHYSICS", "ReducedQuadrotorEnv", "FullQuadrotorEnv", "reduced_action_spec"]
@@ -55,8 +56,12 @@ PHYSICS = CascadePhysics(outer_dim=4, inner_dim=2, reduced_step=_reduced_step, r
                          control_index=1, input_offset=lambda p: p.hover_thrust)
 
 
-def reduced_action_spec(batch_size: Sequence[int], dF_max: float = 5.0, theta_max: float = 0.5,
-                        device=None) -> Bounded:
+#: The defaults of the envs below: the config schema's, the one place they are written.
+_ENV, _LOOP = QuadrotorEnvConfig, QuadrotorInnerLoopConfig
+
+
+def reduced_action_spec(batch_size: Sequence[int], dF_max: float = _ENV.dF_max,
+                        theta_max: float = _ENV.theta_max, device=None) -> Bounded:
     """Reduced action spec: ``[dF, theta*] ∈ [-dF_max, dF_max] × [-theta_max, theta_max]``."""
     dF_max = float(check_positive("dF_max", dF_max))
     theta_max = float(check_positive("theta_max", theta_max))
@@ -86,8 +91,8 @@ class ReducedQuadrotorEnv(ReducedEnv):
         ('reward', torch.Size([4, 3, 1]))
     """
 
-    def __init__(self, *, dF_max: float = 5.0, theta_max: float = 0.5, max_steps: int = 200,
-                 **kwargs):
+    def __init__(self, *, dF_max: float = _ENV.dF_max, theta_max: float = _ENV.theta_max,
+                 max_steps: int = _ENV.max_steps, **kwargs):
         spec = reduced_action_spec((), dF_max, theta_max)
         kwargs.setdefault("task", quad.QuadrotorTask())
         super().__init__(PHYSICS, spec.space.low, spec.space.high, max_steps=max_steps,
@@ -120,8 +125,9 @@ class FullQuadrotorEnv(FullEnv):
                 [0., 0.]])
     """
 
-    def __init__(self, *, dF_max: float = 5.0, moment_max: float = 10.0, max_steps: int = 200,
-                 params: quad.QuadrotorParams | None = None, **kwargs):
+    def __init__(self, *, dF_max: float = _ENV.dF_max, moment_max: float = _LOOP.moment_max,
+                 max_steps: int = _ENV.max_steps, params: quad.QuadrotorParams | None = None,
+                 **kwargs):
         dF_max = float(check_positive("dF_max", dF_max))
         moment_max = float(check_positive("moment_max", moment_max))
         hover = (params or quad.QuadrotorParams()).hover_thrust
