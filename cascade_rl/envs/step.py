@@ -217,6 +217,19 @@ class TensorStep:
             self.base._noise_draws = None
         return new, out, ~torch.isfinite(total)
 
+    def advance(self, carry: Mapping[str, torch.Tensor], action: torch.Tensor, step: int,
+                checked: bool, *, action_checked: bool = False):
+        """One step of a rollout with deferred checks: the action's shape check (unless
+        ``action_checked``), the step, and with ``checked`` :meth:`check_step` at once (which
+        raises); returns ``(next carry, outputs, nonfinite, action)`` — the flag to accumulate
+        when not ``checked``, the action in the spec's dtype."""
+        if not action_checked:
+            action = self.checked_action(action)
+        new, out, flag = self(carry, action)
+        if checked:
+            self.check_step(carry, action, new, out, step)
+        return new, out, flag, action
+
     # ----------------------------------------------------------------------------- checks
     def check_step(self, carry: Mapping[str, torch.Tensor], action: torch.Tensor,
                    new: Mapping[str, torch.Tensor], out: Mapping[str, torch.Tensor],

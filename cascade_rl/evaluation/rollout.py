@@ -161,14 +161,11 @@ def failed_episodes(env: EnvBase, policy, initial_states: torch.Tensor, *,
         total = torch.zeros(env.batch_size, dtype=obs0.dtype, device=env.device)
         bad = torch.zeros((), dtype=torch.bool, device=env.device)
         for t in range(steps):
-            action = act(obs)
-            if t == 0 or action.dtype != stepper.action_dtype:  # the policy keeps its shape
-                action = stepper.checked_action(action)
-            new, out, flag = stepper(carry, action)
-            if checked:
-                stepper.check_step(carry, action, new, out, t)
-            else:
-                bad |= flag
+            action = act(obs)  # the policy keeps its shape: checked at the first step
+            new, out, flag, action = stepper.advance(
+                carry, action, t, checked,
+                action_checked=t > 0 and action.dtype == stepper.action_dtype)
+            bad |= flag
             total += out["cost"][..., 0]
             carry, obs = new, out["observation"]
         return total >= 1, bad
@@ -214,12 +211,8 @@ def _fast_records(stepper: TensorStep, env: EnvBase, policy, td, steps: int,
             else:
                 inputs = {"observation": obs} if only_obs else {**carry, "observation": obs}
                 action = policy(TensorDict(inputs, batch)).get("action")
-            action = stepper.checked_action(action)
-            new, out, flag = stepper(carry, action)
-            if checked:
-                stepper.check_step(carry, action, new, out, t)
-            else:
-                bad |= flag
+            new, out, flag, action = stepper.advance(carry, action, t, checked)
+            bad |= flag
             values = [action[..., ref_i]]
             for k in keys:
                 v = out[k]
