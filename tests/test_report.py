@@ -118,6 +118,13 @@ def test_multirun_missing_pair_is_named(multirun_dir, tmp_path, capsys, how):
     assert table["missing"] == [{"omega_n": 6.0, "zeta": 0.5}]
     assert [(r["omega_n"], r["zeta"]) for r in table["grid"]] == [(2.0, 0.5)]
     assert all((runs / name).exists() for name in PNGS)
+    incomplete = [w for w in table["warnings"] if "incomplete" in w]
+    if how == "job dir deleted":
+        assert incomplete == []
+    else:  # a killed job: named, not only its pair
+        assert incomplete == [f"job {job.relative_to(runs)} is incomplete: it started (its "
+                              ".hydra config is there) but wrote no transfer.json and no "
+                              "job_failed.json (killed, or still running)"]
 
 
 def test_empty_or_absent_dir_is_a_clear_error(tmp_path, capsys):

@@ -253,6 +253,13 @@ def _from_multirun(root: Path, files: list[Path]) -> Table:
         failed = _read_json(path) or {}
         warnings.append(f"job {failed.get('job', path.parent.name)} failed "
                         f"({' '.join(failed.get('overrides', []))}): {failed.get('error')}")
+    for cfg_path in sorted(root.rglob(".hydra/hydra.yaml")):  # a transfer job that started
+        job = cfg_path.parent.parent
+        if _job_name(cfg_path) == "transfer" and not (job / "transfer.json").exists() \
+                and not (job / "job_failed.json").exists():
+            warnings.append(f"job {job.relative_to(root)} is incomplete: it started (its "
+                            ".hydra config is there) but wrote no transfer.json and no "
+                            "job_failed.json (killed, or still running)")
     if not found:
         raise ReportError(f"no readable transfer.json under {root}")
     expected = _expected_pairs(root, found, warnings, g)
@@ -261,6 +268,14 @@ def _from_multirun(root: Path, files: list[Path]) -> Table:
     rows = _joint(list(found.values()), settings)
     return Table(sorted_rows(rows, g), missing, settings,
                  reduced_block(reduced, settings.get("delta", math.nan)), "multirun", warnings)
+
+
+def _job_name(hydra_yaml: Path) -> str | None:
+    """``hydra.job.name`` of a job's ``.hydra/hydra.yaml`` (``None``: unreadable)."""
+    try:
+        return str(OmegaConf.load(hydra_yaml).hydra.job.name)
+    except Exception:  # a damaged or hand-written file: not judged here
+        return None
 
 
 def _expected_pairs(root: Path, found: dict, warnings: list[str],
