@@ -165,6 +165,26 @@ def test_a_tampered_sweep_certificate_is_refused_naming_the_field(sweep_doc, cas
     assert not (tmp_path / "table.json").exists()
 
 
+@pytest.mark.parametrize("k, n, alpha", [(99, 100, 1.0101010101010112e-05), (1, 100, 1e-5),
+                                         (59, 100, 1e-5), (7, 7693, 4.5e-4), (0, 76959, 4.5e-4)])
+def test_a_true_bound_near_1_at_a_strict_level_is_accepted(k, n, alpha):
+    """The row check recomputes a bound's tail in float64: the 1e-3 adaptive sweep's refuted
+    (2, 0.2) pair, 99 of 100 failures at look 1 (alpha 1.01e-5), bound 0.99999990, was refused
+    as "not the Clopper-Pearson bound" (u rounded to float32 moved the tail by 18 %)."""
+    from cascade_rl.safety.certificate_rows import certificate_problem
+    from cascade_rl.safety.confidence import clopper_pearson_upper, decision_thresholds
+
+    u = float(clopper_pearson_upper(k, n, 1.0 - alpha))
+    k_cert, k_ref = decision_thresholds(n, 1e-3, alpha)
+    settings = {"design": "adaptive", "target_failure": 1e-3,
+                "certificate": {"sizes": [n], "alphas": [alpha]}}
+    row = {"certified": k <= k_cert, "refuted": k >= k_ref, "certificate_episodes": n,
+           "failure_count": k, "failure_upper": u}
+    assert certificate_problem(row, settings) is None
+    row["failure_upper"] = u * (1 - 1e-3) if k < n else u  # another bound: still refused
+    assert "not the Clopper-Pearson bound" in (certificate_problem(row, settings) or "")
+
+
 def test_the_untampered_sweep_is_reported(sweep_doc, tmp_path):
     (tmp_path / "sweep.json").write_text(json.dumps(sweep_doc))
     assert len(collect(tmp_path).rows) == len(sweep_doc["grid"])
