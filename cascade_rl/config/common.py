@@ -7,14 +7,18 @@ from dataclasses import dataclass
 
 from cascade_rl.config.checks import check_fields, check_range, fail, setting
 
-__all__ = ["COMPILE_HELP", "MAX_SEED", "check_device", "check_dual_ascent", "LoggerConfig",
-           "EvalConfig"]
+__all__ = ["COMPILE_HELP", "TANH_KERNELS", "MAX_SEED", "check_device", "check_dual_ascent",
+           "LoggerConfig", "EvalConfig"]
 
 #: The help of ``compile`` (every command has it).
 COMPILE_HELP = ("compile the env step with `torch.compile(fullgraph=True)` (training's "
                 "collection; every rollout of transfer/sweep/certify); equal to eager within "
                 "float32 rounding, not bit for bit; a few seconds of compile per env shape, so it "
                 "pays only for long runs (docs/performance.md)")
+
+#: The evaluation policy's hidden-tanh kernels (``cascade_rl.policy.deterministic``): the
+#: evaluation commands' ``tanh`` choices.
+TANH_KERNELS = ("torch", "sigmoid")
 
 #: Largest ``seed`` / ``eval.seed`` (torch's generators take a 64-bit seed; the envs' need >= 0).
 MAX_SEED = 2**63 - 1

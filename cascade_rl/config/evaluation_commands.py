@@ -9,7 +9,13 @@ from typing import Any
 
 from cascade_rl.config.checks import ConfigError, check_fields, check_range, setting
 from cascade_rl.config.checks import fail as _fail
-from cascade_rl.config.common import COMPILE_HELP, EvalConfig, LoggerConfig, check_device
+from cascade_rl.config.common import (
+    COMPILE_HELP,
+    TANH_KERNELS,
+    EvalConfig,
+    LoggerConfig,
+    check_device,
+)
 from cascade_rl.config.limits import LimitsConfig
 from cascade_rl.config.memory import check_grid_memory
 from cascade_rl.config.mismatch import DEFAULT_LADDER, MismatchConfig
@@ -116,10 +122,10 @@ class EvaluationCommandConfig:
     shard: ShardConfig = field(default_factory=ShardConfig)
     compile: bool = setting(False, COMPILE_HELP)
     tanh: str = setting("sigmoid", "the policy's hidden tanh in the rollouts: `sigmoid` "
-                        "(2 sigmoid(2x) - 1 folded into the weights, ~1.5x faster on an AVX2 "
-                        "CPU, actions within 1e-5 of `torch`'s) or `torch` (torch.tanh, the "
-                        "module's values bit for bit); docs/performance.md",
-                        choices=("sigmoid", "torch"))
+                        "(2 sigmoid(2x) - 1 folded into the weights: 1.8x the env-steps per "
+                        "CPU-second on the 2-core AVX2 VM, its error against float64 at most "
+                        "4x torch.tanh's) or `torch` (torch.tanh, the module's values bit for "
+                        "bit); docs/performance.md", choices=TANH_KERNELS)
 
     def check(self, p: str = "") -> None:
         if not isinstance(self.policy, str) or not self.policy.strip():

@@ -2,15 +2,17 @@
 
 The evaluation's hot loop (``docs/performance.md``): a :func:`~cascade_rl.policy.network.make_actor`
 network run as ``addmm`` into reused buffers, then its distribution's deterministic sample.
-Its hidden ``tanh`` is computed by one of two kernels (:data:`TANH_KERNELS`):
+Its hidden ``tanh`` is computed by one of two kernels
+(:data:`~cascade_rl.config.common.TANH_KERNELS`):
 
 - ``"torch"``: ``torch.tanh``, the module's own kernel: the module's action bit for bit;
 - ``"sigmoid"``: ``tanh(z) = 2 sigmoid(2 z) - 1`` folded into the weights — the ``2``\\ s scale
   the weights (exact in binary floating point) and the ``- 1`` moves into the next layer's bias
   (``b - W 1``, summed in float64) — so a layer is ``sigmoid_(addmm(...))``. The same function
-  of the weights; its float32 rounding differs from ``torch.tanh``'s (actions within 1e-5 of
-  the module's, ``tests/test_deterministic_policy.py``), and on an AVX2 CPU torch's sigmoid is
-  ~3.7x faster than its tanh, the rollouts ~1.5x (``docs/performance.md``).
+  of the weights; its float32 rounding differs from ``torch.tanh``'s (its action error against
+  the float64 network at most 4x ``torch.tanh``'s, ``tests/test_deterministic_policy.py``), and
+  on the 2-core AVX2 VM torch's sigmoid is ~3.7x faster than its tanh, the certificate's
+  rollouts 1.8x per CPU-second (``docs/performance.md``).
 
 The output's squash (``tanh`` of 2 entries) is the distribution's own in both.
 """
@@ -20,12 +22,18 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from cascade_rl.config.common import TANH_KERNELS
 from cascade_rl.policy.network import GaussianHead, ObservationScaler, TensorActor, actor_parts
 
-__all__ = ["TANH_KERNELS", "deterministic_action", "lean_network"]
+__all__ = ["check_tanh", "deterministic_action", "lean_network"]
 
-#: The hidden layers' tanh kernels (module docstring).
-TANH_KERNELS = ("torch", "sigmoid")
+
+def check_tanh(kernel) -> str:
+    """``kernel`` if it is one of :data:`~cascade_rl.config.common.TANH_KERNELS` (the hidden
+    layers' tanh kernels, module docstring), else a ``ValueError`` naming it."""
+    if kernel not in TANH_KERNELS:
+        raise ValueError(f"tanh must be one of {list(TANH_KERNELS)}, got {kernel!r}")
+    return kernel
 
 
 def deterministic_action(policy, tanh: str | None = None):
@@ -37,7 +45,7 @@ def deterministic_action(policy, tanh: str | None = None):
 
     Args:
         policy: the policy.
-        tanh (str, optional): the hidden layers' kernel (:data:`TANH_KERNELS`); ``None``: a
+        tanh (str, optional): the hidden layers' kernel (:func:`check_tanh`); ``None``: a
             :class:`~cascade_rl.policy.file.DeterministicPolicy`'s own ``tanh``, else
             ``"torch"``. With ``"torch"`` the action is the module's bit for bit.
     """
@@ -46,9 +54,7 @@ def deterministic_action(policy, tanh: str | None = None):
     if isinstance(policy, DeterministicPolicy):  # a policy file's module: the actor it wraps
         tanh = policy.tanh if tanh is None else tanh
         policy = policy.actor
-    tanh = "torch" if tanh is None else tanh
-    if tanh not in TANH_KERNELS:
-        raise ValueError(f"tanh must be one of {list(TANH_KERNELS)}, got {tanh!r}")
+    tanh = check_tanh("torch" if tanh is None else tanh)
     if actor_parts(policy) is None:
         return None
     actor = TensorActor(policy)
@@ -75,8 +81,7 @@ def lean_network(net, tanh: str = "torch"):
     inputs); ``"sigmoid"`` the folded kernel (module docstring). The weights are read (and
     folded) here: a network changed afterwards needs a new call.
     """
-    if tanh not in TANH_KERNELS:
-        raise ValueError(f"tanh must be one of {list(TANH_KERNELS)}, got {tanh!r}")
+    check_tanh(tanh)
     if not isinstance(net, nn.Sequential) or len(net) != 3:
         return None
     scaler, mlp, head = net

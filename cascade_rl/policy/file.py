@@ -17,7 +17,7 @@ import torch
 from tensordict.nn import TensorDictModule
 
 from cascade_rl.io import atomic_save
-from cascade_rl.policy.deterministic import TANH_KERNELS, deterministic_action
+from cascade_rl.policy.deterministic import check_tanh, deterministic_action
 from cascade_rl.policy.network import make_actor
 from cascade_rl.validation import check_policy_tensors
 
@@ -140,7 +140,7 @@ def load_eval_policy(path: str | Path, device: str | torch.device = "cpu", env=N
                      tanh: str = "torch"):
     """:func:`load_policy`, with every failure naming the file; with ``env`` (the plant's env
     config) also :func:`check_policy_fits`; ``tanh`` is the hidden layers' kernel of its
-    deterministic action (:data:`~cascade_rl.policy.deterministic.TANH_KERNELS`; the evaluation
+    deterministic action (:data:`~cascade_rl.config.common.TANH_KERNELS`; the evaluation
     commands' ``tanh`` setting).
 
     The returned policy writes only the deterministic ``"action"``, so the actor's log-prob
@@ -151,8 +151,7 @@ def load_eval_policy(path: str | Path, device: str | torch.device = "cpu", env=N
         FileNotFoundError: no such file.
         ValueError: the file is not a readable cascade_rl policy, or an unknown ``tanh``.
     """
-    if tanh not in TANH_KERNELS:
-        raise ValueError(f"tanh must be one of {list(TANH_KERNELS)}, got {tanh!r}")
+    check_tanh(tanh)  # before the file is read
     try:
         policy = load_policy(path, device)
     except (FileNotFoundError, ValueError):
@@ -191,9 +190,7 @@ class DeterministicPolicy(TensorDictModule):
 
     @tanh.setter
     def tanh(self, kernel: str) -> None:
-        if kernel not in TANH_KERNELS:
-            raise ValueError(f"tanh must be one of {list(TANH_KERNELS)}, got {kernel!r}")
-        self.module.tanh = kernel
+        self.module.tanh = check_tanh(kernel)
 
 
 class _ActorMean(torch.nn.Module):

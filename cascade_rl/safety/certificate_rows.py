@@ -157,7 +157,7 @@ def certificate_problem(row: dict, settings: dict, *, cache: dict | None = None)
         good = u == 1.0
     elif n <= MAX_CHECKED_EPISODES:
         # u in float64: a bound near 1 (99 of 100 failures at a strict level) rounded to
-        # float32 moves the tail by ~20 % and a true bound was refused
+        # float32 would move the tail by ~20 %, past the tolerance
         tail = float(binomial_cdf(torch.tensor(k), torch.tensor(n),
                                   torch.tensor(float(u), dtype=torch.float64)))
         good = abs(tail - alpha) <= _TAIL_RTOL * alpha + 1e-12
