@@ -1,4 +1,4 @@
-"""A kill stops everything (issue 25 §3): SIGKILL or SIGTERM of a training multirun under
+"""A kill stops everything: SIGKILL or SIGTERM of a training multirun under
 ``hydra/launcher=joblib`` (and ``submitit_local``) ends its workers within seconds (each
 watches the multirun's pid, :func:`cascade_rl.cli.watch_multirun`); no process is left (counted
 by a tag in their environment), every job dir holds only whole files (atomic writes) and the

@@ -1,4 +1,4 @@
-"""Every run's cost bounded before it starts (issue 25 §1): from the config alone each command
+"""Every run's cost bounded before it starts: from the config alone each command
 computes its episodes and env-steps (``cascade_rl/config/limits.py``) and refuses, with one
 line naming the keys and the figure, a run above ``limits.*``; an extreme target or level is
 refused, never an overflow; no division by zero in the certificate's summaries over the whole

@@ -1,4 +1,4 @@
-"""Refuse first, write nothing (issue 25 §5) and no link followed out of a run dir (§4).
+"""Refuse first, write nothing, and no link followed out of a run dir.
 
 Every refusal happens before any training or rollout and leaves no run dir or record: a
 deleted or emptied config node (``~confidence``, ``confidence={}``) like ``grid={}``; an

@@ -1,4 +1,4 @@
-"""Reports that survive damaged inputs (issue 25 §2): the per-seed report and the sweep report
+"""Reports that survive damaged inputs: the per-seed report and the sweep report
 validate every file they read; a damaged job is one ``skipped:`` line naming the file and the
 field and the table is made from the others (and says so); a policy path read from a job's
 config is resolved inside its job dir or refused; a tampered ``sweep.json`` certificate

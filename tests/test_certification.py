@@ -1,4 +1,4 @@
-"""The certification pipeline (issue 28): the fast path of the loaded policy, results that do
+"""The certification pipeline: the fast path of the loaded policy, results that do
 not depend on the workers, a resumed run that ends as an uninterrupted one (after an
 interruption in process, and after a real SIGKILL of the CLI in the slow tier), a changed
 plan refused, and a sharded sweep joined into the one-process sweep bit for bit (in process,

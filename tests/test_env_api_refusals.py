@@ -1,5 +1,5 @@
 """The env API refuses, with one named ValueError, what it would otherwise take silently or
-crash on (issue 25 §6): gains that are neither a number nor a tensor, complex gains and states,
+crash on: gains that are neither a number nor a tensor, complex gains and states,
 devices this machine cannot run."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The declared mismatch (issue 27): its config, validation, sampler and the ladder's table."""
+"""The declared mismatch: its config, validation, sampler and the ladder's table."""
 
 from __future__ import annotations
 
@@ -121,7 +121,7 @@ def test_refused_bounds_name_the_mismatch():
     assert refuse_bounds(rows, nominal) == rows
 
 
-# ------------------------------------------------------------------ the sweep path (issue 27)
+# ------------------------------------------------------------------------------ the sweep path
 SMALL_GRID = ["grid.omega_n=[2,6]", "grid.zeta=[0.5]", "env.max_steps=40",
               "eval.num_initial_states=6"]
 

@@ -77,7 +77,7 @@ def test_train_one_iteration_on_the_cart(tmp_path):
 
 
 def test_curriculum_anchor_of_the_wrong_plant_is_a_config_error(tmp_path):
-    # refused when the config is read (before any env is built, issue 25 §5)
+    # refused when the config is read (before any env is built)
     with pytest.raises(ConfigError, match=r"curriculum\.anchor=.*2 finite numbers"):
         compose_settings("train", ["env=motor_cart", "logger=none",
                                    "curriculum.anchor=[8.925,0.0,9.0,0.0]"])
